@@ -1,0 +1,146 @@
+"""Fixtures shared by the package tests and the system tests.
+
+ROS tests run installed executables as separate processes, each test on a ROS_DOMAIN_ID of its
+own (held by a file lock, so concurrent test runs on one machine never share a domain) with
+discovery restricted to localhost.
+"""
+
+import fcntl
+import os
+from pathlib import Path
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from typing import Iterator
+
+import pytest
+
+REPO = Path(__file__).resolve().parent
+DOMAIN_IDS = range(1, 101)
+
+
+def installed_executable(package: str, executable: str) -> Path:
+    """Return where ``ros2 run package executable`` finds the executable (ament index)."""
+    from ament_index_python.packages import get_package_prefix
+    path = Path(get_package_prefix(package)) / 'lib' / package / executable
+    if not (path.is_file() and os.access(path, os.X_OK)):
+        raise FileNotFoundError(f'{package}/{executable}: no executable at {path}')
+    return path
+
+
+@pytest.fixture
+def ros_domain_id() -> Iterator[int]:
+    """Hold a ROS_DOMAIN_ID that no other test on this machine uses meanwhile."""
+    lock_dir = Path(tempfile.gettempdir()) / 'bacal-ros-domains'
+    lock_dir.mkdir(exist_ok=True)
+    start = os.getpid() % len(DOMAIN_IDS)
+    for i in range(len(DOMAIN_IDS)):
+        domain = DOMAIN_IDS[(start + i) % len(DOMAIN_IDS)]
+        handle = open(lock_dir / f'{domain}.lock', 'w')
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            handle.close()
+            continue
+        try:
+            yield domain
+        finally:
+            fcntl.flock(handle, fcntl.LOCK_UN)
+            handle.close()
+        return
+    raise RuntimeError('every ROS_DOMAIN_ID in 1..100 is held by another test')
+
+
+@pytest.fixture
+def ros_env(ros_domain_id: int) -> dict[str, str]:
+    """Environment for ROS processes of one test: own domain, localhost discovery."""
+    env = dict(os.environ)
+    env['ROS_DOMAIN_ID'] = str(ros_domain_id)
+    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    env['PYTHONUNBUFFERED'] = '1'
+    return env
+
+
+class Processes:
+    """Start processes for one test and stop every one of them when the test ends."""
+
+    def __init__(self, env: dict[str, str], log_dir: Path) -> None:
+        self.env = env
+        self.log_dir = log_dir
+        self.procs: list[tuple[str, subprocess.Popen]] = []
+
+    def start(self, name: str, argv: list[str], **kwargs) -> subprocess.Popen:
+        log = open(self.log_dir / f'{name}.log', 'wb')
+        proc = subprocess.Popen(argv, env=kwargs.pop('env', self.env), stdout=log,
+                                stderr=subprocess.STDOUT, start_new_session=True, **kwargs)
+        self.procs.append((name, proc))
+        return proc
+
+    def run(self, name: str, argv: list[str], timeout: float = 60.0,
+            **kwargs) -> subprocess.CompletedProcess:
+        return subprocess.run(argv, env=kwargs.pop('env', self.env), capture_output=True,
+                              text=True, timeout=timeout, **kwargs)
+
+    def log(self, name: str) -> str:
+        path = self.log_dir / f'{name}.log'
+        return path.read_text(errors='replace') if path.exists() else ''
+
+    def stop(self, proc: subprocess.Popen, timeout: float = 10.0) -> int:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGINT)
+            try:
+                proc.wait(timeout)
+            except subprocess.TimeoutExpired:
+                os.killpg(proc.pid, signal.SIGKILL)
+                proc.wait()
+        return proc.returncode
+
+    def stop_all(self) -> None:
+        for _, proc in reversed(self.procs):
+            self.stop(proc)
+
+
+@pytest.fixture
+def processes(ros_env: dict[str, str], tmp_path: Path,
+              request: pytest.FixtureRequest) -> Iterator[Processes]:
+    """Start processes for the test; print their output when the test fails."""
+    group = Processes(ros_env, tmp_path)
+    yield group
+    group.stop_all()
+    failed = getattr(request.node, 'rep_call', None)
+    if failed is not None and failed.failed:
+        for name, _ in group.procs:
+            sys.stderr.write(f'\n----- {name} -----\n{group.log(name)[-4000:]}')
+
+
+@pytest.hookimpl(tryfirst=True, hookwrapper=True)
+def pytest_runtest_makereport(item: pytest.Item, call: pytest.CallInfo):
+    outcome = yield
+    report = outcome.get_result()
+    setattr(item, f'rep_{report.when}', report)
+
+
+def poll(predicate, timeout: float, interval: float = 0.05, what: str = 'condition'):
+    """Poll ``predicate`` until it returns a truthy value; fail the test after ``timeout`` s."""
+    deadline = time.monotonic() + timeout
+    while True:
+        value = predicate()
+        if value:
+            return value
+        if time.monotonic() > deadline:
+            pytest.fail(f'timed out after {timeout:g} s waiting for {what}')
+        time.sleep(interval)
+
+
+@pytest.fixture
+def wait_for():
+    """Give the test a poller that fails the test on time-out."""
+    return poll
+
+
+@pytest.fixture
+def executable():
+    """Give the test the ament-index lookup of installed executables."""
+    return installed_executable

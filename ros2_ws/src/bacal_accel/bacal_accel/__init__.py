@@ -1,0 +1,1 @@
+"""Accelerometer-block driver: frame protocol, window averaging, lifecycle node."""

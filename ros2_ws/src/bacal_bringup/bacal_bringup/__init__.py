@@ -1,0 +1,1 @@
+"""Launch files, stand configurations, operator tools and the stand runner."""

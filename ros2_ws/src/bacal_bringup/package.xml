@@ -1,0 +1,24 @@
+<?xml version="1.0"?>
+<?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
+<package format="3">
+  <name>bacal_bringup</name>
+  <version>0.1.0</version>
+  <description>Launch files, stand configurations, operator tools and the stand runner for bacal.</description>
+  <maintainer email="bacal@example.org">bacal developers</maintainer>
+  <license>Apache-2.0</license>
+
+  <exec_depend>bacal_turntable</exec_depend>
+  <exec_depend>bacal_accel</exec_depend>
+  <exec_depend>bacal_estimator</exec_depend>
+  <exec_depend>bacal_sim</exec_depend>
+  <exec_depend>rclpy</exec_depend>
+  <exec_depend>std_msgs</exec_depend>
+  <exec_depend>launch</exec_depend>
+  <exec_depend>launch_ros</exec_depend>
+
+  <test_depend>python3-pytest</test_depend>
+
+  <export>
+    <build_type>ament_python</build_type>
+  </export>
+</package>

@@ -1,0 +1,1 @@
+"""Restricted-range two-face calibration method, estimator and recorder nodes, replay."""

@@ -1,0 +1,1 @@
+"""Virtual calibration stand: truth physics and device emulators on pseudo-terminals."""

@@ -1,0 +1,1 @@
+"""Rotary-table driver: SCPI-style protocol codec and lifecycle node."""

@@ -1,0 +1,63 @@
+"""Packaging checks that ros2cli would otherwise do: executables, data files, launch files."""
+
+import os
+from pathlib import Path
+import re
+import xml.etree.ElementTree as ET
+
+from ament_index_python.packages import get_package_prefix, get_package_share_directory
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+SRC = REPO / 'ros2_ws' / 'src'
+PACKAGES = sorted(p.name for p in SRC.iterdir() if (p / 'package.xml').is_file())
+DOC_FILES = [REPO / 'README.md', *sorted((REPO / 'docs').glob('*.md'))]
+
+
+def documented_ros2_run() -> list[tuple[str, str]]:
+    found = set()
+    for doc in DOC_FILES:
+        for pkg, exe in re.findall(r'ros2 run (bacal_\w+) (\w+)', doc.read_text()):
+            found.add((pkg, exe))
+    return sorted(found)
+
+
+def test_the_five_packages_exist():
+    assert PACKAGES == ['bacal_accel', 'bacal_bringup', 'bacal_estimator', 'bacal_sim',
+                        'bacal_turntable']
+
+
+@pytest.mark.parametrize('package', PACKAGES)
+def test_package_manifest_is_format_3_ament_python(package):
+    root = ET.parse(SRC / package / 'package.xml').getroot()
+    assert root.get('format') == '3'
+    assert root.findtext('name') == package
+    assert root.find('export/build_type').text == 'ament_python'
+    assert (SRC / package / 'resource' / package).is_file()
+    assert f'script_dir=$base/lib/{package}' in (SRC / package / 'setup.cfg').read_text()
+
+
+@pytest.mark.parametrize('package', PACKAGES)
+def test_package_is_in_the_ament_index(package):
+    share = Path(get_package_share_directory(package))
+    assert (share / 'package.xml').is_file()
+    for kind in ('config', 'launch'):
+        for source in (SRC / package / kind).glob('*'):
+            assert (share / kind / source.name).is_file(), f'{source} is not installed'
+
+
+def test_readme_names_ros2_run_commands():
+    assert documented_ros2_run(), 'README.md names no `ros2 run` command'
+
+
+@pytest.mark.parametrize('package,exe', documented_ros2_run())
+def test_documented_executable_is_where_ros2_run_looks(package, exe):
+    path = Path(get_package_prefix(package)) / 'lib' / package / exe
+    assert path.is_file() and os.access(path, os.X_OK), f'ros2 run {package} {exe}: no {path}'
+
+
+@pytest.mark.parametrize('launch_file', sorted(SRC.glob('*/launch/*.launch.py')),
+                         ids=lambda p: p.name)
+def test_launch_file_compiles(launch_file):
+    compile(launch_file.read_text(), str(launch_file), 'exec')
+    assert 'def generate_launch_description' in launch_file.read_text()
