@@ -20,9 +20,9 @@ def pure_modules() -> list[Path]:
 
 
 def test_flake8_at_ament_settings():
+    paths = [p for p in ('ros2_ws/src', 'tests', 'bench', 'conftest.py') if (REPO / p).exists()]
     result = subprocess.run([sys.executable, '-m', 'flake8', '--config', str(REPO / '.flake8'),
-                             'ros2_ws/src', 'tests', 'bench', 'conftest.py'],
-                            cwd=REPO, capture_output=True, text=True)
+                             *paths], cwd=REPO, capture_output=True, text=True)
     assert result.returncode == 0, result.stdout + result.stderr
 
 
