@@ -23,6 +23,7 @@ setup(
     extras_require={'test': ['pytest']},
     entry_points={
         'console_scripts': [
+            'report = bacal_estimator.report_cli:main',
         ],
     },
 )

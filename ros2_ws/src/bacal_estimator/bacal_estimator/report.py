@@ -1,0 +1,724 @@
+"""Calibration report: a self-contained ``report.html`` and its Markdown twin.
+
+The report is made from a calibration file (``bacal-calibration/1``, ARCHITECTURE.md §4.3) and,
+for the virtual stand, the simulated truth. It shows the parameters with 1σ and pass/fail against
+the requirements of METHOD.md §5.4, the alignment matrix, the residuals per dwell, channel and
+face (the thesis's Fig. 3), the convergence per iteration, χ² and the consistency tests, the
+predicted working-range accuracy, the control-test tilts and the estimate against the truth in σ
+units. Figures are drawn with matplotlib's Agg canvas (no pyplot, no display) and embedded as PNG
+data URIs, so the HTML file is one file that opens anywhere.
+
+Sections the calibration file does not carry are listed as missing in the report, never filled
+in: the report says what it could not check.
+"""
+
+import base64
+from dataclasses import dataclass, field
+import html
+import io
+import math
+from pathlib import Path
+from typing import Any, Mapping, Sequence
+
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+import numpy as np
+import yaml
+
+#: 1σ requirements of METHOD.md §5.4 in reporting units, with the row of the table they come from.
+REQUIREMENTS: dict[str, tuple[float, str]] = {
+    **{n: (2.0, 'bias b_x, b_y') for n in ('b_x', 'b_y')},
+    'b_z': (3.0, 'bias b_z'),
+    **{n: (5.0, 'scale factor m_i') for n in ('m_x', 'm_y', 'm_z')},
+    **{n: (1.0, 'non-orthogonality η_il') for n in ('eta_xy', 'eta_xz', 'eta_yz')},
+    **{n: (5.0, 'nonlinearity k_i') for n in ('k_x', 'k_y', 'k_z')},
+    **{n: (5.0, 'cross-coupling with vertical') for n in ('k_xz', 'k_yz', 'k_zx', 'k_zy')},
+    **{n: (10.0, 'horizontal cross-coupling') for n in ('k_xy', 'k_yx')},
+    **{n: (0.5, 'sensitive-axis tilt vs. stand frame') for n in ('e_x', 'e_y')},
+    'e_z': (1.5, 'C_k about vertical (azimuth)'),
+    **{n: (1.0, 'stand health β, χ') for n in ('beta_x', 'beta_y', 'chi')},
+}
+
+#: Design targets of METHOD.md §5.4 for the calibration-induced error per horizontal channel, μg.
+CAP_TARGETS_UG = {10: 4.85, 45: 9.7}
+
+#: Control-test limit of METHOD.md §4.8 item 5: 1″·g per horizontal channel, μg.
+CONTROL_LIMIT_UG = 4.85
+
+#: Truth comparison: |estimate − truth| / σ above this is flagged.
+TRUTH_FLAG_SIGMA = 3.0
+
+CHANNELS = ('x', 'y', 'z')
+FACE_COLOURS = {1: '#1f77b4', 2: '#d62728'}
+
+
+class ReportError(ValueError):
+    """A calibration or truth document cannot be reported on; the message names the key."""
+
+
+@dataclass(frozen=True)
+class ParameterRow:
+    """One estimated parameter in reporting units."""
+
+    name: str
+    value: float
+    sigma: float
+    unit: str
+
+    @property
+    def requirement(self) -> float | None:
+        """1σ requirement of METHOD.md §5.4 in the same unit, or None where it sets none."""
+        entry = REQUIREMENTS.get(self.name)
+        return None if entry is None else entry[0]
+
+    @property
+    def passed(self) -> bool | None:
+        """Whether σ meets the requirement (None where there is no requirement)."""
+        req = self.requirement
+        return None if req is None else bool(self.sigma <= req)
+
+
+@dataclass
+class ReportData:
+    """Everything a report shows, in reporting units (μg, ppm, arcsec, μg/g²).
+
+    Attributes
+    ----------
+    parameters : list of ParameterRow
+        The estimated parameters in the order of the calibration file.
+    C_stand_block : numpy.ndarray, shape (3, 3)
+        C_{O<-O_k}, the block frame to the stand frame.
+    iterations : list of dict
+        Per iteration: ``iteration``, ``max_step_over_sigma``, ``chi2``.
+    chi2, dof : float or None
+        Residual χ² and its degrees of freedom.
+    residuals : list of dict
+        Per dwell: ``face`` (1 or 2), ``phi_deg`` and ``ug`` (3 floats, x y z).
+    consistency : dict
+        Redundant-pair and bias-jump z-scores by name (dimensionless).
+    envelope : dict
+        Cap half-angle in deg (10, 45) → {'max_ug': [x, y, z], 'rms_ug': [x, y, z]}.
+    control_test : list of dict
+        Per control tilt: ``face``, ``phi_deg``, ``ug`` (3 floats) — residual after calibration.
+    truth : dict or None
+        Parameter name → simulated truth in reporting units.
+    info : dict
+        Provenance and run description shown in the header (plain strings and numbers).
+    missing : list of str
+        Sections the source did not carry.
+    """
+
+    parameters: list[ParameterRow]
+    C_stand_block: np.ndarray
+    iterations: list[dict] = field(default_factory=list)
+    chi2: float | None = None
+    dof: float | None = None
+    residuals: list[dict] = field(default_factory=list)
+    consistency: dict[str, float] = field(default_factory=dict)
+    envelope: dict[int, dict[str, list[float]]] = field(default_factory=dict)
+    control_test: list[dict] = field(default_factory=list)
+    truth: dict[str, float] | None = None
+    info: dict[str, Any] = field(default_factory=dict)
+    missing: list[str] = field(default_factory=list)
+
+    def parameter(self, name: str) -> ParameterRow:
+        """Return the row of ``name``; ReportError if the calibration has no such parameter."""
+        for row in self.parameters:
+            if row.name == name:
+                return row
+        raise ReportError(f'parameter {name!r} is not in the calibration')
+
+
+def load_yaml(text_or_path: str | Path, what: str) -> dict:
+    """Read a YAML mapping from text or a file path; ReportError naming ``what`` otherwise."""
+    if isinstance(text_or_path, Path) or (isinstance(text_or_path, str)
+                                          and '\n' not in text_or_path
+                                          and Path(text_or_path).is_file()):
+        path = Path(text_or_path)
+        try:
+            text = path.read_text()
+        except OSError as exc:
+            raise ReportError(f'{what}: cannot read {path}: {exc.strerror}') from exc
+    else:
+        text = str(text_or_path)
+    try:
+        doc = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        raise ReportError(f'{what}: not valid YAML: {exc}') from exc
+    if not isinstance(doc, dict):
+        raise ReportError(f'{what}: expected a YAML mapping, got {type(doc).__name__}')
+    return doc
+
+
+def _number(value: Any, key: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ReportError(f'{key}: expected a number, got {value!r}')
+    if not math.isfinite(float(value)):
+        raise ReportError(f'{key}: not finite ({value!r})')
+    return float(value)
+
+
+def _vector3(value: Any, key: str) -> list[float]:
+    if not isinstance(value, (list, tuple)) or len(value) != 3:
+        raise ReportError(f'{key}: expected 3 numbers, got {value!r}')
+    return [_number(v, f'{key}[{i}]') for i, v in enumerate(value)]
+
+
+def parse_parameters(doc: Mapping) -> list[ParameterRow]:
+    """Read the ``parameters`` map of a calibration file (name → {value, sigma, unit})."""
+    params = doc.get('parameters')
+    if not isinstance(params, dict) or not params:
+        raise ReportError(f'parameters: expected a non-empty mapping, got {params!r}')
+    rows = []
+    for name, entry in params.items():
+        if not isinstance(entry, dict):
+            raise ReportError(f'parameters.{name}: expected {{value, sigma, unit}}, got {entry!r}')
+        for key in ('value', 'sigma', 'unit'):
+            if key not in entry:
+                raise ReportError(f'parameters.{name}: missing {key!r}')
+        sigma = _number(entry['sigma'], f'parameters.{name}.sigma')
+        if sigma < 0:
+            raise ReportError(f'parameters.{name}.sigma: negative ({sigma!r})')
+        rows.append(ParameterRow(str(name), _number(entry['value'], f'parameters.{name}.value'),
+                                 sigma, str(entry['unit'])))
+    return rows
+
+
+def parse_alignment(doc: Mapping) -> np.ndarray:
+    """Read ``alignment.C_stand_block`` as a (3, 3) array and check that it is a rotation."""
+    alignment = doc.get('alignment')
+    if not isinstance(alignment, dict) or 'C_stand_block' not in alignment:
+        raise ReportError('alignment.C_stand_block: missing')
+    raw = alignment['C_stand_block']
+    if not isinstance(raw, list) or len(raw) != 3:
+        raise ReportError(f'alignment.C_stand_block: expected 3 rows, got {raw!r}')
+    C = np.array([_vector3(row, f'alignment.C_stand_block[{i}]') for i, row in enumerate(raw)])
+    err = float(np.max(np.abs(C @ C.T - np.eye(3))))
+    if err > 1e-6 or np.linalg.det(C) < 0:
+        raise ReportError(f'alignment.C_stand_block: not a rotation matrix '
+                          f'(|C Cᵀ − I| = {err:.3g}, det = {np.linalg.det(C):.6f})')
+    return C
+
+
+def parse_truth(doc: Mapping) -> dict[str, float]:
+    """Read a truth document: ``parameters`` (or the top level) name → value or {value}."""
+    source = doc.get('parameters', doc)
+    if not isinstance(source, dict):
+        raise ReportError(f'truth parameters: expected a mapping, got {source!r}')
+    truth = {}
+    for name, entry in source.items():
+        if isinstance(entry, dict):
+            if 'value' not in entry:
+                continue
+            entry = entry['value']
+        if isinstance(entry, bool) or not isinstance(entry, (int, float)):
+            continue
+        truth[str(name)] = _number(entry, f'truth.{name}')
+    if not truth:
+        raise ReportError('truth: no numeric parameter values found')
+    return truth
+
+
+def _section(doc: Mapping, *path: str) -> Any:
+    node: Any = doc
+    for key in path:
+        if not isinstance(node, dict) or key not in node:
+            return None
+        node = node[key]
+    return node
+
+
+def _parse_iterations(raw: Any) -> list[dict]:
+    if not isinstance(raw, list):
+        raise ReportError(f'diagnostics.iterations: expected a list, got {raw!r}')
+    out = []
+    for i, item in enumerate(raw):
+        if not isinstance(item, dict):
+            raise ReportError(f'diagnostics.iterations[{i}]: expected a mapping, got {item!r}')
+        out.append({'iteration': int(_number(item.get('iteration', i + 1),
+                                             f'diagnostics.iterations[{i}].iteration')),
+                    'max_step_over_sigma': _number(item.get('max_step_over_sigma'),
+                                                   f'diagnostics.iterations[{i}]'
+                                                   '.max_step_over_sigma'),
+                    'chi2': _number(item.get('chi2'), f'diagnostics.iterations[{i}].chi2')})
+    return out
+
+
+def _parse_residuals(raw: Any, key: str) -> list[dict]:
+    if not isinstance(raw, list):
+        raise ReportError(f'{key}: expected a list of dwells, got {raw!r}')
+    out = []
+    for i, item in enumerate(raw):
+        if not isinstance(item, dict):
+            raise ReportError(f'{key}[{i}]: expected a mapping, got {item!r}')
+        face = item.get('face')
+        if face not in (1, 2):
+            raise ReportError(f'{key}[{i}].face: expected 1 or 2, got {face!r}')
+        if 'ug' in item:
+            ug = _vector3(item['ug'], f'{key}[{i}].ug')
+        else:
+            ug = [_number(item.get(c), f'{key}[{i}].{c}') for c in CHANNELS]
+        out.append({'face': face, 'phi_deg': _number(item.get('phi_deg'), f'{key}[{i}].phi_deg'),
+                    'ug': ug})
+    return out
+
+
+def _parse_envelope(raw: Any) -> dict[int, dict[str, list[float]]]:
+    if not isinstance(raw, dict):
+        raise ReportError(f'envelope: expected a mapping, got {raw!r}')
+    out = {}
+    for cap_key, entry in raw.items():
+        digits = ''.join(ch for ch in str(cap_key) if ch.isdigit())
+        if not digits or not isinstance(entry, dict):
+            raise ReportError(f'envelope.{cap_key}: expected cap_<deg>: {{max_ug, rms_ug}}')
+        out[int(digits)] = {k: _vector3(entry.get(k), f'envelope.{cap_key}.{k}')
+                            for k in ('max_ug', 'rms_ug')}
+    return out
+
+
+def from_calibration(doc: Mapping, truth: Mapping | None = None) -> ReportData:
+    """Collect the report contents from a parsed calibration file and an optional truth.
+
+    Parameters
+    ----------
+    doc : mapping
+        A ``bacal-calibration/1`` document. Required: ``format``, ``parameters``,
+        ``alignment.C_stand_block``. Read when present: ``diagnostics.iterations``,
+        ``diagnostics.chi2``/``dof``, ``diagnostics.consistency`` (name → z-score),
+        ``residuals`` (list of {face, phi_deg, ug: [x, y, z]}), ``envelope`` (cap_10deg,
+        cap_45deg: {max_ug, rms_ug}), ``control_test`` (list like ``residuals``),
+        ``provenance``, ``stand``, ``run``.
+    truth : mapping, optional
+        Simulated truth (see :func:`parse_truth`).
+
+    Returns
+    -------
+    ReportData
+    """
+    fmt = doc.get('format')
+    if fmt != 'bacal-calibration/1':
+        raise ReportError(f'format: expected bacal-calibration/1, got {fmt!r}')
+    data = ReportData(parameters=parse_parameters(doc), C_stand_block=parse_alignment(doc))
+    raw_diag = doc.get('diagnostics')
+    diag: dict = raw_diag if isinstance(raw_diag, dict) else {}
+    if 'iterations' in diag:
+        data.iterations = _parse_iterations(diag['iterations'])
+    else:
+        data.missing.append('convergence per iteration (diagnostics.iterations)')
+    if 'chi2' in diag and 'dof' in diag:
+        data.chi2 = _number(diag['chi2'], 'diagnostics.chi2')
+        data.dof = _number(diag['dof'], 'diagnostics.dof')
+    else:
+        data.missing.append('χ² and degrees of freedom (diagnostics.chi2, diagnostics.dof)')
+    consistency = diag.get('consistency')
+    if isinstance(consistency, dict):
+        data.consistency = {str(k): _number(v, f'diagnostics.consistency.{k}')
+                            for k, v in consistency.items()}
+    else:
+        data.missing.append('redundant-pair and bias-jump tests (diagnostics.consistency)')
+    if doc.get('residuals') is not None:
+        data.residuals = _parse_residuals(doc['residuals'], 'residuals')
+    else:
+        data.missing.append('residuals per dwell (residuals)')
+    if doc.get('envelope') is not None:
+        data.envelope = _parse_envelope(doc['envelope'])
+    else:
+        data.missing.append('predicted working-range accuracy (envelope)')
+    if doc.get('control_test') is not None:
+        data.control_test = _parse_residuals(doc['control_test'], 'control_test')
+    else:
+        data.missing.append('control-test tilts (control_test)')
+    for key in ('provenance', 'stand', 'run'):
+        if isinstance(doc.get(key), dict):
+            data.info[key] = doc[key]
+    if truth is not None:
+        data.truth = parse_truth(truth)
+    return data
+
+
+# ----------------------------------------------------------------------------------- figures
+
+
+def _png(fig: Figure) -> str:
+    FigureCanvasAgg(fig)
+    buf = io.BytesIO()
+    fig.savefig(buf, format='png', dpi=110, bbox_inches='tight')
+    return 'data:image/png;base64,' + base64.b64encode(buf.getvalue()).decode('ascii')
+
+
+def figure_residuals(residuals: Sequence[dict], limit_ug: float = CONTROL_LIMIT_UG) -> str:
+    """Draw the residuals per dwell, channel and face against the table angle (thesis Fig. 3).
+
+    Parameters
+    ----------
+    residuals : sequence of dict
+        Per dwell: ``face``, ``phi_deg`` [deg], ``ug`` (3,) [μg].
+    limit_ug : float
+        The ±1″·g band drawn for reference [μg].
+
+    Returns
+    -------
+    str
+        PNG data URI.
+    """
+    fig = Figure(figsize=(9.0, 6.5))
+    axes = fig.subplots(3, 2, sharey='row', sharex='col')
+    for col, (lo, hi) in enumerate(((-60.0, 60.0), (120.0, 240.0))):
+        for row, channel in enumerate(CHANNELS):
+            ax = axes[row][col]
+            for face in (1, 2):
+                pts = [(r['phi_deg'], r['ug'][row]) for r in residuals
+                       if r['face'] == face and lo <= _wrap(r['phi_deg'], lo) <= hi]
+                if pts:
+                    phi, val = zip(*pts)
+                    ax.plot([_wrap(p, lo) for p in phi], val, 'o', ms=4,
+                            color=FACE_COLOURS[face], label=f'face {face}')
+            ax.axhline(0.0, color='0.6', lw=0.8)
+            for sign in (-1, 1):
+                ax.axhline(sign * limit_ug, color='0.3', lw=0.8, ls='--')
+            ax.grid(alpha=0.3)
+            if col == 0:
+                ax.set_ylabel(f'{channel.upper()} residual, μg')
+            if row == 2:
+                ax.set_xlabel('table angle φ, deg')
+    axes[0][0].set_title('range 0° ± 45°')
+    axes[0][1].set_title('range 180° ± 45°')
+    handles, labels = axes[0][0].get_legend_handles_labels()
+    if handles:
+        fig.legend(handles, labels, loc='upper right')
+    fig.suptitle(f'Residuals per dwell (dashed: ±{limit_ug:g} μg = 1″·g)')
+    return _png(fig)
+
+
+def _wrap(phi_deg: float, lo: float) -> float:
+    return (phi_deg - lo) % 360.0 + lo
+
+
+def figure_convergence(iterations: Sequence[dict]) -> str:
+    """Draw max |δp|/σ and χ² per iteration on log scales; returns a PNG data URI."""
+    fig = Figure(figsize=(8.0, 3.2))
+    ax1, ax2 = fig.subplots(1, 2)
+    it = [d['iteration'] for d in iterations]
+    ax1.semilogy(it, [max(d['max_step_over_sigma'], 1e-16) for d in iterations], 'o-')
+    ax1.axhline(1e-3, color='0.3', ls='--', lw=0.8)
+    ax1.set_xlabel('iteration')
+    ax1.set_ylabel('max |δp| / σ')
+    ax1.grid(alpha=0.3)
+    ax2.semilogy(it, [max(d['chi2'], 1e-16) for d in iterations], 's-', color='C1')
+    ax2.set_xlabel('iteration')
+    ax2.set_ylabel('χ²')
+    ax2.grid(alpha=0.3)
+    fig.suptitle('Convergence (dashed: stopping threshold 10⁻³)')
+    return _png(fig)
+
+
+def figure_truth(names: Sequence[str], z: Sequence[float]) -> str:
+    """Draw (estimate − truth)/σ per parameter with the ±3σ band; returns a PNG data URI."""
+    fig = Figure(figsize=(9.0, 3.4))
+    ax = fig.subplots()
+    pos = np.arange(len(names))
+    colours = ['C3' if abs(v) > TRUTH_FLAG_SIGMA else 'C0' for v in z]
+    ax.bar(pos, z, color=colours)
+    for sign in (-1, 1):
+        ax.axhline(sign * TRUTH_FLAG_SIGMA, color='0.3', ls='--', lw=0.8)
+    ax.set_xticks(pos)
+    ax.set_xticklabels(names, rotation=70, fontsize=8)
+    ax.set_ylabel('(estimate − truth) / σ')
+    ax.grid(alpha=0.3, axis='y')
+    fig.suptitle('Estimate against the simulated truth')
+    return _png(fig)
+
+
+def figure_control(control: Sequence[dict], limit_ug: float = CONTROL_LIMIT_UG) -> str:
+    """Draw the control-test residuals per tilt and channel; returns a PNG data URI."""
+    fig = Figure(figsize=(8.0, 3.2))
+    axes = fig.subplots(1, 3, sharey=True)
+    for row, channel in enumerate(CHANNELS):
+        ax = axes[row]
+        for face in (1, 2):
+            pts = [(r['phi_deg'], r['ug'][row]) for r in control if r['face'] == face]
+            if pts:
+                phi, val = zip(*pts)
+                ax.plot(phi, val, 'o', color=FACE_COLOURS[face], label=f'face {face}')
+        for sign in (-1, 1):
+            ax.axhline(sign * limit_ug, color='0.3', ls='--', lw=0.8)
+        ax.set_title(channel.upper())
+        ax.set_xlabel('φ, deg')
+        ax.grid(alpha=0.3)
+    axes[0].set_ylabel('residual, μg')
+    axes[0].legend(fontsize=8)
+    fig.suptitle(f'Control test after calibration (dashed: ±{limit_ug:g} μg)')
+    return _png(fig)
+
+
+# ----------------------------------------------------------------------------------- tables
+
+
+@dataclass
+class Section:
+    """One report section: a title, paragraphs, tables (header + rows) and figures."""
+
+    title: str
+    paragraphs: list[str] = field(default_factory=list)
+    tables: list[tuple[list[str], list[list[str]]]] = field(default_factory=list)
+    figures: list[tuple[str, str]] = field(default_factory=list)  # (caption, data URI)
+
+
+def _fmt(value: float, digits: int = 3) -> str:
+    if value == 0.0:
+        return '0'
+    if abs(value) >= 1e5 or abs(value) < 1e-3:
+        return f'{value:.{digits}e}'
+    return f'{value:.{digits}f}'
+
+
+def _verdict(ok: bool | None) -> str:
+    return '—' if ok is None else ('PASS' if ok else 'FAIL')
+
+
+def chi2_test(chi2: float, dof: float, level: float = 0.99) -> tuple[float, float, bool]:
+    """Return (p-value, the χ² quantile at ``level``, whether χ² is below it)."""
+    from scipy.stats import chi2 as chi2_dist
+    if dof <= 0:
+        raise ReportError(f'dof: must be positive, got {dof!r}')
+    quantile = float(chi2_dist.ppf(level, dof))
+    return float(chi2_dist.sf(chi2, dof)), quantile, bool(chi2 <= quantile)
+
+
+def truth_rows(data: ReportData) -> list[tuple[str, float, float, float, float]]:
+    """Return (name, estimate, truth, sigma, z) for each parameter with a truth value."""
+    if data.truth is None:
+        return []
+    rows = []
+    for row in data.parameters:
+        if row.name in data.truth:
+            true = data.truth[row.name]
+            z = (row.value - true) / row.sigma if row.sigma > 0 else math.inf
+            rows.append((row.name, row.value, true, row.sigma, z))
+    return rows
+
+
+def build_sections(data: ReportData) -> list[Section]:
+    """Lay out the report: every section with its tables and figures."""
+    sections = []
+
+    summary = Section('Summary')
+    fails = [r.name for r in data.parameters if r.passed is False]
+    summary.paragraphs.append(
+        f'{len(data.parameters)} parameters; '
+        + (f'{len(fails)} do not meet the METHOD.md §5.4 requirement: {", ".join(fails)}.'
+           if fails else 'every parameter with a requirement meets it (1σ).'))
+    if data.chi2 is not None and data.dof is not None:
+        p, q, ok = chi2_test(data.chi2, data.dof)
+        summary.paragraphs.append(f'χ² = {data.chi2:.2f} for {data.dof:g} degrees of freedom '
+                                  f'(99% limit {q:.1f}, p = {p:.3f}): {_verdict(ok)}.')
+    z_rows = truth_rows(data)
+    if z_rows:
+        worst = max(z_rows, key=lambda r: abs(r[4]))
+        summary.paragraphs.append(f'Against the simulated truth the largest deviation is '
+                                  f'{worst[0]} at {worst[4]:+.2f}σ.')
+    for key, value in data.info.items():
+        summary.tables.append((['key', 'value'],
+                               [[f'{key}.{k}', _plain(v)]
+                                for k, v in _flatten(value).items()]))
+    sections.append(summary)
+
+    params = Section('Calibrated parameters')
+    params.paragraphs.append('σ is the 1σ uncertainty of the calibration file (noise plus the '
+                             'consider terms of METHOD.md §6.2 where their priors are given); '
+                             'pass means σ ≤ the requirement of METHOD.md §5.4.')
+    params.tables.append((['parameter', 'value', '1σ', 'unit', 'requirement (1σ)', 'verdict'],
+                          [[r.name, _fmt(r.value), _fmt(r.sigma), r.unit,
+                            '—' if r.requirement is None else f'≤ {r.requirement:g}',
+                            _verdict(r.passed)] for r in data.parameters]))
+    sections.append(params)
+
+    align = Section('Alignment matrix C_stand_block = C_{O←O_k}')
+    align.paragraphs.append('v_stand = C v_block (METHOD.md §3.3, §8). The INS applies '
+                            'f^G = C_{G←O} C A⁻¹ u (METHOD.md §8.2).')
+    align.tables.append((['', 'x_block', 'y_block', 'z_block'],
+                         [[f'{a}_stand'] + [f'{v:+.9f}' for v in data.C_stand_block[i]]
+                          for i, a in enumerate(CHANNELS)]))
+    angle = math.degrees(math.acos(max(-1.0, min(1.0, (np.trace(data.C_stand_block) - 1) / 2))))
+    align.paragraphs.append(f'Total rotation from the identity: {angle:.6f}°.')
+    sections.append(align)
+
+    res = Section('Residuals per dwell, channel and face')
+    if data.residuals:
+        arr = np.array([r['ug'] for r in data.residuals])
+        rows = []
+        for face in (1, 2):
+            sel = np.array([r['face'] == face for r in data.residuals])
+            if sel.any():
+                rms = np.sqrt(np.mean(arr[sel] ** 2, axis=0))
+                peak = np.max(np.abs(arr[sel]), axis=0)
+                rows.append([str(face), str(int(sel.sum()))]
+                            + [f'{v:.3f}' for v in rms] + [f'{v:.3f}' for v in peak])
+        res.tables.append((['face', 'dwells', 'RMS x', 'RMS y', 'RMS z', 'max x', 'max y',
+                            'max z'], rows))
+        res.figures.append(('Residuals y − h(p̂) per dwell, μg', figure_residuals(data.residuals)))
+    sections.append(res)
+
+    conv = Section('Convergence')
+    if data.iterations:
+        conv.tables.append((['iteration', 'max |δp|/σ', 'χ²'],
+                            [[str(d['iteration']), _fmt(d['max_step_over_sigma']),
+                              f"{d['chi2']:.3f}"] for d in data.iterations]))
+        conv.figures.append(('Convergence per iteration', figure_convergence(data.iterations)))
+    sections.append(conv)
+
+    cons = Section('χ² and consistency tests')
+    if data.chi2 is not None and data.dof is not None:
+        p, q, ok = chi2_test(data.chi2, data.dof)
+        cons.tables.append((['test', 'value', 'limit', 'verdict'],
+                            [['χ² / dof', f'{data.chi2:.2f} / {data.dof:g}', f'≤ {q:.2f} (99%)',
+                              _verdict(ok)]]))
+    if data.consistency:
+        cons.paragraphs.append('Redundant pairs and bias jumps estimated separately per face must '
+                               'agree within 3σ (METHOD.md §4.8 items 3).')
+        cons.tables.append((['pair', 'z', 'limit', 'verdict'],
+                            [[k, f'{v:+.2f}', '|z| ≤ 3', _verdict(abs(v) <= 3.0)]
+                             for k, v in data.consistency.items()]))
+    sections.append(cons)
+
+    env = Section('Predicted working-range accuracy')
+    if data.envelope:
+        env.paragraphs.append('Calibration-induced specific-force error over tilt caps, 1σ, '
+                              'per axis (METHOD.md §6.3); design targets of §5.4 apply to the '
+                              'horizontal channels x, y.')
+        rows = []
+        for cap, entry in sorted(data.envelope.items()):
+            target = CAP_TARGETS_UG.get(cap)
+            cap_ok = None if target is None else all(v <= target for v in entry['max_ug'][:2])
+            rows.append([f'±{cap}°'] + [f'{v:.3f}' for v in entry['max_ug']]
+                        + [f'{v:.3f}' for v in entry['rms_ug']]
+                        + ['—' if target is None else f'≤ {target:g}', _verdict(cap_ok)])
+        env.tables.append((['cap', 'max x', 'max y', 'max z', 'RMS x', 'RMS y', 'RMS z',
+                            'target (x, y)', 'verdict'], rows))
+    sections.append(env)
+
+    ctl = Section('Control test (table ±15° ⇔ block ±10°)')
+    if data.control_test:
+        ctl.tables.append((['face', 'φ, deg', 'x, μg', 'y, μg', 'z, μg', 'verdict (x, y)'],
+                           [[str(r['face']), f"{r['phi_deg']:.1f}"]
+                            + [f'{v:+.3f}' for v in r['ug']]
+                            + [_verdict(all(abs(v) <= CONTROL_LIMIT_UG for v in r['ug'][:2]))]
+                            for r in data.control_test]))
+        ctl.figures.append(('Control-test residuals', figure_control(data.control_test)))
+    sections.append(ctl)
+
+    if z_rows:
+        tru = Section('Estimate against the simulated truth')
+        tru.tables.append((['parameter', 'estimate', 'truth', '1σ', '(est − truth)/σ',
+                            'verdict'],
+                           [[n, _fmt(v), _fmt(t), _fmt(s), f'{z:+.2f}',
+                             _verdict(abs(z) <= TRUTH_FLAG_SIGMA)] for n, v, t, s, z in z_rows]))
+        tru.figures.append(('Deviation from the truth in σ units',
+                            figure_truth([r[0] for r in z_rows], [r[4] for r in z_rows])))
+        sections.append(tru)
+
+    if data.missing:
+        gone = Section('Not in this calibration file')
+        gone.paragraphs.append('These sections could not be checked because the calibration '
+                               'file does not carry them: ' + '; '.join(data.missing) + '.')
+        sections.append(gone)
+    return sections
+
+
+def _flatten(value: Any, prefix: str = '') -> dict[str, Any]:
+    if isinstance(value, dict):
+        out: dict[str, Any] = {}
+        for k, v in value.items():
+            out.update(_flatten(v, f'{prefix}{k}.' if isinstance(v, dict) else f'{prefix}{k}'))
+        return out
+    return {prefix.rstrip('.'): value}
+
+
+def _plain(value: Any) -> str:
+    return value if isinstance(value, str) else yaml.safe_dump(value, default_flow_style=True,
+                                                               width=1000).strip()
+
+
+# ----------------------------------------------------------------------------------- rendering
+
+_CSS = """
+body{font-family:system-ui,sans-serif;max-width:1000px;margin:2em auto;padding:0 1em;color:#222}
+table{border-collapse:collapse;margin:0.6em 0}td,th{border:1px solid #ccc;padding:2px 8px;
+text-align:right;font-variant-numeric:tabular-nums}th{background:#f2f2f2}td:first-child{
+text-align:left}.PASS{color:#11772b;font-weight:600}.FAIL{color:#b00;font-weight:700}
+img{max-width:100%}figure{margin:1em 0}figcaption{color:#555;font-size:90%}
+"""
+
+
+def render_html(data: ReportData, title: str = 'bacal calibration report') -> str:
+    """Render the report as one self-contained HTML page (figures as data URIs)."""
+    out = ['<!DOCTYPE html>', '<html lang="en"><head><meta charset="utf-8">',
+           f'<title>{html.escape(title)}</title><style>{_CSS}</style></head><body>',
+           f'<h1>{html.escape(title)}</h1>']
+    for sec in build_sections(data):
+        out.append(f'<h2>{html.escape(sec.title)}</h2>')
+        out.extend(f'<p>{html.escape(p)}</p>' for p in sec.paragraphs)
+        for header, rows in sec.tables:
+            out.append('<table><tr>' + ''.join(f'<th>{html.escape(h)}</th>' for h in header)
+                       + '</tr>')
+            for row in rows:
+                out.append('<tr>' + ''.join(
+                    f'<td class="{c}">{c}</td>' if c in ('PASS', 'FAIL')
+                    else f'<td>{html.escape(c, quote=False)}</td>'
+                    for c in row) + '</tr>')
+            out.append('</table>')
+        for caption, uri in sec.figures:
+            out.append(f'<figure><img alt="{html.escape(caption)}" src="{uri}">'
+                       f'<figcaption>{html.escape(caption)}</figcaption></figure>')
+    out.append('</body></html>')
+    return '\n'.join(out) + '\n'
+
+
+def render_markdown(data: ReportData, title: str = 'bacal calibration report') -> str:
+    """Render the Markdown twin of the report (same tables; figures as data-URI images)."""
+    out = [f'# {title}', '']
+    for sec in build_sections(data):
+        out += [f'## {sec.title}', '']
+        for p in sec.paragraphs:
+            out += [p, '']
+        for header, rows in sec.tables:
+            out.append('| ' + ' | '.join(header) + ' |')
+            out.append('|' + '---|' * len(header))
+            out += ['| ' + ' | '.join(c.replace('|', '\\|') for c in row) + ' |'
+                    for row in rows]
+            out.append('')
+        for caption, uri in sec.figures:
+            out += [f'![{caption}]({uri})', '']
+    return '\n'.join(out)
+
+
+def write_report(calibration: str | Path | Mapping, output: str | Path,
+                 truth: str | Path | Mapping | None = None, markdown: bool = True) -> list[Path]:
+    """Write ``output`` (HTML) and, if ``markdown``, its ``.md`` twin; return the paths written.
+
+    Parameters
+    ----------
+    calibration : str, Path or mapping
+        The calibration file (path or YAML text) or its parsed document.
+    output : str or Path
+        Path of the HTML report; the Markdown twin goes beside it with the suffix ``.md``.
+    truth : str, Path or mapping, optional
+        The simulated truth (path, YAML text or parsed document).
+    markdown : bool
+        Also write the Markdown twin.
+    """
+    doc = calibration if isinstance(calibration, Mapping) else load_yaml(calibration,
+                                                                         'calibration')
+    truth_doc = None
+    if truth is not None:
+        truth_doc = truth if isinstance(truth, Mapping) else load_yaml(truth, 'truth')
+    data = from_calibration(doc, truth_doc)
+    out = Path(output)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(render_html(data))
+    written = [out]
+    if markdown:
+        md = out.with_suffix('.md')
+        md.write_text(render_markdown(data))
+        written.append(md)
+    return written

@@ -1,0 +1,236 @@
+"""Tests of the calibration report (pure: no ROS) and of the ``report`` tool."""
+
+import base64
+import copy
+import re
+
+import numpy as np
+import pytest
+import yaml
+
+from bacal_estimator import report
+from bacal_estimator.report import ReportError
+
+NAMES = ['b_x', 'b_y', 'b_z', 'm_x', 'm_y', 'm_z', 'eta_xy', 'eta_xz', 'eta_yz', 'k_x', 'k_y',
+         'k_z', 'k_xy', 'k_xz', 'k_yx', 'k_yz', 'k_zx', 'k_zy', 'e_x', 'e_y', 'e_z', 'beta_x',
+         'beta_y', 'chi']
+UNITS = {'b': 'ug', 'm': 'ppm', 'k': 'ug/g2'}
+TRUTH = dict(zip(NAMES, [250, -180, 120, 150, -90, 210, 40, -25, 30, 12, -8, 15, 10, -6, 7, -9,
+                         5, -4, 120, -90, 200, 15, -10, 8]))
+
+
+def unit(name: str) -> str:
+    return UNITS.get(name.split('_')[0], 'arcsec')
+
+
+def synthetic_document(seed: int = 7) -> dict:
+    """Build a calibration document whose estimates scatter about TRUTH by their sigma."""
+    rng = np.random.default_rng(seed)
+    sigma = dict.fromkeys(NAMES, 0.4)
+    params = {n: {'value': float(TRUTH[n] + sigma[n] * rng.standard_normal()),
+                  'sigma': sigma[n], 'unit': unit(n)} for n in NAMES}
+    angle = np.radians(200 / 3600)
+    C = [[np.cos(angle), -np.sin(angle), 0.0], [np.sin(angle), np.cos(angle), 0.0],
+         [0.0, 0.0, 1.0]]
+    plan = list(range(-45, 46, 15)) + list(range(135, 226, 15))
+    residuals = [{'face': face, 'phi_deg': float(phi),
+                  'ug': [float(v) for v in rng.normal(0.0, 0.8, 3)]}
+                 for face in (1, 2) for phi in plan]
+    control = [{'face': face, 'phi_deg': float(phi),
+                'ug': [float(v) for v in rng.normal(0.0, 0.8, 3)]}
+               for face in (1, 2) for phi in (-15, -10, -5, 0, 5, 10, 15, 165, 180, 195)]
+    return {
+        'format': 'bacal-calibration/1',
+        'parameters': params,
+        'alignment': {'C_stand_block': [[float(v) for v in row] for row in C]},
+        'diagnostics': {
+            'iterations': [{'iteration': 1, 'max_step_over_sigma': 427.0, 'chi2': 9e6},
+                           {'iteration': 2, 'max_step_over_sigma': 0.1, 'chi2': 61.0},
+                           {'iteration': 3, 'max_step_over_sigma': 1e-8, 'chi2': 60.9}],
+            'chi2': 60.9, 'dof': 60,
+            'consistency': {'m_z': 0.4, 'b_z': -1.1, 'k_z': 0.2, 'jump_b_x': 0.7},
+        },
+        'residuals': residuals,
+        'envelope': {'cap_10deg': {'max_ug': [1.8, 1.8, 1.1], 'rms_ug': [1.2, 1.2, 0.9]},
+                     'cap_45deg': {'max_ug': [2.0, 2.1, 2.0], 'rms_ug': [1.5, 1.6, 1.4]}},
+        'control_test': control,
+        'provenance': {'source': 'test', 'seed': seed},
+    }
+
+
+def figures(text: str) -> list[bytes]:
+    return [base64.b64decode(m) for m in re.findall(r'data:image/png;base64,([A-Za-z0-9+/=]+)',
+                                                    text)]
+
+
+def test_html_is_self_contained_with_every_figure():
+    data = report.from_calibration(synthetic_document(), {'parameters': TRUTH})
+    text = report.render_html(data)
+    pngs = figures(text)
+    # residuals, convergence, control test, truth
+    assert len(pngs) == 4
+    assert all(p.startswith(b'\x89PNG\r\n\x1a\n') and len(p) > 5000 for p in pngs)
+    assert not re.search(r'(src|href)="(?!data:)', text), 'the page links an external resource'
+    assert 'Not in this calibration file' not in text
+    for title in ('Calibrated parameters', 'Alignment matrix', 'Residuals per dwell',
+                  'Convergence', 'consistency tests', 'working-range accuracy', 'Control test',
+                  'simulated truth'):
+        assert title in text
+
+
+def test_verdicts_follow_the_requirements_of_method_5_4():
+    doc = synthetic_document()
+    doc['parameters']['m_y']['sigma'] = 5.5   # requirement 5 ppm
+    doc['parameters']['k_xy']['sigma'] = 9.9  # requirement 10 ug/g2
+    data = report.from_calibration(doc)
+    verdicts = {r.name: r.passed for r in data.parameters}
+    assert verdicts['m_y'] is False
+    assert verdicts['k_xy'] is True
+    assert [n for n, ok in verdicts.items() if not ok] == ['m_y']
+    text = report.render_html(data)
+    assert re.search(r'<td>m_y</td>.*<td class="FAIL">FAIL</td>', text)
+    assert 'do not meet the METHOD.md §5.4 requirement: m_y.' in text
+
+
+def test_every_estimated_parameter_has_a_requirement():
+    assert sorted(report.REQUIREMENTS) == sorted(NAMES)
+
+
+def test_truth_deviation_is_in_sigma_units():
+    doc = synthetic_document()
+    doc['parameters']['b_x'] = {'value': 251.0, 'sigma': 0.5, 'unit': 'ug'}
+    data = report.from_calibration(doc, {'parameters': {'b_x': {'value': 250.0}, 'chi': 8.0}})
+    rows = {r[0]: r for r in report.truth_rows(data)}
+    assert sorted(rows) == ['b_x', 'chi']
+    assert rows['b_x'][4] == pytest.approx(2.0)
+    assert rows['chi'][4] == pytest.approx((doc['parameters']['chi']['value'] - 8.0) / 0.4)
+
+
+def test_missing_sections_are_listed_not_invented():
+    doc = synthetic_document()
+    for key in ('residuals', 'envelope', 'control_test', 'diagnostics'):
+        del doc[key]
+    text = report.render_html(report.from_calibration(doc))
+    assert figures(text) == []
+    missing = text.split('Not in this calibration file')[1]
+    for what in ('diagnostics.iterations', 'diagnostics.chi2', 'diagnostics.consistency',
+                 'residuals per dwell', 'envelope', 'control_test'):
+        assert what in missing
+
+
+def test_chi2_test_against_scipy_quantiles():
+    p, q, ok = report.chi2_test(60.0, 60)
+    assert q == pytest.approx(88.379, abs=1e-3)
+    assert ok and p == pytest.approx(0.4757, abs=1e-3)
+    assert report.chi2_test(100.0, 60)[2] is False
+
+
+def test_residual_statistics_per_face():
+    doc = synthetic_document()
+    data = report.from_calibration(doc)
+    section = next(s for s in report.build_sections(data) if s.title.startswith('Residuals'))
+    header, rows = section.tables[0]
+    face1 = np.array([r['ug'] for r in doc['residuals'] if r['face'] == 1])
+    np.testing.assert_allclose([float(v) for v in rows[0][2:5]],
+                               np.sqrt(np.mean(face1 ** 2, axis=0)), atol=5e-4)
+    assert rows[0][1] == '14'
+
+
+def test_markdown_twin_has_the_same_tables():
+    data = report.from_calibration(synthetic_document(), {'parameters': TRUTH})
+    text = report.render_markdown(data)
+    assert text.count('![') == 4
+    assert '| parameter | value | 1σ | unit | requirement (1σ) | verdict |' in text
+    assert len(re.findall(r'^\| (b_x|chi) \|', text, re.MULTILINE)) == 4
+
+
+def mutate(path: str, value):
+    doc = synthetic_document()
+    node = doc
+    keys = path.split('.')
+    for key in keys[:-1]:
+        node = node[key]
+    if value is KeyError:
+        del node[keys[-1]]
+    else:
+        node[keys[-1]] = value
+    return doc
+
+
+def test_rejects_another_format():
+    with pytest.raises(ReportError, match=r"format: expected bacal-calibration/1, got 'ba-cal/1'"):
+        report.from_calibration(mutate('format', 'ba-cal/1'))
+
+
+def test_rejects_a_parameter_without_sigma():
+    with pytest.raises(ReportError, match=r"parameters\.m_x: missing 'sigma'"):
+        report.from_calibration(mutate('parameters.m_x.sigma', KeyError))
+
+
+def test_rejects_a_negative_sigma():
+    with pytest.raises(ReportError, match=r'parameters\.b_z\.sigma: negative \(-1\.0\)'):
+        report.from_calibration(mutate('parameters.b_z.sigma', -1.0))
+
+
+def test_rejects_a_non_numeric_value():
+    with pytest.raises(ReportError, match=r"parameters\.chi\.value: expected a number, got 'x'"):
+        report.from_calibration(mutate('parameters.chi.value', 'x'))
+
+
+def test_rejects_a_nan_value():
+    with pytest.raises(ReportError, match=r'parameters\.chi\.value: not finite \(nan\)'):
+        report.from_calibration(mutate('parameters.chi.value', float('nan')))
+
+
+def test_rejects_a_matrix_that_is_not_a_rotation():
+    with pytest.raises(ReportError, match=r'C_stand_block: not a rotation matrix'):
+        report.from_calibration(mutate('alignment.C_stand_block',
+                                       [[1.0, 0, 0], [0, 1.0, 0], [0, 0, 1.1]]))
+
+
+def test_rejects_a_missing_alignment():
+    with pytest.raises(ReportError, match=r'alignment\.C_stand_block: missing'):
+        report.from_calibration(mutate('alignment', KeyError))
+
+
+def test_rejects_a_residual_on_an_unknown_face():
+    doc = synthetic_document()
+    doc['residuals'][3]['face'] = 3
+    with pytest.raises(ReportError, match=r'residuals\[3\]\.face: expected 1 or 2, got 3'):
+        report.from_calibration(doc)
+
+
+def test_rejects_a_truth_without_numbers():
+    with pytest.raises(ReportError, match=r'truth: no numeric parameter values found'):
+        report.from_calibration(synthetic_document(), {'parameters': {'b_x': 'high'}})
+
+
+def test_rejects_yaml_that_is_not_a_mapping():
+    with pytest.raises(ReportError, match=r'calibration: expected a YAML mapping, got list'):
+        report.load_yaml('- 1\n- 2\n', 'calibration')
+
+
+def test_report_tool_writes_html_and_markdown(tmp_path, capsys):
+    from bacal_estimator import report_cli
+    cal = tmp_path / 'calibration.yaml'
+    cal.write_text(yaml.safe_dump(synthetic_document()))
+    truth = tmp_path / 'truth.yaml'
+    truth.write_text(yaml.safe_dump({'parameters': TRUTH}))
+    out = tmp_path / 'out' / 'report.html'
+    assert report_cli.main([str(cal), '--truth', str(truth), '-o', str(out)]) == 0
+    assert len(figures(out.read_text())) == 4
+    assert out.with_suffix('.md').is_file()
+    assert f'report written: {out}' in capsys.readouterr().out
+
+
+def test_report_tool_fails_with_one_clear_line(tmp_path, capsys):
+    from bacal_estimator import report_cli
+    cal = tmp_path / 'calibration.yaml'
+    doc = copy.deepcopy(synthetic_document())
+    doc['format'] = 'other/2'
+    cal.write_text(yaml.safe_dump(doc))
+    assert report_cli.main([str(cal), '-o', str(tmp_path / 'r.html')]) == 1
+    err = capsys.readouterr().err
+    assert err == "report: format: expected bacal-calibration/1, got 'other/2'\n"
+    assert report_cli.main([str(tmp_path / 'absent.yaml'), '-o', str(tmp_path / 'r.html')]) == 1
+    assert 'does not exist' in capsys.readouterr().err
