@@ -72,7 +72,7 @@ def test_nominal_specific_force_of_section_1_4():
 
 
 def test_first_order_table_entries():
-    """Spot checks of section 2.3 (first order; second-order terms are below 2e-9 g here)."""
+    """Spot checks of section 2.3 (first order; products like chi Delta stay below 5e-9 g)."""
     stand = Stand(delta=25 * ARCSEC)
     v = np.zeros(24)
     v[PARAMETER_NAMES.index('m_z')] = 2e-6
@@ -83,13 +83,13 @@ def test_first_order_table_entries():
     s = c = math.sqrt(0.5)
     c1 = generalized_coefficients(1, p, stand)
     c2 = generalized_coefficients(2, p, stand)
-    assert c1[2, 2] == pytest.approx(1 + 2e-6, abs=2e-9)
-    assert c1[0, 0] == pytest.approx(c * 8 * ARCSEC, abs=2e-9)
-    assert c1[1, 0] == pytest.approx(-s * 8 * ARCSEC, abs=2e-9)
-    assert c2[1, 0] == pytest.approx(+s * 8 * ARCSEC, abs=2e-9)
-    assert c1[0, 3] == pytest.approx(0.5 * s * 3e-6, abs=2e-9)
-    assert c2[0, 3] == pytest.approx(-0.5 * s * 3e-6, abs=2e-9)
-    assert c2[0, 1] == pytest.approx(-s + c * (5 - 25) * ARCSEC, abs=2e-9)
+    assert c1[2, 2] == pytest.approx(1 + 2e-6, abs=5e-9)
+    assert c1[0, 0] == pytest.approx(c * 8 * ARCSEC, abs=5e-9)
+    assert c1[1, 0] == pytest.approx(-s * 8 * ARCSEC, abs=5e-9)
+    assert c2[1, 0] == pytest.approx(+s * 8 * ARCSEC, abs=5e-9)
+    assert c1[0, 3] == pytest.approx(0.5 * s * 3e-6, abs=5e-9)
+    assert c2[0, 3] == pytest.approx(-0.5 * s * 3e-6, abs=5e-9)
+    assert c2[0, 1] == pytest.approx(-s + c * (5 - 25) * ARCSEC, abs=5e-9)
 
 
 def test_jacobian_matches_a_wide_difference():
