@@ -1,0 +1,287 @@
+"""Terminal view of a run's progress, from the ``/bacal/run/status`` YAML (DESIGN.md §5).
+
+On a TTY the view is a block of a few lines redrawn in place (plain ANSI: cursor up, erase line):
+a progress bar with positions done / total, the face mounted and the face the plan needs, the
+current and next angle, the dwell countdown, the ETA and the warning counters. Events (a face
+change, a new warning, a state change) are printed as lines above the block. When the stream is
+not a TTY only the event lines are written, one per event, so logs stay readable.
+
+The status keys are those of ``bacal_estimator.run_logic.RunLogic.status`` (the estimator node
+publishes them; it may add keys): ``state``, ``time``, ``face``, ``face_request``,
+``positions_done`` and ``positions_total`` (face → count), ``current_angle_deg``,
+``next_angle_deg``, ``dwell_countdown_s``, ``eta_s``, ``dwells_accepted``, ``dwells_rejected``,
+``warnings`` (counter name → count).
+
+Pure: no rclpy.
+"""
+
+from dataclasses import dataclass, field
+import math
+from typing import Any, Mapping, TextIO
+
+import yaml
+
+REQUIRED_KEYS = ('state', 'face', 'positions_done', 'positions_total')
+
+STATE_TEXT = {
+    'waiting_for_data': 'waiting for table and accelerometer data',
+    'no_face': 'block not mounted',
+    'moving': 'table moving',
+    'waiting_for_move': 'turn the table to the next angle',
+    'settling': 'settling',
+    'averaging': 'averaging',
+    'complete': 'plan complete',
+}
+
+
+class StatusError(ValueError):
+    """A status message that cannot be shown; the message names the key and the value."""
+
+
+def _count_map(value: Any, key: str) -> dict[int, int]:
+    if not isinstance(value, dict):
+        raise StatusError(f'{key}: expected a mapping face → count, got {value!r}')
+    out = {}
+    for face, count in value.items():
+        try:
+            f = int(face)
+        except (TypeError, ValueError):
+            raise StatusError(f'{key}: face {face!r} is not an integer') from None
+        if isinstance(count, bool) or not isinstance(count, int) or count < 0:
+            raise StatusError(f'{key}[{face}]: expected a count >= 0, got {count!r}')
+        out[f] = count
+    return out
+
+
+def _optional_number(status: Mapping, key: str) -> float | None:
+    value = status.get(key)
+    if value is None:
+        return None
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise StatusError(f'{key}: expected a number or null, got {value!r}')
+    return float(value)
+
+
+@dataclass
+class Status:
+    """One parsed status message."""
+
+    state: str
+    face: int
+    face_request: int | None
+    done: dict[int, int]
+    total: dict[int, int]
+    time: float | None = None
+    current_angle_deg: float | None = None
+    next_angle_deg: float | None = None
+    dwell_countdown_s: float | None = None
+    eta_s: float | None = None
+    accepted: int | None = None
+    rejected: int | None = None
+    warnings: dict[str, int] = field(default_factory=dict)
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def positions_done(self) -> int:
+        """Return the positions done over both faces."""
+        return sum(self.done.values())
+
+    @property
+    def positions_total(self) -> int:
+        """Return the planned positions over both faces."""
+        return sum(self.total.values())
+
+
+def parse_status(text: str) -> Status:
+    """Parse the YAML of one ``/bacal/run/status`` message; StatusError names a bad key."""
+    try:
+        raw = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        raise StatusError(f'status is not valid YAML: {exc}') from exc
+    if not isinstance(raw, dict):
+        raise StatusError(f'status: expected a mapping, got {type(raw).__name__}')
+    missing = [k for k in REQUIRED_KEYS if k not in raw]
+    if missing:
+        raise StatusError(f'status: missing {", ".join(missing)}')
+    if not isinstance(raw['state'], str):
+        raise StatusError(f'state: expected a string, got {raw["state"]!r}')
+    face = raw['face']
+    if face not in (0, 1, 2):
+        raise StatusError(f'face: expected 0, 1 or 2, got {face!r}')
+    request = raw.get('face_request')
+    if request not in (None, 0, 1, 2):
+        raise StatusError(f'face_request: expected 0, 1 or 2, got {request!r}')
+    warnings = raw.get('warnings') or {}
+    if not isinstance(warnings, dict):
+        raise StatusError(f'warnings: expected a mapping name → count, got {warnings!r}')
+    known = {'state', 'face', 'face_request', 'positions_done', 'positions_total', 'time',
+             'current_angle_deg', 'next_angle_deg', 'dwell_countdown_s', 'eta_s',
+             'dwells_accepted', 'dwells_rejected', 'warnings'}
+    accepted = _optional_number(raw, 'dwells_accepted')
+    rejected = _optional_number(raw, 'dwells_rejected')
+    return Status(
+        state=raw['state'], face=face, face_request=request,
+        done=_count_map(raw['positions_done'], 'positions_done'),
+        total=_count_map(raw['positions_total'], 'positions_total'),
+        time=_optional_number(raw, 'time'),
+        current_angle_deg=_optional_number(raw, 'current_angle_deg'),
+        next_angle_deg=_optional_number(raw, 'next_angle_deg'),
+        dwell_countdown_s=_optional_number(raw, 'dwell_countdown_s'),
+        eta_s=_optional_number(raw, 'eta_s'),
+        accepted=None if accepted is None else int(accepted),
+        rejected=None if rejected is None else int(rejected),
+        warnings={str(k): int(v) for k, v in warnings.items()},
+        extra={k: v for k, v in raw.items() if k not in known})
+
+
+def clock(seconds: float | None) -> str:
+    """Format a duration as ``h:mm:ss`` (``m:ss`` under an hour); ``--`` when unknown."""
+    if seconds is None or not math.isfinite(seconds):
+        return '--'
+    total = int(round(max(0.0, seconds)))
+    h, rest = divmod(total, 3600)
+    m, s = divmod(rest, 60)
+    return f'{h}:{m:02d}:{s:02d}' if h else f'{m}:{s:02d}'
+
+
+def _angle(value: float | None) -> str:
+    return '--' if value is None else f'{value:+.3f}°'
+
+
+def bar(done: int, total: int, width: int) -> str:
+    """Return a ``[####....]`` bar of ``width`` cells (brackets included)."""
+    cells = max(1, width - 2)
+    filled = 0 if total <= 0 else min(cells, int(cells * done / total))
+    return '[' + '#' * filled + '.' * (cells - filled) + ']'
+
+
+def render_lines(status: Status, width: int = 80, speed: float | None = None) -> list[str]:
+    """
+    Lay out the progress block for one status.
+
+    Parameters
+    ----------
+    status : Status
+        The latest status.
+    width : int
+        Terminal width in columns; lines are cut to it.
+    speed : float, optional
+        Simulation speed factor; when given the ETA is also shown in wall time.
+
+    Returns
+    -------
+    list of str
+        The lines of the block, without newlines.
+    """
+    done, total = status.positions_done, status.positions_total
+    counts = f' {done}/{total} positions'
+    head = f'{bar(done, total, max(10, min(50, width - len(counts) - 1)))}{counts}'
+    faces = '  '.join(f'face {f}: {status.done.get(f, 0)}/{n}'
+                      for f, n in sorted(status.total.items()))
+    state = STATE_TEXT.get(status.state, status.state.replace('_', ' '))
+    mounted = 'not mounted' if status.face == 0 else f'face {status.face}'
+    need = ''
+    if status.face_request not in (None, 0) and status.face_request != status.face:
+        need = f' — mount the block on face {status.face_request}'
+    line2 = f'{faces}   block: {mounted}{need}   {state}'
+    phase = 'settle' if status.state == 'settling' else 'dwell'
+    eta = clock(status.eta_s)
+    if speed is not None and status.eta_s is not None and speed > 0:
+        eta += f' run time, {clock(status.eta_s / speed)} wall'
+    line3 = (f'angle {_angle(status.current_angle_deg)}   next {_angle(status.next_angle_deg)}'
+             f'   {phase} {clock(status.dwell_countdown_s)} left   ETA {eta}')
+    if status.warnings:
+        line4 = 'warnings: ' + ', '.join(f'{k}: {v}' for k, v in sorted(status.warnings.items()))
+    else:
+        line4 = 'warnings: none'
+    return [line[:width] for line in (head, line2, line3, line4)]
+
+
+def event_lines(previous: Status | None, status: Status) -> list[str]:
+    """Return one line per event between two statuses (face, state, progress, warnings)."""
+    lines = []
+    stamp = '' if status.time is None else f'[t={status.time:9.1f} s] '
+    if previous is None or status.face != previous.face:
+        lines.append(f'{stamp}block ' + ('not mounted' if status.face == 0
+                                         else f'mounted on face {status.face}'))
+    if previous is None or status.state != previous.state:
+        text = STATE_TEXT.get(status.state, status.state.replace('_', ' '))
+        angle = status.current_angle_deg
+        where = '' if angle is None else f' at {_angle(angle)}'
+        nxt = ('' if status.state != 'waiting_for_move' or status.next_angle_deg is None
+               else f', next {_angle(status.next_angle_deg)}')
+        lines.append(f'{stamp}{text}{where}{nxt}')
+    if previous is not None and status.positions_done != previous.positions_done:
+        lines.append(f'{stamp}position done: {status.positions_done}/{status.positions_total}, '
+                     f'ETA {clock(status.eta_s)}')
+    old = {} if previous is None else previous.warnings
+    for name, count in sorted(status.warnings.items()):
+        if count > old.get(name, 0):
+            lines.append(f'{stamp}warning: {name}: {count}')
+    return lines
+
+
+class ProgressView:
+    """Draw statuses on a stream: in place on a TTY, one line per event otherwise.
+
+    Parameters
+    ----------
+    stream : text stream
+        Where to draw (usually ``sys.stdout``).
+    tty : bool
+        Redraw in place (ANSI) if True, else write event lines only.
+    width : int
+        Terminal width in columns.
+    speed : float, optional
+        Simulation speed factor, to show the ETA in wall time too.
+    """
+
+    def __init__(self, stream: TextIO, tty: bool, width: int = 80,
+                 speed: float | None = None) -> None:
+        self.stream = stream
+        self.tty = tty
+        self.width = width
+        self.speed = speed
+        self.last: Status | None = None
+        self._drawn = 0
+
+    def _erase(self) -> None:
+        if self._drawn:
+            self.stream.write(f'\x1b[{self._drawn}F' + '\x1b[2K\n' * self._drawn
+                              + f'\x1b[{self._drawn}F')
+            self._drawn = 0
+
+    def _draw(self) -> None:
+        if self.tty and self.last is not None:
+            lines = render_lines(self.last, self.width, self.speed)
+            self.stream.write(''.join(f'\x1b[2K{line}\n' for line in lines))
+            self._drawn = len(lines)
+
+    def message(self, text: str) -> None:
+        """Print a line above the progress block (or just the line when not a TTY)."""
+        if self.tty:
+            self._erase()
+            self.stream.write(text + '\n')
+            self._draw()
+        else:
+            self.stream.write(text + '\n')
+        self.stream.flush()
+
+    def update(self, status: Status) -> None:
+        """Show a new status."""
+        events = event_lines(self.last, status)
+        self.last = status
+        if self.tty:
+            self._erase()
+            for line in events:
+                self.stream.write(line + '\n')
+            self._draw()
+        else:
+            for line in events:
+                self.stream.write(line + '\n')
+        self.stream.flush()
+
+    def close(self) -> None:
+        """Leave the last block on screen and stop redrawing."""
+        self._drawn = 0
+        self.stream.flush()
