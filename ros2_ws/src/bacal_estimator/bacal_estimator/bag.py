@@ -56,13 +56,14 @@ from pathlib import Path
 import re
 import struct
 import time
-from typing import Any, Callable, Iterable, Iterator, NamedTuple, Optional, Union
+from typing import Any, Callable, IO, Iterable, Iterator, NamedTuple, Optional, Union
 
 from mcap.data_stream import ReadDataStream
 from mcap.exceptions import McapError
 from mcap.opcode import Opcode
+from mcap.reader import make_reader
 from mcap.records import Channel, Chunk, Footer, Header, Message, Metadata, Schema
-from mcap.stream_reader import breakup_chunk, CRCValidationError
+from mcap.stream_reader import breakup_chunk
 from mcap.writer import CompressionType, Writer
 from mcap_ros2.decoder import DecoderFactory
 import yaml
@@ -325,7 +326,7 @@ class Bag:
                 out[ch.topic] = TopicInfo(
                     name=ch.topic, type_name=_ros_type(schema.name if schema else ''),
                     serialization_format=ch.message_encoding, offered_qos_profiles=qos,
-                    type_description_hash=ch.metadata.get('type_description_hash', ''),
+                    type_description_hash=ch.metadata.get('topic_type_hash', ''),
                     message_count=count)
         return out
 
@@ -481,26 +482,39 @@ def _iter_file(scan: _FileScan, wanted: Optional[set[str]],
                count_only: bool = False) -> Iterator[_Item]:
     """Yield the messages of one MCAP file in log-time order, recording damage in ``scan``.
 
-    Chunks are decoded one at a time; a heap holds messages until no later chunk can hold an
-    earlier one (chunk records carry their message start time).
+    Chunks are decoded one at a time. A first pass over the record headers only (seeking past
+    the bodies) gives the start time of every chunk, so a heap releases a message as soon as
+    no chunk still to come can hold an earlier one: exact order, memory of about one chunk
+    when the writer's chunks follow time order.
     """
+    starts = [] if count_only else [t for _, t in _data_start_times(scan.path)]
+    later_min = starts[:]
+    for k in range(len(later_min) - 2, -1, -1):
+        later_min[k] = min(later_min[k], later_min[k + 1])
+    _load_summary(scan)
+    unknown: dict[int, int] = {}
     heap: list[tuple[int, int, Message]] = []
     seq = 0
+    item = 0
     for rec in _records(scan):
-        if isinstance(rec, Chunk):
-            while heap and heap[0][0] <= rec.message_start_time:
-                yield scan, heapq.heappop(heap)[2]
-            try:
-                inner = breakup_chunk(rec, validate_crc=True)
-            except (CRCValidationError, McapError, struct.error, ValueError, EOFError) as exc:
-                scan.warnings.append(
-                    f'{scan.path}: skipped a corrupt chunk ({type(exc).__name__}: {exc}); '
-                    f'its messages between log times {rec.message_start_time} and '
-                    f'{rec.message_end_time} ns are lost')
-                continue
-            records = inner
-        else:
+        if not isinstance(rec, (Chunk, Message)):
             records = [rec]
+        else:
+            bound = later_min[item] if item < len(later_min) else -1
+            item += 1
+            while heap and heap[0][0] <= bound:
+                yield scan, heapq.heappop(heap)[2]
+            if isinstance(rec, Message):
+                records = [rec]
+            else:
+                try:
+                    records = breakup_chunk(rec, validate_crc=True)
+                except Exception as exc:  # noqa: B902 - zstd, lz4 and CRC errors share no base
+                    scan.warnings.append(
+                        f'{scan.path}: skipped a corrupt chunk ({type(exc).__name__}: {exc}); '
+                        f'its messages between log times {rec.message_start_time} and '
+                        f'{rec.message_end_time} ns are lost')
+                    continue
         for r in records:
             if isinstance(r, Schema):
                 scan.schemas[r.id] = r
@@ -509,19 +523,82 @@ def _iter_file(scan: _FileScan, wanted: Optional[set[str]],
             elif isinstance(r, Message):
                 channel = scan.channels.get(r.channel_id)
                 if channel is None:
-                    scan.warnings.append(f'{scan.path}: message on unknown channel id '
-                                         f'{r.channel_id} at log time {r.log_time} ns skipped')
+                    unknown[r.channel_id] = unknown.get(r.channel_id, 0) + 1
                     continue
                 scan.counts[r.channel_id] = scan.counts.get(r.channel_id, 0) + 1
                 if count_only or (wanted is not None and channel.topic not in wanted):
                     continue
-                if not isinstance(rec, Chunk):
-                    while heap and heap[0][0] <= r.log_time:
-                        yield scan, heapq.heappop(heap)[2]
                 heapq.heappush(heap, (r.log_time, seq, r))
                 seq += 1
     while heap:
         yield scan, heapq.heappop(heap)[2]
+    for cid, n in sorted(unknown.items()):
+        scan.warnings.append(f'{scan.path}: skipped {n} messages of channel id {cid}, whose '
+                             'channel record is lost')
+
+
+def _load_summary(scan: _FileScan) -> None:
+    """Take schemas and channels from the summary section, when the file has a whole one.
+
+    A chunk lost to corruption then only costs its own messages, not the channels it defined.
+    """
+    try:
+        with open(scan.path, 'rb') as f:
+            summary = make_reader(f).get_summary()
+    except Exception:  # noqa: B902 - any damage just means there is no usable summary
+        return
+    if summary is not None:
+        scan.schemas.update(summary.schemas)
+        scan.channels.update(summary.channels)
+
+
+def _frames(f: IO[bytes], size: int) -> Iterator[tuple[int, int, int]]:
+    """Yield ``(offset, opcode, length)`` of each whole top-level record after the magic.
+
+    The file is left at the record body; the caller reads or skips it. A record that does
+    not fit in the file raises ``_Truncated`` with its offset.
+    """
+    offset = f.seek(len(MCAP_MAGIC))
+    while True:
+        f.seek(offset)
+        prefix = f.read(9)
+        if not prefix:
+            return
+        if len(prefix) < 9:
+            raise _Truncated(offset, 'ends inside a record header')
+        opcode, length = struct.unpack('<BQ', prefix)
+        if length > size - offset - 9:
+            raise _Truncated(offset, f'ends inside a record (opcode 0x{opcode:02x}, {length} '
+                             'bytes announced)')
+        yield offset, opcode, length
+        offset += 9 + length
+
+
+class _Truncated(Exception):
+    def __init__(self, offset: int, problem: str) -> None:
+        super().__init__(problem)
+        self.offset = offset
+        self.problem = problem
+
+
+def _data_start_times(path: Path) -> list[tuple[int, int]]:
+    """Return ``(offset, start log time)`` of each chunk and top-level message, headers only."""
+    out: list[tuple[int, int]] = []
+    size = path.stat().st_size
+    with open(path, 'rb') as f:
+        if f.read(len(MCAP_MAGIC)) != MCAP_MAGIC:
+            return out
+        try:
+            for offset, opcode, length in _frames(f, size):
+                if opcode == Opcode.CHUNK and length >= 8:
+                    out.append((offset, struct.unpack('<Q', f.read(8))[0]))
+                elif opcode == Opcode.MESSAGE and length >= 14:
+                    out.append((offset, struct.unpack('<HIQ', f.read(14))[2]))
+                elif opcode == Opcode.FOOTER:
+                    break
+        except _Truncated:
+            pass
+    return out
 
 
 _RECORD_READERS: dict[int, Callable[[ReadDataStream, int], Any]] = {
@@ -541,34 +618,23 @@ def _records(scan: _FileScan) -> Iterator[Any]:
     size = path.stat().st_size
     with open(path, 'rb') as f:
         head = f.read(len(MCAP_MAGIC))
-        offset = len(head)
         if head != MCAP_MAGIC:
             scan.lost_bytes = size
             scan.warnings.append(f'{path}: truncated inside the MCAP magic ({size} bytes); '
                                  'no messages')
             return
-        problem = ''
-        while True:
-            prefix = f.read(9)
-            if not prefix:
-                problem = 'ends without a footer'
-                break
-            if len(prefix) < 9:
-                problem = 'ends inside a record header'
-                break
-            opcode, length = struct.unpack('<BQ', prefix)
-            if length > size - offset - 9:
-                problem = (f'ends inside a record (opcode 0x{opcode:02x}, {length} bytes '
-                           'announced)')
-                break
-            body = f.read(length)
-            reader = _RECORD_READERS.get(opcode)
-            if reader is not None:
+        offset, problem = size, 'ends without a footer'
+        try:
+            for offset, opcode, length in _frames(f, size):
+                reader = _RECORD_READERS.get(opcode)
+                if reader is None:
+                    continue
+                body = f.read(length)
                 try:
                     rec = reader(ReadDataStream(io.BytesIO(body)), length)
                 except (McapError, struct.error, ValueError, UnicodeDecodeError) as exc:
-                    problem = (f'has an unreadable record at byte {offset} (opcode '
-                               f'0x{opcode:02x}: {type(exc).__name__}: {exc})')
+                    problem = (f'has an unreadable record (opcode 0x{opcode:02x}: '
+                               f'{type(exc).__name__}: {exc})')
                     break
                 if isinstance(rec, Header):
                     scan.profile = rec.profile
@@ -579,7 +645,10 @@ def _records(scan: _FileScan) -> Iterator[Any]:
                     return
                 else:
                     yield rec
-            offset += 9 + length
+            else:
+                offset = size
+        except _Truncated as end:
+            offset, problem = end.offset, end.problem
         scan.lost_bytes = size - offset
         scan.warnings.append(
             f'{path}: {problem} at byte {offset} of {size} (writer died?); read every complete '
@@ -768,7 +837,8 @@ class BagWriter:
         qos = [dict(q) for q in offered_qos_profiles]
         thash = type_hash if type_hash is not None else type_description_hash(full)
         channel_id = self._writer.register_channel(
-            name, 'cdr', schema_id, {'offered_qos_profiles': qos_yaml(qos)})
+            name, 'cdr', schema_id, {'offered_qos_profiles': qos_yaml(qos),
+                                     'topic_type_hash': thash})
         self._topics[name] = _Topic(name, full, qos, thash, channel_id)
         return channel_id
 
