@@ -1,0 +1,577 @@
+"""Scenario files of the virtual stand (``bacal-scenario/1``): truth, devices, operator, faults.
+
+A scenario fixes everything the virtual stand simulates: the block's 24 parameters in the
+calibration-file naming and reporting units, the true stand quantities and what the stand's
+attestation reports about them, the noise and drift of the block, the table and its angle error,
+the operator and a list of injected faults. Every key is required except ``torsion`` (absent:
+off), ``faults`` (absent: none) and ``plan`` (a suggestion for the estimator); unknown keys are an
+error, so a typo never silently falls back to a default.
+"""
+
+from dataclasses import dataclass, field
+import math
+from pathlib import Path
+from typing import Any, Mapping, Sequence
+
+import yaml
+
+from bacal_estimator.units import PARAMETER_NAMES
+
+FORMAT = 'bacal-scenario/1'
+TABLE_KINDS = ('manual', 'motorised')
+POWER_MODES = ('kept', 'cycled')
+TORSION_SHAPES = ('quad', 'quartic', 'threshold')
+FAULT_KINDS = ('corrupt_bytes', 'drop_frames', 'link_drop', 'bump')
+DEVICES = ('accel', 'turntable')
+
+
+class ScenarioError(ValueError):
+    """A scenario file is malformed: the message names the key and the offending value."""
+
+
+@dataclass(frozen=True)
+class StandTruth:
+    """True stand geometry and what the stand's attestation tells the estimator.
+
+    Attributes
+    ----------
+    gamma_deg : float
+        Nominal face-trace angle γ [deg].
+    delta_arcsec : float
+        True Δ [arcsec].
+    level_arcsec : tuple of 2 float
+        True λ₁, λ₂ per set-up [arcsec].
+    g_local_mps2 : float
+        True local gravity [m/s²].
+    known_delta_arcsec, known_level_arcsec, known_g_local_mps2
+        The attested / measured values handed to the estimator (same units).
+    """
+
+    gamma_deg: float
+    delta_arcsec: float
+    level_arcsec: tuple[float, float]
+    g_local_mps2: float
+    known_delta_arcsec: float
+    known_level_arcsec: tuple[float, float]
+    known_g_local_mps2: float
+
+
+@dataclass(frozen=True)
+class NoiseConfig:
+    """Block noise, drift and turn-on repeatability, per channel x, y, z.
+
+    Attributes
+    ----------
+    white_ug_rtsec : (3,) tuple
+        White-noise density N [μg·√s]: the mean over T seconds has σ = N/√T.
+    flicker_ug : (3,) tuple
+        Flicker floor B [μg] of the Allan deviation (METHOD §6.1: σ²(T) = N²/T + B²).
+    flicker_band_s : (2,) tuple
+        Averaging times [s] between which the floor is flat.
+    drift_ug_per_h : (3,) tuple
+        Linear bias drift [μg/h] from the start of the run, continuous over set-ups.
+    turn_on_ug : (3,) tuple
+        Turn-on bias repeatability [μg, 1σ], drawn at every power-on.
+    """
+
+    white_ug_rtsec: tuple[float, float, float]
+    flicker_ug: tuple[float, float, float]
+    flicker_band_s: tuple[float, float]
+    drift_ug_per_h: tuple[float, float, float]
+    turn_on_ug: tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class TransientConfig:
+    """Settling transient after each turn (METHOD §7.3): Δb(t) = Δb_ss (1 − e^(−t/τ)).
+
+    Attributes
+    ----------
+    tau_s : float
+        Time constant τ [s].
+    delta_b_ss_ug : (3,) tuple
+        Δb_ss [μg] for a turn of ``reference_turn_deg`` or more; smaller turns scale linearly.
+    reference_turn_deg : float
+        Turn size [deg] at which the full Δb_ss applies.
+    """
+
+    tau_s: float
+    delta_b_ss_ug: tuple[float, float, float]
+    reference_turn_deg: float
+
+
+@dataclass(frozen=True)
+class TorsionConfig:
+    """Orientation-dependent torsion-bending truth of METHOD §7.2 (eq. 7.1).
+
+    Attributes
+    ----------
+    enabled : bool
+        Whether eq. 7.1 is applied on top of eq. 2.1.
+    shape : str
+        'quad', 'quartic' or 'threshold' (the function w(s)).
+    b1_ug, b2_ug : (3,) tuple
+        Odd and even bias changes B₁, B₂ [μg per unit OA load].
+    s2_ppm : (3,) tuple
+        Even scale-factor change S₂ [ppm].
+    xi_arcsec : (3,) tuple
+        IA cocking Ξ [arcsec per g² of OA load squared].
+    """
+
+    enabled: bool
+    shape: str
+    b1_ug: tuple[float, float, float]
+    b2_ug: tuple[float, float, float]
+    s2_ppm: tuple[float, float, float]
+    xi_arcsec: tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class TableConfig:
+    """Rotary table: kind, motion limits, angle error, identity.
+
+    Attributes
+    ----------
+    kind : str
+        'manual' (turned by the operator) or 'motorised' (MOVE/STOP over the protocol).
+    max_rate_deg_s, accel_deg_s2 : float
+        Motor rate limit [deg/s] and acceleration [deg/s²] in simulated time.
+    initial_angle_deg : float
+        Table reading at the start [deg].
+    e1_arcsec, alpha1_deg, e2_arcsec, alpha2_deg : float
+        Periodic angle error δφ = e1 sin(φ + α1) + e2 sin(2φ + α2) (METHOD §6.4).
+    position_noise_arcsec : float
+        Random reading error per stop [arcsec, 1σ], constant while the table is still.
+    reading_noise_arcsec : float
+        White noise of every single reading [arcsec, 1σ].
+    identity : (4,) tuple of str
+        MAKER, MODEL, SERIAL, FIRMWARE answered to ``*IDN?``.
+    """
+
+    kind: str
+    max_rate_deg_s: float
+    accel_deg_s2: float
+    initial_angle_deg: float
+    e1_arcsec: float
+    alpha1_deg: float
+    e2_arcsec: float
+    alpha2_deg: float
+    position_noise_arcsec: float
+    reading_noise_arcsec: float
+    identity: tuple[str, str, str, str]
+
+
+@dataclass(frozen=True)
+class AccelConfig:
+    """Block electronics of ``bacal-frame/1``.
+
+    Attributes
+    ----------
+    rate_hz : float
+        Frame rate in device (simulated) time [Hz].
+    lsb_mps2 : float
+        Nominal scale [m/s² per LSB].
+    range_mps2 : float
+        Over-range limit per channel [m/s²]; beyond it the status bit is set and the value clipped.
+    temperature_c : float
+        Block temperature reported [°C].
+    warmup_s : float
+        Time after each power-on with the "temperature not settled" status bit [s].
+    clock_ppm : float
+        Rate error of the device tick against simulated time [ppm].
+    """
+
+    rate_hz: float
+    lsb_mps2: float
+    range_mps2: float
+    temperature_c: float
+    warmup_s: float
+    clock_ppm: float
+
+
+@dataclass(frozen=True)
+class OperatorConfig:
+    """The simulated operator: mounting, re-mounting and turning a manual table.
+
+    Attributes
+    ----------
+    mount_s : float
+        Time from the start until face 1 is mounted and announced [s].
+    remount_s : float
+        Time the re-mount from one face to the other takes [s].
+    power : str
+        'kept' (block powered through the re-mount: bias continuous) or 'cycled'.
+    reaction_s : float
+        Delay between a new next angle and the start of the turn [s].
+    turn_rate_deg_s, turn_accel_deg_s2 : float
+        Human turning rate [deg/s] and acceleration [deg/s²].
+    overshoot_deg : float
+        Overshoot of the first turn past the target [deg].
+    correction_rate_deg_s : float
+        Rate of the fine correction back to the target [deg/s].
+    pause_s : float
+        Pause between the overshoot and the correction [s].
+    final_error_arcsec : float
+        Scatter of where the operator leaves the reading around the target [arcsec, 1σ].
+    """
+
+    mount_s: float
+    remount_s: float
+    power: str
+    reaction_s: float
+    turn_rate_deg_s: float
+    turn_accel_deg_s2: float
+    overshoot_deg: float
+    correction_rate_deg_s: float
+    pause_s: float
+    final_error_arcsec: float
+
+
+@dataclass(frozen=True)
+class Fault:
+    """One injected fault.
+
+    Attributes
+    ----------
+    kind : str
+        'corrupt_bytes' (flip one byte in each of ``count`` accel frames or turntable replies),
+        'drop_frames' (``count`` accel frames never sent), 'link_drop' (the device's pty closes
+        for ``duration_s`` and reopens at the same path), 'bump' (the table is knocked: a damped
+        oscillation of ``amplitude_arcsec`` decaying over ``duration_s``, leaving
+        ``residual_arcsec``).
+    at_s : float
+        Simulated time from the start [s].
+    device : str
+        'accel' or 'turntable' ('turntable' for a bump).
+    count : int
+        Frames or replies affected (corrupt_bytes, drop_frames).
+    duration_s : float
+        Link-down time or bump decay time [s].
+    amplitude_arcsec, residual_arcsec : float
+        Bump peak and permanent displacement [arcsec].
+    """
+
+    kind: str
+    at_s: float
+    device: str
+    count: int = 0
+    duration_s: float = 0.0
+    amplitude_arcsec: float = 0.0
+    residual_arcsec: float = 0.0
+
+
+@dataclass(frozen=True)
+class Plan:
+    """A suggested plan for the estimator / sequencer (the scenario only carries it)."""
+
+    angles_deg: tuple[float, ...]
+    settle_s: float
+    dwell_s: float
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A complete virtual-stand scenario."""
+
+    name: str
+    parameters: Mapping[str, float]
+    mounting_nominal_deg: tuple[float, float, float]
+    stand: StandTruth
+    noise: NoiseConfig
+    transient: TransientConfig
+    torsion: TorsionConfig
+    table: TableConfig
+    accel: AccelConfig
+    operator: OperatorConfig
+    faults: tuple[Fault, ...] = field(default=())
+    plan: Plan | None = None
+
+
+TORSION_OFF = TorsionConfig(False, 'threshold', (0.0, 0.0, 0.0), (0.0, 0.0, 0.0),
+                            (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+
+
+class _Section:
+    """Strict reader of one mapping of the scenario: every key used once, none unknown."""
+
+    def __init__(self, data: Any, where: str) -> None:
+        if not isinstance(data, dict):
+            raise ScenarioError(f'{where}: expected a mapping, got {data!r}')
+        self.data = data
+        self.where = where
+        self.used: set[str] = set()
+
+    def _raw(self, key: str) -> Any:
+        if key not in self.data:
+            raise ScenarioError(f'{self.where}.{key}: missing')
+        self.used.add(key)
+        return self.data[key]
+
+    def number(self, key: str, low: float | None = None, high: float | None = None,
+               positive: bool = False) -> float:
+        value = self._raw(key)
+        return _number(value, f'{self.where}.{key}', low, high, positive)
+
+    def vector(self, key: str, n: int, low: float | None = None,
+               positive: bool = False) -> tuple[float, ...]:
+        value = self._raw(key)
+        name = f'{self.where}.{key}'
+        if not isinstance(value, (list, tuple)) or len(value) != n:
+            raise ScenarioError(f'{name}: expected a list of {n} numbers, got {value!r}')
+        return tuple(_number(v, f'{name}[{i}]', low, None, positive) for i, v in enumerate(value))
+
+    def choice(self, key: str, options: Sequence[str]) -> str:
+        value = self._raw(key)
+        if value not in options:
+            raise ScenarioError(f'{self.where}.{key}: {value!r} is not one of {list(options)}')
+        return str(value)
+
+    def string(self, key: str) -> str:
+        value = self._raw(key)
+        if not isinstance(value, str) or not value:
+            raise ScenarioError(f'{self.where}.{key}: expected a non-empty string, got {value!r}')
+        return value
+
+    def flag(self, key: str) -> bool:
+        value = self._raw(key)
+        if not isinstance(value, bool):
+            raise ScenarioError(f'{self.where}.{key}: expected true or false, got {value!r}')
+        return value
+
+    def section(self, key: str) -> '_Section':
+        return _Section(self._raw(key), f'{self.where}.{key}')
+
+    def done(self) -> None:
+        unknown = sorted(set(self.data) - self.used)
+        if unknown:
+            raise ScenarioError(f'{self.where}: unknown key(s) {unknown}')
+
+
+def _number(value: Any, name: str, low: float | None, high: float | None,
+            positive: bool) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ScenarioError(f'{name}: expected a number, got {value!r}')
+    out = float(value)
+    if not math.isfinite(out):
+        raise ScenarioError(f'{name}: must be finite, got {value!r}')
+    if positive and out <= 0.0:
+        raise ScenarioError(f'{name}: must be > 0, got {value!r}')
+    if low is not None and out < low:
+        raise ScenarioError(f'{name}: must be >= {low:g}, got {value!r}')
+    if high is not None and out > high:
+        raise ScenarioError(f'{name}: must be <= {high:g}, got {value!r}')
+    return out
+
+
+def _vec3(values: tuple[float, ...]) -> tuple[float, float, float]:
+    return (values[0], values[1], values[2])
+
+
+def _parse_block(top: _Section) -> tuple[dict[str, float], tuple[float, float, float]]:
+    block = top.section('block')
+    params = block.section('parameters')
+    values = {name: params.number(name) for name in PARAMETER_NAMES}
+    params.done()
+    mounting = _vec3(block.vector('mounting_nominal_deg', 3))
+    block.done()
+    return values, mounting
+
+
+def _parse_stand(top: _Section) -> StandTruth:
+    stand = top.section('stand')
+    known = top.section('known')
+    gamma = stand.number('gamma_deg')
+    if not 0.0 < gamma < 90.0:
+        raise ScenarioError(f'scenario.stand.gamma_deg: must be inside (0, 90), got {gamma!r}')
+    level = stand.vector('level_arcsec', 2)
+    known_level = known.vector('level_arcsec', 2)
+    out = StandTruth(
+        gamma_deg=gamma, delta_arcsec=stand.number('delta_arcsec'),
+        level_arcsec=(level[0], level[1]),
+        g_local_mps2=stand.number('g_local_mps2', 9.7, 9.9),
+        known_delta_arcsec=known.number('delta_arcsec'),
+        known_level_arcsec=(known_level[0], known_level[1]),
+        known_g_local_mps2=known.number('g_local_mps2', 9.7, 9.9))
+    stand.done()
+    known.done()
+    return out
+
+
+def _parse_noise(top: _Section) -> NoiseConfig:
+    sec = top.section('noise')
+    band = sec.vector('flicker_band_s', 2, positive=True)
+    if band[1] <= band[0]:
+        raise ScenarioError(f'noise.flicker_band_s: must be increasing, got {list(band)}')
+    out = NoiseConfig(
+        white_ug_rtsec=_vec3(sec.vector('white_ug_rtsec', 3, low=0.0)),
+        flicker_ug=_vec3(sec.vector('flicker_ug', 3, low=0.0)),
+        flicker_band_s=(band[0], band[1]),
+        drift_ug_per_h=_vec3(sec.vector('drift_ug_per_h', 3)),
+        turn_on_ug=_vec3(sec.vector('turn_on_ug', 3, low=0.0)))
+    sec.done()
+    return out
+
+
+def _parse_transient(top: _Section) -> TransientConfig:
+    sec = top.section('transient')
+    out = TransientConfig(tau_s=sec.number('tau_s', positive=True),
+                          delta_b_ss_ug=_vec3(sec.vector('delta_b_ss_ug', 3)),
+                          reference_turn_deg=sec.number('reference_turn_deg', positive=True))
+    sec.done()
+    return out
+
+
+def _parse_torsion(top: _Section) -> TorsionConfig:
+    if 'torsion' not in top.data:
+        return TORSION_OFF
+    sec = top.section('torsion')
+    out = TorsionConfig(enabled=sec.flag('enabled'), shape=sec.choice('shape', TORSION_SHAPES),
+                        b1_ug=_vec3(sec.vector('b1_ug', 3)), b2_ug=_vec3(sec.vector('b2_ug', 3)),
+                        s2_ppm=_vec3(sec.vector('s2_ppm', 3)),
+                        xi_arcsec=_vec3(sec.vector('xi_arcsec', 3)))
+    sec.done()
+    return out
+
+
+def _parse_table(top: _Section) -> TableConfig:
+    sec = top.section('table')
+    identity = sec._raw('identity')
+    if (not isinstance(identity, list) or len(identity) != 4
+            or not all(isinstance(s, str) and s and ',' not in s and '\n' not in s
+                       for s in identity)):
+        raise ScenarioError('table.identity: expected 4 non-empty strings without commas, '
+                            f'got {identity!r}')
+    out = TableConfig(
+        kind=sec.choice('kind', TABLE_KINDS),
+        max_rate_deg_s=sec.number('max_rate_deg_s', positive=True),
+        accel_deg_s2=sec.number('accel_deg_s2', positive=True),
+        initial_angle_deg=sec.number('initial_angle_deg', -360.0, 360.0),
+        e1_arcsec=sec.number('e1_arcsec', low=0.0), alpha1_deg=sec.number('alpha1_deg'),
+        e2_arcsec=sec.number('e2_arcsec', low=0.0), alpha2_deg=sec.number('alpha2_deg'),
+        position_noise_arcsec=sec.number('position_noise_arcsec', low=0.0),
+        reading_noise_arcsec=sec.number('reading_noise_arcsec', low=0.0),
+        identity=(identity[0], identity[1], identity[2], identity[3]))
+    sec.done()
+    return out
+
+
+def _parse_accel(top: _Section) -> AccelConfig:
+    sec = top.section('accel')
+    out = AccelConfig(rate_hz=sec.number('rate_hz', 1.0, 10000.0),
+                      lsb_mps2=sec.number('lsb_mps2', positive=True),
+                      range_mps2=sec.number('range_mps2', positive=True),
+                      temperature_c=sec.number('temperature_c', -300.0, 300.0),
+                      warmup_s=sec.number('warmup_s', low=0.0),
+                      clock_ppm=sec.number('clock_ppm', -1000.0, 1000.0))
+    if out.range_mps2 / out.lsb_mps2 >= 2.0 ** 31:
+        raise ScenarioError(f'accel.range_mps2: {out.range_mps2!r} does not fit int32 at '
+                            f'lsb_mps2 {out.lsb_mps2!r}')
+    sec.done()
+    return out
+
+
+def _parse_operator(top: _Section) -> OperatorConfig:
+    sec = top.section('operator')
+    out = OperatorConfig(
+        mount_s=sec.number('mount_s', low=0.0), remount_s=sec.number('remount_s', low=0.0),
+        power=sec.choice('power', POWER_MODES), reaction_s=sec.number('reaction_s', low=0.0),
+        turn_rate_deg_s=sec.number('turn_rate_deg_s', positive=True),
+        turn_accel_deg_s2=sec.number('turn_accel_deg_s2', positive=True),
+        overshoot_deg=sec.number('overshoot_deg', low=0.0),
+        correction_rate_deg_s=sec.number('correction_rate_deg_s', positive=True),
+        pause_s=sec.number('pause_s', low=0.0),
+        final_error_arcsec=sec.number('final_error_arcsec', low=0.0))
+    sec.done()
+    return out
+
+
+def _parse_fault(data: Any, where: str) -> Fault:
+    sec = _Section(data, where)
+    kind = sec.choice('kind', FAULT_KINDS)
+    at_s = sec.number('at_s', low=0.0)
+    device = sec.choice('device', DEVICES)
+    fault = Fault(kind=kind, at_s=at_s, device=device)
+    if kind in ('corrupt_bytes', 'drop_frames'):
+        count = sec.number('count', 1.0)
+        if count != int(count):
+            raise ScenarioError(f'{where}.count: expected an integer, got {count!r}')
+        if kind == 'drop_frames' and device != 'accel':
+            raise ScenarioError(f'{where}.device: drop_frames applies to accel, got {device!r}')
+        fault = Fault(kind, at_s, device, count=int(count))
+    elif kind == 'link_drop':
+        fault = Fault(kind, at_s, device, duration_s=sec.number('duration_s', positive=True))
+    else:
+        if device != 'turntable':
+            raise ScenarioError(f'{where}.device: a bump hits the turntable, got {device!r}')
+        fault = Fault(kind, at_s, device, duration_s=sec.number('duration_s', positive=True),
+                      amplitude_arcsec=sec.number('amplitude_arcsec'),
+                      residual_arcsec=sec.number('residual_arcsec'))
+    sec.done()
+    return fault
+
+
+def _parse_plan(top: _Section) -> Plan | None:
+    if 'plan' not in top.data:
+        return None
+    sec = top.section('plan')
+    angles = sec._raw('angles_deg')
+    if not isinstance(angles, list) or not angles:
+        raise ScenarioError(f'plan.angles_deg: expected a list of angles, got {angles!r}')
+    out = Plan(tuple(_number(a, f'plan.angles_deg[{i}]', -360.0, 360.0, False)
+                     for i, a in enumerate(angles)),
+               settle_s=sec.number('settle_s', low=0.0),
+               dwell_s=sec.number('dwell_s', positive=True))
+    sec.done()
+    return out
+
+
+def parse_scenario(data: Any) -> Scenario:
+    """Build a :class:`Scenario` from the parsed YAML mapping.
+
+    Raises
+    ------
+    ScenarioError
+        On a missing, unknown or out-of-range key; the message names it and its value.
+    """
+    top = _Section(data, 'scenario')
+    fmt = top.string('format')
+    if fmt != FORMAT:
+        raise ScenarioError(f'scenario.format: expected {FORMAT!r}, got {fmt!r}')
+    name = top.string('name')
+    parameters, mounting = _parse_block(top)
+    faults_raw = top.data.get('faults', [])
+    top.used.add('faults')
+    if not isinstance(faults_raw, list):
+        raise ScenarioError(f'scenario.faults: expected a list, got {faults_raw!r}')
+    scenario = Scenario(
+        name=name, parameters=parameters, mounting_nominal_deg=mounting,
+        stand=_parse_stand(top), noise=_parse_noise(top), transient=_parse_transient(top),
+        torsion=_parse_torsion(top), table=_parse_table(top), accel=_parse_accel(top),
+        operator=_parse_operator(top),
+        faults=tuple(sorted((_parse_fault(f, f'scenario.faults[{i}]')
+                             for i, f in enumerate(faults_raw)), key=lambda f: f.at_s)),
+        plan=_parse_plan(top))
+    top.done()
+    return scenario
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Read and validate a scenario YAML file.
+
+    Raises
+    ------
+    ScenarioError
+        If the file cannot be read or parsed, or on any invalid key (named in the message).
+    """
+    try:
+        text = Path(path).read_text()
+    except OSError as exc:
+        raise ScenarioError(f'scenario {path}: cannot read ({exc.strerror})') from exc
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        raise ScenarioError(f'scenario {path}: not valid YAML ({exc})') from exc
+    try:
+        return parse_scenario(data)
+    except ScenarioError as exc:
+        raise ScenarioError(f'scenario {path}: {exc}') from exc
