@@ -23,6 +23,7 @@ setup(
     extras_require={'test': ['pytest']},
     entry_points={
         'console_scripts': [
+            'turntable_driver = bacal_turntable.node:main',
         ],
     },
 )

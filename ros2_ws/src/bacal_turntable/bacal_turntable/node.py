@@ -1,0 +1,407 @@
+"""Turntable driver: a lifecycle node that polls the table and publishes its angle.
+
+configure
+    read the parameters, pick the dialect, open the port (pyserial ``serial_for_url``: device
+    paths, ptys, ``socket://``) and identify the table. A port that cannot be opened or a table
+    that does not answer is a link failure, retried with backoff, not a configure failure (the
+    stand PC may be up before the table controller); bad parameters fail the transition.
+activate
+    poll at ``poll_rate_hz`` (node clock: per simulated second under ``use_sim_time``), publish
+    ``/bacal/turntable/angle`` and accept targets on ``/bacal/turntable/target``.
+deactivate
+    stop polling; a move in progress is stopped.
+cleanup / shutdown
+    close the port.
+
+``/diagnostics`` is published from configure on, every ``diagnostics_period_s`` of wall time,
+with the link state, the counters and the device identity. Reconnect attempts run on wall time
+too: they are about the physical port, not the simulated stand.
+"""
+
+import math
+import sys
+import time
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rcl_interfaces.msg import (
+    FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType)
+import rclpy
+from rclpy.clock import Clock, ClockType
+from rclpy.executors import ExternalShutdownException
+from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.time import Time
+from sensor_msgs.msg import JointState
+import serial
+from std_msgs.msg import Float64
+
+from bacal_turntable.codec import (
+    DeviceError, dialect_names, FramingError, get_dialect, Identity, ProtocolError,
+    ReplyTimeout, Status, TableClient, TableCodec)
+from bacal_turntable.link import LinkMonitor
+
+ANGLE_TOPIC = '/bacal/turntable/angle'
+TARGET_TOPIC = '/bacal/turntable/target'
+JOINT_NAME = 'turntable'
+TARGET_LIMIT_RAD = 2.0 * math.pi
+THROTTLE_S = 5.0
+LINK_CHECK_S = 0.05
+
+
+def _float_range(low: float, high: float) -> list[FloatingPointRange]:
+    return [FloatingPointRange(from_value=low, to_value=high, step=0.0)]
+
+
+def _int_range(low: int, high: int) -> list[IntegerRange]:
+    return [IntegerRange(from_value=low, to_value=high, step=1)]
+
+
+#: name -> (default, description, range or None, read_only)
+PARAMETERS: dict[str, tuple[object, str, list | None, bool]] = {
+    'port': ('', 'serial port of the table controller: a device path or a pyserial URL '
+                 '(socket://host:port, loop://); required', None, True),
+    'baudrate': (115200, 'baud rate of the serial line, bit/s (ignored by socket:// URLs)',
+                 _int_range(50, 4_000_000), True),
+    'protocol': ('bacal-scpi/1', 'dialect of the table controller', None, True),
+    'poll_rate_hz': (20.0, 'rate of MEAS? polls, Hz of the node clock (simulated seconds '
+                           'under use_sim_time)', _float_range(0.1, 1000.0), True),
+    'timeout_s': (0.2, 'read and write timeout of one transaction, s (wall time)',
+                  _float_range(0.001, 10.0), True),
+    'reconnect_min_s': (0.5, 'first delay before reopening a dropped port, s (wall time)',
+                        _float_range(0.01, 60.0), True),
+    'reconnect_max_s': (10.0, 'cap of the doubling reconnect delay, s (wall time); at least '
+                              'reconnect_min_s', _float_range(0.01, 600.0), True),
+    'max_failures': (3, 'consecutive failed polls (timeouts, bad or error replies) that drop '
+                        'the link; a port error drops it at once', _int_range(1, 100), True),
+    'allow_move': (True, 'accept targets on /bacal/turntable/target; moves are sent only when '
+                         'the table reports itself motorised and remote (STAT? bits 1, 3)',
+                   None, True),
+    'diagnostics_period_s': (1.0, 'period of /diagnostics, s (wall time)',
+                             _float_range(0.05, 60.0), True),
+    'autostart': (False, 'configure and activate at start, for running without a lifecycle '
+                         'manager (tests, demo); false: wait for /turntable_driver/change_state',
+                  None, True),
+}
+
+
+class TurntableDriver(LifecycleNode):
+    """Lifecycle driver of the rotary table: port in configure, polling while active."""
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__('turntable_driver', **kwargs)
+        for name, (default, description, value_range, read_only) in PARAMETERS.items():
+            descriptor = ParameterDescriptor(description=description, read_only=read_only)
+            if name == 'protocol':
+                descriptor.additional_constraints = f'one of: {", ".join(dialect_names())}'
+            if value_range is not None:
+                if isinstance(default, float):
+                    descriptor.floating_point_range = value_range
+                else:
+                    descriptor.integer_range = value_range
+            descriptor.type = {bool: ParameterType.PARAMETER_BOOL,
+                               int: ParameterType.PARAMETER_INTEGER,
+                               float: ParameterType.PARAMETER_DOUBLE,
+                               str: ParameterType.PARAMETER_STRING}[type(default)]
+            self.declare_parameter(name, default, descriptor)
+        self._steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self._codec: TableCodec | None = None
+        self._port: serial.SerialBase | None = None
+        self._client: TableClient | None = None
+        self._link: LinkMonitor | None = None
+        self._identity: Identity | None = None
+        self._status: Status | None = None
+        self._angle_deg = math.nan
+        self._angle_pub = None
+        self._diag_pub = None
+        self._target_sub = None
+        self._poll_timer = None
+        self._link_timer = None
+        self._diag_timer = None
+        self._targets_accepted = 0
+        self._targets_rejected = 0
+        self._last_rejection = ''
+        self._stale_lines = 0
+
+    # --- lifecycle ------------------------------------------------------------------------
+
+    def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
+        p = {name: self.get_parameter(name).value for name in PARAMETERS}
+        try:
+            if not p['port']:
+                raise ValueError('port is empty: set it to the device path or URL of the table')
+            self._codec = get_dialect(p['protocol'])
+            self._link = LinkMonitor(p['reconnect_min_s'], p['reconnect_max_s'],
+                                     p['max_failures'])
+        except ValueError as exc:
+            self.get_logger().error(f'configure failed: {exc}')
+            return TransitionCallbackReturn.FAILURE
+        self._params = p
+        self._angle_pub = self.create_lifecycle_publisher(
+            JointState, ANGLE_TOPIC, QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
+        self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self._link_timer = self.create_timer(LINK_CHECK_S, self._check_link, clock=self._steady)
+        self._diag_timer = self.create_timer(p['diagnostics_period_s'], self._publish_diagnostics,
+                                             clock=self._steady)
+        self._connect()
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._target_sub = self.create_subscription(
+            Float64, TARGET_TOPIC, self._on_target,
+            QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE))
+        self._poll_timer = self.create_timer(1.0 / self._params['poll_rate_hz'], self._poll)
+        return super().on_activate(state)
+
+    def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._stop_polling()
+        if self._client is not None and self._status is not None and self._status.moving:
+            try:
+                self._client.stop()
+                self.get_logger().info('deactivated: stopped the move in progress')
+            except (ProtocolError, serial.SerialException, OSError) as exc:
+                self.get_logger().warning(f'deactivated: could not stop the move: {exc}')
+        return super().on_deactivate(state)
+
+    def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._teardown()
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._teardown()
+        return TransitionCallbackReturn.SUCCESS
+
+    def _stop_polling(self) -> None:
+        if self._poll_timer is not None:
+            self.destroy_timer(self._poll_timer)
+            self._poll_timer = None
+        if self._target_sub is not None:
+            self.destroy_subscription(self._target_sub)
+            self._target_sub = None
+
+    def _teardown(self) -> None:
+        self._stop_polling()
+        for timer in (self._link_timer, self._diag_timer):
+            if timer is not None:
+                self.destroy_timer(timer)
+        self._link_timer = self._diag_timer = None
+        self.close_port()
+        if self._angle_pub is not None:
+            self.destroy_lifecycle_publisher(self._angle_pub)
+            self._angle_pub = None
+        if self._diag_pub is not None:
+            self.destroy_publisher(self._diag_pub)
+            self._diag_pub = None
+
+    # --- link -----------------------------------------------------------------------------
+
+    def close_port(self) -> None:
+        """Close the port if it is open (the link monitor is not told: this is not a failure)."""
+        if self._port is not None:
+            try:
+                self._port.close()
+            except (serial.SerialException, OSError):
+                pass
+        self._port = None
+        self._client = None
+
+    def _connect(self) -> None:
+        assert self._link is not None and self._codec is not None
+        p = self._params
+        self.close_port()
+        try:
+            self._port = serial.serial_for_url(p['port'], baudrate=p['baudrate'],
+                                               timeout=p['timeout_s'],
+                                               write_timeout=p['timeout_s'])
+            self._client = TableClient(self._port, self._codec)
+            self._client.resync()
+            self._identity = self._client.identify()
+            self._status = self._client.status()
+        except (ProtocolError, serial.SerialException, OSError, ValueError) as exc:
+            self.close_port()
+            delay = self._link.open_failed(f'{p["port"]}: {exc}', time.monotonic())
+            self.get_logger().warning(
+                f'cannot connect to the table on {p["port"]}: {exc}; retrying in {delay:g} s '
+                f'(attempt {self._link.open_failures})', throttle_duration_sec=THROTTLE_S)
+            return
+        self._link.connected()
+        kind = 'motorised' if self._status.motorised else 'manual'
+        self.get_logger().info(
+            f'{"reconnected" if self._link.reconnects else "connected"} to '
+            f'{self._identity.maker} {self._identity.model} s/n {self._identity.serial} '
+            f'(firmware {self._identity.firmware}) on {p["port"]}, {kind} table, '
+            f'dialect {self._codec.name}')
+
+    def _check_link(self) -> None:
+        if self._link is not None and self._link.due(time.monotonic()):
+            self._connect()
+
+    def _failure(self, exc: Exception) -> None:
+        assert self._link is not None
+        if isinstance(exc, ReplyTimeout):
+            kind = 'timeout'
+        elif isinstance(exc, DeviceError):
+            kind = 'device'
+        elif isinstance(exc, FramingError):
+            kind = 'framing'
+        elif isinstance(exc, ProtocolError):
+            kind = 'reply'
+        else:
+            kind = 'port'
+        dropped = self._link.failed(kind, str(exc), time.monotonic())
+        if dropped:
+            self.close_port()
+            self.get_logger().warning(
+                f'turntable link dropped ({kind}: {exc}); reconnecting in '
+                f'{self._link.next_attempt_s - time.monotonic():.2g} s',
+                throttle_duration_sec=THROTTLE_S)
+        else:
+            self.get_logger().warning(f'turntable {kind} error: {exc} '
+                                      f'({self._link.errors[kind]} so far)',
+                                      throttle_duration_sec=THROTTLE_S)
+            if self._client is not None:
+                try:
+                    self._client.resync()
+                except (serial.SerialException, OSError):
+                    pass
+
+    # --- polling and targets --------------------------------------------------------------
+
+    def _poll(self) -> None:
+        if self._client is None or self._link is None or not self._link.up:
+            return
+        before = self.get_clock().now()
+        try:
+            reading = self._client.measure()
+        except (ProtocolError, serial.SerialException, OSError) as exc:
+            self._failure(exc)
+            return
+        after = self.get_clock().now()
+        self._link.succeeded()
+        self._stale_lines = self._client.stale_lines
+        self._status = reading.status
+        self._angle_deg = reading.angle_deg
+        if reading.status.fault:
+            self.get_logger().warning('the table reports a fault (STAT? bit 2)',
+                                      throttle_duration_sec=THROTTLE_S)
+        msg = JointState()
+        middle = before.nanoseconds + max(0, after.nanoseconds - before.nanoseconds) // 2
+        msg.header.stamp = Time(nanoseconds=middle, clock_type=after.clock_type).to_msg()
+        msg.name = [JOINT_NAME]
+        msg.position = [math.radians(reading.angle_deg)]
+        msg.velocity = [math.radians(reading.velocity_deg_s)]
+        assert self._angle_pub is not None
+        self._angle_pub.publish(msg)
+
+    def _reject(self, reason: str) -> None:
+        self._targets_rejected += 1
+        self._last_rejection = reason
+        self.get_logger().warning(f'target rejected: {reason} ({self._targets_rejected} '
+                                  f'rejected so far)', throttle_duration_sec=THROTTLE_S)
+
+    def _on_target(self, msg: Float64) -> None:
+        target = msg.data
+        if not (math.isfinite(target) and abs(target) <= TARGET_LIMIT_RAD):
+            self._reject(f'target {target!r} rad is not a finite angle within ±2π')
+            return
+        if not self._params['allow_move']:
+            self._reject(f'target {target:.6f} rad: allow_move is false')
+            return
+        if self._client is None or self._link is None or not self._link.up:
+            self._reject(f'target {target:.6f} rad: the link is down')
+            return
+        if self._status is None or not self._status.motorised:
+            self._reject(f'target {target:.6f} rad: the table is manual (STAT? bit 1 clear); '
+                         f'turn it by hand')
+            return
+        if not self._status.remote:
+            self._reject(f'target {target:.6f} rad: the table is in local mode (STAT? bit 3 '
+                         f'clear)')
+            return
+        try:
+            self._client.move(math.degrees(target))
+        except DeviceError as exc:
+            self._reject(f'target {target:.6f} rad: the table refused MOVE: {exc}')
+            return
+        except (ProtocolError, serial.SerialException, OSError) as exc:
+            self._reject(f'target {target:.6f} rad: {exc}')
+            self._failure(exc)
+            return
+        self._targets_accepted += 1
+        self.get_logger().info(f'moving to {math.degrees(target):.6f} deg')
+
+    # --- diagnostics ----------------------------------------------------------------------
+
+    def _publish_diagnostics(self) -> None:
+        if self._diag_pub is None or self._link is None:
+            return
+        link = self._link
+        status = DiagnosticStatus(name=f'{self.get_name()}: turntable link',
+                                  hardware_id=self._identity.serial if self._identity else '')
+        if not link.up:
+            status.level = DiagnosticStatus.ERROR
+            wait = max(0.0, link.next_attempt_s - time.monotonic())
+            status.message = f'link down: {link.last_error}; next attempt in {wait:.1f} s'
+        elif self._status is not None and self._status.fault:
+            status.level = DiagnosticStatus.WARN
+            status.message = 'connected; the table reports a fault'
+        else:
+            status.level = DiagnosticStatus.OK
+            status.message = 'connected'
+        values = {
+            'port': self._params['port'],
+            'protocol': self._params['protocol'],
+            'state': link.state,
+            'active': str(self._poll_timer is not None).lower(),
+        }
+        if self._identity is not None:
+            values.update(maker=self._identity.maker, model=self._identity.model,
+                          serial=self._identity.serial, firmware=self._identity.firmware)
+        if self._status is not None:
+            values.update({name: str(getattr(self._status, name)).lower()
+                           for name in ('motorised', 'moving', 'fault', 'remote')})
+        values.update({
+            'angle_deg': f'{self._angle_deg:.8f}',
+            'readings': str(link.readings),
+            'connects': str(link.connects),
+            'reconnects': str(link.reconnects),
+            'link_drops': str(link.drops),
+            'open_failures': str(link.open_failures),
+            'consecutive_failures': str(link.consecutive_failures),
+            **{f'errors_{kind}': str(count) for kind, count in link.errors.items()},
+            'stale_lines': str(self._stale_lines),
+            'targets_accepted': str(self._targets_accepted),
+            'targets_rejected': str(self._targets_rejected),
+            'last_rejection': self._last_rejection,
+            'last_error': link.last_error,
+            'reconnect_delay_s': f'{link.delay_s:g}',
+        })
+        status.values = [KeyValue(key=k, value=v) for k, v in values.items()]
+        array = DiagnosticArray(status=[status])
+        array.header.stamp = self.get_clock().now().to_msg()
+        self._diag_pub.publish(array)
+
+
+def main(args: list[str] | None = None) -> int:
+    """Run the driver until interrupted; with ``autostart`` configure and activate it first."""
+    rclpy.init(args=args)
+    node = TurntableDriver()
+    try:
+        if node.get_parameter('autostart').value:
+            if node.trigger_configure() != TransitionCallbackReturn.SUCCESS:
+                node.get_logger().error('autostart: configure failed, see above')
+                return 1
+            if node.trigger_activate() != TransitionCallbackReturn.SUCCESS:
+                node.get_logger().error('autostart: activate failed')
+                return 1
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node.close_port()
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

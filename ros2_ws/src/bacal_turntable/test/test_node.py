@@ -1,0 +1,351 @@
+"""The installed ``turntable_driver`` as a process against a table emulator on a pty.
+
+The emulator is the device side of :mod:`bacal_turntable.protocol` in a thread of the test
+process, behind a symlink that stands for the stand's serial port (so a "new" port can appear
+at the same path). Topics are read by an rclpy node of the test's own context.
+"""
+
+import math
+import os
+from pathlib import Path
+import select
+import threading
+import time
+import tty
+
+from diagnostic_msgs.msg import DiagnosticArray
+from lifecycle_msgs.msg import Transition
+from lifecycle_msgs.srv import ChangeState, GetState
+import pytest
+import rclpy
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64
+
+from bacal_turntable import protocol
+
+pytestmark = pytest.mark.ros
+
+IDENTITY = protocol.Identity('BACAL', 'VT-1 emulator', 'SN-0042', '1.0')
+HALF_LSB_DEG = protocol.ANGLE_RESOLUTION_DEG / 2 * 1.001
+
+
+class TableEmulator:
+    """A rotary table speaking ``bacal-scpi/1`` on a pty whose slave ``link`` points to."""
+
+    def __init__(self, link: Path, *, motorised: bool, angle_deg: float,
+                 rate_deg_s: float = 30.0) -> None:
+        self.master, self.slave = os.openpty()
+        tty.setraw(self.slave)
+        staged = link.with_name(link.name + '.new')
+        staged.unlink(missing_ok=True)
+        staged.symlink_to(os.ttyname(self.slave))
+        os.replace(staged, link)
+        self.motorised = motorised
+        self.angle_deg = angle_deg
+        self.target_deg = angle_deg
+        self.rate_deg_s = rate_deg_s
+        self.silent = False
+        self.commands: list[protocol.Command] = []
+        self.lock = threading.Lock()
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def set_angle(self, angle_deg: float) -> None:
+        with self.lock:
+            self.angle_deg = self.target_deg = angle_deg
+
+    def requests(self) -> list[protocol.Request]:
+        with self.lock:
+            return [c.request for c in self.commands]
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(5)
+        os.close(self.master)
+        os.close(self.slave)
+
+    def _velocity(self) -> float:
+        if self.target_deg == self.angle_deg:
+            return 0.0
+        return math.copysign(self.rate_deg_s, self.target_deg - self.angle_deg)
+
+    def _advance(self, dt: float) -> None:
+        with self.lock:
+            step = self.target_deg - self.angle_deg
+            if abs(step) <= self.rate_deg_s * dt:
+                self.angle_deg = self.target_deg
+            else:
+                self.angle_deg += math.copysign(self.rate_deg_s * dt, step)
+
+    def _status(self) -> protocol.Status:
+        return protocol.Status(moving=self._velocity() != 0.0, motorised=self.motorised,
+                               remote=self.motorised)
+
+    def _reply(self, line: bytes) -> bytes:
+        try:
+            command = protocol.parse_command(line)
+        except protocol.CommandError as exc:
+            return protocol.format_error(exc.code, exc.text)
+        R = protocol.Request
+        with self.lock:
+            self.commands.append(command)
+            if command.request is R.IDENTIFY:
+                return protocol.format_identity(IDENTITY)
+            if command.request is R.MEASURE:
+                return protocol.format_measurement(protocol.Measurement(
+                    self.angle_deg, self._velocity(), self._status()))
+            if command.request is R.STATUS:
+                return protocol.format_status(self._status())
+            if command.request is R.MOVE and not self.motorised:
+                return protocol.format_error(protocol.SETTINGS_CONFLICT,
+                                             'Settings conflict; manual table')
+            if command.request is R.MOVE:
+                self.target_deg = command.angle_deg
+            elif command.request in (R.STOP, R.RESET):
+                self.target_deg = self.angle_deg
+            else:
+                return protocol.format_error(protocol.UNDEFINED_HEADER, 'Undefined header')
+            return protocol.format_ack()
+
+    def _run(self) -> None:
+        splitter = protocol.LineSplitter(protocol.MAX_LINE)
+        last = time.monotonic()
+        while not self._stop.is_set():
+            readable, _, _ = select.select([self.master], [], [], 0.01)
+            now = time.monotonic()
+            self._advance(now - last)
+            last = now
+            if not readable:
+                continue
+            splitter.feed(os.read(self.master, 4096))
+            while (line := splitter.pop()) is not None:
+                reply = self._reply(line)
+                if not self.silent:
+                    os.write(self.master, reply)
+
+
+class Graph:
+    """Subscriber to the driver's topics and publisher of targets, in the test process."""
+
+    def __init__(self, domain_id: int) -> None:
+        self.context = Context()
+        rclpy.init(context=self.context, domain_id=domain_id)
+        self.node = rclpy.create_node('turntable_test', context=self.context)
+        self.angles: list[JointState] = []
+        self.diagnostics: dict[str, str] = {}
+        self.diagnostic_level = b''
+        self.node.create_subscription(JointState, '/bacal/turntable/angle',
+                                      self.angles.append, 10)
+        self.node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag, 10)
+        self.target = self.node.create_publisher(
+            Float64, '/bacal/turntable/target',
+            QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE))
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self._thread = threading.Thread(target=self.executor.spin, daemon=True)
+        self._thread.start()
+
+    def _on_diag(self, msg: DiagnosticArray) -> None:
+        for status in msg.status:
+            if status.name == 'turntable_driver: turntable link':
+                self.diagnostics = {kv.key: kv.value for kv in status.values}
+                self.diagnostic_level = status.level
+
+    def latest_deg(self) -> float | None:
+        return math.degrees(self.angles[-1].position[0]) if self.angles else None
+
+    def call(self, srv_type, name: str, request, timeout: float = 10.0):
+        client = self.node.create_client(srv_type, name)
+        assert client.wait_for_service(timeout_sec=timeout), f'no service {name}'
+        future = client.call_async(request)
+        deadline = time.monotonic() + timeout
+        while not future.done():
+            assert time.monotonic() < deadline, f'no reply from {name}'
+            time.sleep(0.02)
+        return future.result()
+
+    def close(self) -> None:
+        self.executor.shutdown()
+        self.node.destroy_node()
+        rclpy.shutdown(context=self.context)
+        self._thread.join(5)
+
+
+@pytest.fixture
+def graph(ros_domain_id):
+    g = Graph(ros_domain_id)
+    yield g
+    g.close()
+
+
+@pytest.fixture
+def port_link(tmp_path):
+    return tmp_path / 'ttyTABLE'
+
+
+@pytest.fixture
+def emulators():
+    made: list[TableEmulator] = []
+
+    def make(link: Path, **kwargs) -> TableEmulator:
+        emulator = TableEmulator(link, **kwargs)
+        made.append(emulator)
+        return emulator
+
+    yield make
+    for emulator in made:
+        if not emulator._stop.is_set():
+            emulator.close()
+
+
+def start_driver(processes, executable, port: Path | str, *extra: str, autostart: bool = True):
+    argv = [str(executable('bacal_turntable', 'turntable_driver')), '--ros-args',
+            '-p', f'port:={port}', '-p', f'autostart:={str(autostart).lower()}',
+            '-p', 'poll_rate_hz:=25.0', '-p', 'reconnect_min_s:=0.2',
+            '-p', 'reconnect_max_s:=1.0', '-p', 'diagnostics_period_s:=0.2']
+    for item in extra:
+        argv += ['-p', item]
+    return processes.start('turntable_driver', argv)
+
+
+def test_published_angle_tracks_the_table_within_its_resolution(
+        processes, executable, wait_for, graph, port_link, emulators):
+    table = emulators(port_link, motorised=False, angle_deg=12.3456789012)
+    start_driver(processes, executable, port_link)
+    wait_for(lambda: graph.angles, 20, what='a first angle')
+    first = graph.angles[-1]
+    assert list(first.name) == ['turntable']
+    assert abs(math.degrees(first.position[0]) - 12.3456789012) <= HALF_LSB_DEG
+    assert first.velocity[0] == 0.0
+    assert first.header.stamp.sec > 0
+    for angle in (-33.3333333333, 0.0000000049, 179.9999999951):
+        table.set_angle(angle)
+        wait_for(lambda: abs(graph.latest_deg() - angle) <= HALF_LSB_DEG, 5,
+                 what=f'the published angle to reach {angle} deg')
+    wait_for(lambda: graph.diagnostics.get('readings', '0') != '0', 5, what='diagnostics')
+    diag = graph.diagnostics
+    assert (diag['maker'], diag['model'], diag['serial'], diag['firmware']) == (
+        'BACAL', 'VT-1 emulator', 'SN-0042', '1.0')
+    assert diag['state'] == 'connected' and diag['motorised'] == 'false'
+    assert graph.diagnostic_level == b'\x00'
+
+
+def test_move_drives_a_motorised_table_to_the_target(
+        processes, executable, wait_for, graph, port_link, emulators):
+    table = emulators(port_link, motorised=True, angle_deg=0.0, rate_deg_s=40.0)
+    start_driver(processes, executable, port_link)
+    wait_for(lambda: graph.diagnostics.get('motorised') == 'true', 20, what='a motorised link')
+    wait_for(lambda: graph.node.count_subscribers('/bacal/turntable/target'), 5,
+             what='the target subscription')
+    target_rad = math.radians(-15.0)
+    graph.target.publish(Float64(data=target_rad))
+    wait_for(lambda: any(abs(m.velocity[0]) > 0 for m in graph.angles), 5, what='motion')
+    moving = next(m for m in graph.angles if abs(m.velocity[0]) > 0)
+    assert moving.velocity[0] == pytest.approx(math.radians(-40.0))
+    wait_for(lambda: abs(graph.latest_deg() + 15.0) <= HALF_LSB_DEG
+             and graph.angles[-1].velocity[0] == 0.0, 5, what='arrival at -15 deg')
+    assert protocol.Request.MOVE in table.requests()
+    wait_for(lambda: graph.diagnostics.get('targets_accepted') == '1', 5, what='the count')
+    assert graph.diagnostics['targets_rejected'] == '0'
+
+
+def test_move_is_refused_for_a_manual_table_and_counted(
+        processes, executable, wait_for, graph, port_link, emulators):
+    table = emulators(port_link, motorised=False, angle_deg=5.0)
+    start_driver(processes, executable, port_link)
+    wait_for(lambda: graph.diagnostics.get('motorised') == 'false', 20, what='a manual link')
+    wait_for(lambda: graph.node.count_subscribers('/bacal/turntable/target'), 5,
+             what='the target subscription')
+    graph.target.publish(Float64(data=0.5))
+    wait_for(lambda: graph.diagnostics.get('targets_rejected') == '1', 5, what='the rejection')
+    assert 'the table is manual' in graph.diagnostics['last_rejection']
+    assert protocol.Request.MOVE not in table.requests()
+    assert abs(graph.latest_deg() - 5.0) <= HALF_LSB_DEG
+    graph.target.publish(Float64(data=math.nan))
+    wait_for(lambda: graph.diagnostics.get('targets_rejected') == '2', 5, what='the NaN')
+    assert 'nan rad is not a finite angle' in graph.diagnostics['last_rejection']
+
+
+def test_a_closed_port_is_reopened_with_backoff_and_counted(
+        processes, executable, wait_for, graph, port_link, emulators):
+    first = emulators(port_link, motorised=False, angle_deg=10.0)
+    start_driver(processes, executable, port_link)
+    wait_for(lambda: graph.diagnostics.get('readings', '0') != '0', 20, what='a first link')
+    first.close()
+    wait_for(lambda: graph.diagnostics.get('state') == 'down', 5, what='the link to drop')
+    assert graph.diagnostic_level == b'\x02'
+    time.sleep(1.0)
+    assert int(graph.diagnostics['open_failures']) >= 1
+    emulators(port_link, motorised=False, angle_deg=-20.0)
+    wait_for(lambda: abs(graph.latest_deg() + 20.0) <= HALF_LSB_DEG, 10,
+             what='readings from the new port')
+    wait_for(lambda: graph.diagnostics.get('reconnects') == '1', 5, what='the reconnect count')
+    diag = graph.diagnostics
+    assert diag['state'] == 'connected' and diag['link_drops'] == '1'
+    assert int(diag['errors_port']) >= 1
+    assert processes.procs[0][1].poll() is None
+
+
+def test_a_silent_device_times_out_drops_and_comes_back(
+        processes, executable, wait_for, graph, port_link, emulators):
+    table = emulators(port_link, motorised=False, angle_deg=1.0)
+    start_driver(processes, executable, port_link, 'timeout_s:=0.05', 'max_failures:=2')
+    wait_for(lambda: graph.diagnostics.get('readings', '0') != '0', 20, what='a first link')
+    table.silent = True
+    wait_for(lambda: graph.diagnostics.get('state') == 'down', 5, what='the link to drop')
+    assert int(graph.diagnostics['errors_timeout']) >= 2
+    table.set_angle(2.0)
+    table.silent = False
+    wait_for(lambda: abs(graph.latest_deg() - 2.0) <= HALF_LSB_DEG, 10, what='recovery')
+    wait_for(lambda: graph.diagnostics.get('reconnects') == '1', 5, what='the reconnect count')
+
+
+def test_lifecycle_transitions_over_change_state(
+        processes, executable, wait_for, graph, port_link, emulators):
+    emulators(port_link, motorised=False, angle_deg=3.0)
+    start_driver(processes, executable, port_link, autostart=False)
+    state = graph.call(GetState, '/turntable_driver/get_state', GetState.Request())
+    assert state.current_state.label == 'unconfigured'
+    reply = graph.call(ChangeState, '/turntable_driver/change_state',
+                       ChangeState.Request(transition=Transition(
+                           id=Transition.TRANSITION_CONFIGURE)))
+    assert reply.success
+    wait_for(lambda: graph.diagnostics.get('state') == 'connected', 5, what='the link')
+    time.sleep(0.5)
+    assert graph.angles == [] and graph.diagnostics['active'] == 'false'
+    reply = graph.call(ChangeState, '/turntable_driver/change_state',
+                       ChangeState.Request(transition=Transition(
+                           id=Transition.TRANSITION_ACTIVATE)))
+    assert reply.success
+    wait_for(lambda: graph.angles, 5, what='angles after activate')
+    reply = graph.call(ChangeState, '/turntable_driver/change_state',
+                       ChangeState.Request(transition=Transition(
+                           id=Transition.TRANSITION_DEACTIVATE)))
+    assert reply.success
+    time.sleep(0.3)
+    count = len(graph.angles)
+    time.sleep(0.5)
+    assert len(graph.angles) == count
+
+
+def test_missing_port_parameter_fails_autostart_with_a_clear_line(processes, executable):
+    result = processes.run('turntable_driver', [
+        str(executable('bacal_turntable', 'turntable_driver')), '--ros-args',
+        '-p', 'autostart:=true'], timeout=30)
+    assert result.returncode == 1
+    assert 'configure failed: port is empty' in result.stderr + result.stdout
+    assert 'Traceback' not in result.stderr
+
+
+def test_unknown_protocol_fails_autostart_with_the_known_ones(processes, executable, port_link):
+    result = processes.run('turntable_driver', [
+        str(executable('bacal_turntable', 'turntable_driver')), '--ros-args',
+        '-p', f'port:={port_link}', '-p', 'protocol:=nope/9', '-p', 'autostart:=true'],
+        timeout=30)
+    assert result.returncode == 1
+    assert "protocol 'nope/9' is not a known turntable dialect (known: bacal-scpi/1)" in (
+        result.stderr + result.stdout)
