@@ -23,7 +23,10 @@ setup(
     extras_require={'test': ['pytest']},
     entry_points={
         'console_scripts': [
+            'demo = bacal_bringup.demo:main',
             'echo = bacal_bringup.echo:main',
+            'monitor = bacal_bringup.monitor:main',
+            'run = bacal_bringup.runner:main',
             'set_face = bacal_bringup.set_face:main',
         ],
     },

@@ -1,0 +1,191 @@
+"""``./bacal run --config stand.yaml``: a calibration run on the real stand.
+
+Starts the same graph as the demo (recorder, turntable driver, accelerometer driver, estimator)
+on the real serial ports, with the system clock. The operator is guided on the terminal:
+
+1. mount the block on face 1, level face 3, type the level reading λ₁ (arcsec);
+2. turn the table to each angle the progress view names (manual table), or let the runner send
+   the targets (``--drive``, motorised table in remote mode); the estimator waits for the table
+   to arrive and settle, then averages;
+3. when face 1 is complete: the runner publishes face 0, asks for the re-mount on face 2 and
+   the level reading λ₂, then publishes face 2;
+4. when the estimator publishes the calibration: the graph stops (recorder last) and the report
+   is written.
+
+The level readings go to the estimator's ``level_arcsec`` parameter through the
+``rcl_interfaces/srv/SetParameters`` service; the face goes on ``/bacal/run/face``. Ctrl-C stops
+every process, the recorder last, and keeps the recording.
+"""
+
+import argparse
+import math
+from pathlib import Path
+import shutil
+import sys
+import time
+from typing import Callable
+
+from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+from rcl_interfaces.srv import SetParameters
+from std_msgs.msg import Float64, UInt8
+
+from bacal_bringup.graph import stand_graph
+from bacal_bringup.progress import ProgressView, Status
+from bacal_bringup.session import RunSession, SessionError
+from bacal_bringup.set_face import FACE_QOS, FACE_TOPIC
+
+ESTIMATOR_NODE = '/estimator'
+TARGET_TOPIC = '/bacal/turntable/target'
+
+
+def parse_level(text: str) -> float:
+    """Parse a level reading typed by the operator (arcsec); ValueError says what is wrong."""
+    try:
+        value = float(text.strip().replace(',', '.'))
+    except ValueError:
+        raise ValueError(f'{text.strip()!r} is not a number of arcseconds') from None
+    if not math.isfinite(value) or abs(value) > 3600.0:
+        raise ValueError(f'{value:g} arcsec is not a level reading (|λ| ≤ 3600″ expected)')
+    return value
+
+
+def ask_level(face: int, ask: Callable[[str], str] = input) -> float:
+    """Ask for λ of ``face`` until the operator types a valid reading."""
+    while True:
+        text = ask(f'Level reading of face 3 with the block on face {face}, λ{face} in arcsec: ')
+        try:
+            return parse_level(text)
+        except ValueError as exc:
+            print(f'  {exc}; try again')
+
+
+def parse_args(argv: list[str]) -> argparse.Namespace:
+    parser = argparse.ArgumentParser(prog='run', description=__doc__.splitlines()[0])
+    parser.add_argument('--config', type=Path, required=True, metavar='STAND.yaml',
+                        help='stand parameter file (ARCHITECTURE.md §4.2), read by every node')
+    parser.add_argument('--output', type=Path, default=None, metavar='DIR',
+                        help='run directory (default ./runs/<UTC date-time>)')
+    parser.add_argument('--turntable-port', default=None, metavar='PORT',
+                        help='serial port of the table (default: the port in the config)')
+    parser.add_argument('--accel-port', default=None, metavar='PORT',
+                        help='serial port of the block electronics (default: from the config)')
+    parser.add_argument('--drive', action='store_true',
+                        help='motorised table: send each next angle on /bacal/turntable/target')
+    parser.add_argument('--timeout', type=float, default=8 * 3600.0, metavar='S',
+                        help='give up after S seconds (default 8 h, the stability window)')
+    return parser.parse_args(argv)
+
+
+class Operator:
+    """Terminal prompts and the face / level / target messages of a hardware run."""
+
+    def __init__(self, session: RunSession, drive: bool,
+                 ask: Callable[[str], str] = input) -> None:
+        self.session = session
+        self.ask = ask
+        self.face_pub = session.node.create_publisher(UInt8, FACE_TOPIC, FACE_QOS)
+        self.target_pub = session.node.create_publisher(Float64, TARGET_TOPIC, 1) if drive \
+            else None
+        self.params = session.node.create_client(SetParameters,
+                                                 f'{ESTIMATOR_NODE}/set_parameters')
+        self.levels = [math.nan, math.nan]
+        self.face = 0
+        self._last_target: float | None = None
+
+    def publish_face(self, face: int) -> None:
+        """Publish the face on /bacal/run/face (transient local)."""
+        self.face = face
+        self.face_pub.publish(UInt8(data=face))
+        self.session.view.message(f'face {face} published on {FACE_TOPIC}')
+
+    def set_level(self, face: int, value: float) -> None:
+        """Set λ of ``face`` in the estimator's ``level_arcsec`` [λ₁, λ₂]."""
+        self.levels[face - 1] = value
+        known = [0.0 if math.isnan(v) else v for v in self.levels]
+        deadline = time.monotonic() + 30.0
+        while not self.params.service_is_ready():
+            if time.monotonic() > deadline:
+                raise SessionError(f'{ESTIMATOR_NODE}/set_parameters is not available; is the '
+                                   'estimator running?')
+            self.session.spin(0.1)
+        request = SetParameters.Request()
+        request.parameters = [Parameter(name='level_arcsec', value=ParameterValue(
+            type=ParameterType.PARAMETER_DOUBLE_ARRAY, double_array_value=known))]
+        future = self.params.call_async(request)
+        while not future.done():
+            if time.monotonic() > deadline:
+                raise SessionError(f'{ESTIMATOR_NODE} did not answer set_parameters')
+            self.session.spin(0.05)
+        result = future.result().results[0]
+        if not result.successful:
+            raise SessionError(f'the estimator rejected level_arcsec={known}: {result.reason}')
+        self.session.view.message(f'level_arcsec set to {known} on {ESTIMATOR_NODE}')
+
+    def mount(self, face: int) -> None:
+        """Guide the (re-)mount on ``face``: level reading, parameter, face message."""
+        if self.face != 0:
+            self.publish_face(0)
+        self.ask(f'Mount the block on face {face}, level face 3 with the bubble level, then '
+                 'press Enter: ')
+        self.set_level(face, ask_level(face, self.ask))
+        self.publish_face(face)
+
+    def follow(self, status: Status) -> None:
+        """React to a status: drive the table, or ask for the next face when one is done."""
+        if self.target_pub is not None and status.state in ('waiting_for_move', 'moving') \
+                and status.next_angle_deg is not None \
+                and status.next_angle_deg != self._last_target:
+            self._last_target = status.next_angle_deg
+            self.target_pub.publish(Float64(data=math.radians(status.next_angle_deg)))
+        if status.face_request not in (None, 0, self.face) and status.face == self.face:
+            self.mount(int(status.face_request))
+
+
+def run(args: argparse.Namespace) -> int:
+    if not args.config.is_file():
+        raise SessionError(f'stand configuration {args.config} does not exist')
+    out = (args.output or Path('runs') / time.strftime('%Y%m%dT%H%M%SZ', time.gmtime()))
+    out = out.resolve()
+    if (out / 'recording').exists():
+        raise SessionError(f'{out / "recording"} exists already; choose another --output')
+    out.mkdir(parents=True, exist_ok=True)
+    view = ProgressView(sys.stdout, tty=sys.stdout.isatty(),
+                        width=shutil.get_terminal_size((100, 24)).columns)
+    with RunSession(out, view) as session:
+        view.message(f'bacal run: ROS_DOMAIN_ID={session.domain_id}, output {out}')
+        for command in stand_graph(args.config.resolve(), out, args.turntable_port,
+                                   args.accel_port, use_sim_time=False):
+            session.start(command)
+        session.activate_drivers(('turntable_driver', 'accel_driver'), timeout=60.0)
+        operator = Operator(session, args.drive)
+        operator.mount(1)
+        deadline = time.monotonic() + args.timeout
+        while session.result_text is None or not (out / 'calibration.yaml').is_file():
+            if time.monotonic() > deadline:
+                raise SessionError(f'no calibration within {args.timeout:g} s')
+            session.spin(0.2)
+            if view.last is not None:
+                operator.follow(view.last)
+        session.stop_graph()
+        written = session.write_report()
+        for label, path in (('recording', out / 'recording'),
+                            ('calibration', out / 'calibration.yaml'),
+                            ('report', written[0]), ('logs', out / 'logs')):
+            view.message(f'  {label:12s} {path}')
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse_args(sys.argv[1:] if argv is None else argv)
+    try:
+        return run(args)
+    except SessionError as exc:
+        print(f'run: {exc}', file=sys.stderr)
+        return 1
+    except (KeyboardInterrupt, EOFError):
+        print('run: interrupted; every process stopped, the recording is kept', file=sys.stderr)
+        return 130
+
+
+if __name__ == '__main__':
+    sys.exit(main())

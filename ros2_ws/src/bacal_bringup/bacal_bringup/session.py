@@ -1,0 +1,217 @@
+"""A run session: the supervised graph plus a small rclpy node that follows it.
+
+Shared by ``demo`` (virtual stand) and ``run`` (hardware). The session leases a ROS_DOMAIN_ID
+(or takes the user's), starts the children through the supervisor with their logs in
+``DIR/logs``, brings the lifecycle drivers to active, shows ``/bacal/run/status`` in the
+progress view, waits for ``/bacal/estimator/result`` and the estimator's ``calibration.yaml``,
+and stops everything in order on exit — also on Ctrl-C or an error: the estimator, drivers and
+virtual stand first, the recorder last, so the recording keeps every message.
+"""
+
+import os
+from pathlib import Path
+import time
+from typing import Callable
+
+from lifecycle_msgs.msg import State, Transition
+from lifecycle_msgs.srv import ChangeState, GetState
+import rclpy
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
+from std_msgs.msg import String
+
+from bacal_bringup.graph import NodeCommand
+from bacal_bringup.progress import parse_status, ProgressView, StatusError
+from bacal_bringup.supervisor import choose_domain_id, Supervisor, SupervisorError
+from bacal_estimator.report import ReportError, write_report
+
+STATUS_TOPIC = '/bacal/run/status'
+RESULT_TOPIC = '/bacal/estimator/result'
+LATCHED = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL,
+                     reliability=ReliabilityPolicy.RELIABLE)
+
+
+class SessionError(RuntimeError):
+    """The run cannot go on; the message says what failed and where its log is."""
+
+
+def installed_executable(package: str, executable: str) -> Path:
+    """Return where ``ros2 run package executable`` finds the executable (ament index)."""
+    from ament_index_python.packages import get_package_prefix, PackageNotFoundError
+    try:
+        prefix = Path(get_package_prefix(package))
+    except PackageNotFoundError:
+        raise SessionError(f'package {package} is not installed; run ./bacal build') from None
+    path = prefix / 'lib' / package / executable
+    if not (path.is_file() and os.access(path, os.X_OK)):
+        raise SessionError(f'{package}/{executable} is not installed at {path}; '
+                           'run ./bacal build')
+    return path
+
+
+class RunSession:
+    """Start, follow and stop one run; use as a context manager.
+
+    Parameters
+    ----------
+    out : Path
+        Run directory (logs, recording, calibration, report).
+    view : ProgressView
+        Where progress and messages go.
+    lookup : callable, optional
+        ``(package, executable) -> Path``; the ament index by default.
+    """
+
+    def __init__(self, out: Path, view: ProgressView,
+                 lookup: Callable[[str, str], Path] = installed_executable) -> None:
+        self.out = Path(out)
+        self.view = view
+        self.lookup = lookup
+        self.domain_id, self._lease = choose_domain_id(os.environ)
+        env = dict(os.environ)
+        env['ROS_DOMAIN_ID'] = str(self.domain_id)
+        env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+        env['PYTHONUNBUFFERED'] = '1'
+        self.supervisor = Supervisor(self.out / 'logs', env)
+        self.result_text: str | None = None
+        self.rejected_status = 0
+        self._stopped = False
+        rclpy.init(domain_id=self.domain_id,
+                   signal_handler_options=SignalHandlerOptions.NO)
+        self.node = rclpy.create_node('bacal_run_session')
+        self.node.create_subscription(String, STATUS_TOPIC, self._on_status, LATCHED)
+        self.node.create_subscription(String, RESULT_TOPIC, self._on_result, LATCHED)
+
+    # ------------------------------------------------------------------ context manager
+
+    def __enter__(self) -> 'RunSession':
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop_graph()
+        self.node.destroy_node()
+        rclpy.try_shutdown()
+        if self._lease is not None:
+            self._lease.release()
+
+    # ------------------------------------------------------------------ callbacks
+
+    def _on_status(self, msg: String) -> None:
+        try:
+            status = parse_status(msg.data)
+        except StatusError as exc:
+            self.rejected_status += 1
+            if self.rejected_status in (1, 10, 100) or self.rejected_status % 1000 == 0:
+                self.view.message(f'warning: status message #{self.rejected_status} not shown: '
+                                  f'{exc}')
+            return
+        self.view.update(status)
+
+    def _on_result(self, msg: String) -> None:
+        self.result_text = msg.data
+
+    # ------------------------------------------------------------------ steps
+
+    def start(self, command: NodeCommand) -> None:
+        """Start one process of the graph."""
+        try:
+            self.supervisor.start(command.name, command.argv(self.lookup), command.stop_rank)
+        except SupervisorError as exc:
+            raise SessionError(str(exc)) from None
+
+    def spin(self, seconds: float) -> None:
+        """Process callbacks for ``seconds`` and fail if a child died meanwhile."""
+        deadline = time.monotonic() + seconds
+        while True:
+            rclpy.spin_once(self.node, timeout_sec=min(0.1, max(0.0, deadline - time.monotonic())))
+            self.check_children()
+            if time.monotonic() >= deadline:
+                return
+
+    def check_children(self) -> None:
+        """Raise SessionError naming a child that exited on its own, with its log's tail."""
+        dead = self.supervisor.exited()
+        if dead:
+            child = dead[0]
+            tail = self.supervisor.log_tail(child.name, 12)
+            raise SessionError(f'{child.name} exited with status {child.returncode}; its log '
+                               f'{child.log_path} ends:\n{tail}')
+
+    def wait_for_paths(self, paths: dict[str, Path], timeout: float) -> dict[str, Path]:
+        """Wait until every path exists (ptys, files written by a child); return them."""
+        deadline = time.monotonic() + timeout
+        while True:
+            missing = [k for k, p in paths.items() if not p.exists()]
+            if not missing:
+                return paths
+            if time.monotonic() > deadline:
+                raise SessionError(f'{", ".join(missing)} did not appear within {timeout:g} s '
+                                   f'({", ".join(str(paths[k]) for k in missing)})')
+            self.spin(0.1)
+
+    def activate_drivers(self, names: tuple[str, ...], timeout: float) -> None:
+        """Bring lifecycle nodes to active: configure (opens the port), then activate."""
+        for name in names:
+            get = self.node.create_client(GetState, f'/{name}/get_state')
+            change = self.node.create_client(ChangeState, f'/{name}/change_state')
+            deadline = time.monotonic() + timeout
+            while not (get.service_is_ready() and change.service_is_ready()):
+                if time.monotonic() > deadline:
+                    raise SessionError(f'lifecycle node /{name} did not come up within '
+                                       f'{timeout:g} s; see {self.out / "logs"}')
+                self.spin(0.1)
+            steps = ((Transition.TRANSITION_CONFIGURE, State.PRIMARY_STATE_INACTIVE),
+                     (Transition.TRANSITION_ACTIVATE, State.PRIMARY_STATE_ACTIVE))
+            for transition, goal in steps:
+                state = self._call(get, GetState.Request(), deadline, name).current_state.id
+                if state == goal or (goal == State.PRIMARY_STATE_INACTIVE
+                                     and state == State.PRIMARY_STATE_ACTIVE):
+                    continue
+                request = ChangeState.Request()
+                request.transition.id = transition
+                if not self._call(change, request, deadline, name).success:
+                    raise SessionError(f'/{name} refused transition {transition}; see its log '
+                                       f'{self.out / "logs" / (name + ".log")}')
+            self.view.message(f'{name}: active')
+            self.node.destroy_client(get)
+            self.node.destroy_client(change)
+
+    def _call(self, client, request, deadline: float, name: str):
+        future = client.call_async(request)
+        while not future.done():
+            if time.monotonic() > deadline:
+                raise SessionError(f'/{name}: no answer from {client.srv_name}')
+            self.spin(0.05)
+        return future.result()
+
+    def wait_for_calibration(self, timeout: float) -> Path:
+        """Wait for the estimator's result and its ``calibration.yaml``; return the path."""
+        deadline = time.monotonic() + timeout
+        path = self.out / 'calibration.yaml'
+        while self.result_text is None or not path.is_file():
+            if time.monotonic() > deadline:
+                what = ('no result on ' + RESULT_TOPIC if self.result_text is None
+                        else f'{path} was not written')
+                raise SessionError(f'{what} within {timeout:g} s; see {self.out / "logs"}')
+            self.spin(0.2)
+        return path
+
+    def stop_graph(self) -> None:
+        """Stop every child: rank 0 first, the recorder last (idempotent)."""
+        if self._stopped:
+            return
+        self._stopped = True
+        self.view.close()
+        codes = self.supervisor.stop(timeout=15.0)
+        bad = {n: c for n, c in codes.items() if c not in (0, -2, 130)}
+        if bad:
+            self.view.message('exit status: ' + ', '.join(f'{n} {c}' for n, c in bad.items())
+                              + f' (logs in {self.out / "logs"})')
+
+    def write_report(self, truth: Path | None = None) -> list[Path]:
+        """Write ``report.html`` and ``report.md`` from ``calibration.yaml`` (and the truth)."""
+        try:
+            return write_report(self.out / 'calibration.yaml', self.out / 'report.html',
+                                truth=truth)
+        except ReportError as exc:
+            raise SessionError(f'report: {exc}') from None
