@@ -5,6 +5,7 @@ process, behind a symlink that stands for the stand's serial port (so a "new" po
 at the same path). Topics are read by an rclpy node of the test's own context.
 """
 
+import ast
 import math
 import os
 from pathlib import Path
@@ -13,6 +14,8 @@ import threading
 import time
 import tty
 
+from ament_index_python.packages import get_package_share_directory
+from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray
 from lifecycle_msgs.msg import Transition
 from lifecycle_msgs.srv import ChangeState, GetState
@@ -21,10 +24,13 @@ import rclpy
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
+import yaml
 
 from bacal_turntable import protocol
+from bacal_turntable.node import PARAMETERS
 
 pytestmark = pytest.mark.ros
 
@@ -349,3 +355,58 @@ def test_unknown_protocol_fails_autostart_with_the_known_ones(processes, executa
     assert result.returncode == 1
     assert "protocol 'nope/9' is not a known turntable dialect (known: bacal-scpi/1)" in (
         result.stderr + result.stdout)
+
+
+def test_stamps_follow_sim_time_when_use_sim_time_is_set(
+        processes, executable, wait_for, graph, port_link, emulators):
+    emulators(port_link, motorised=False, angle_deg=7.0)
+    clock = graph.node.create_publisher(Clock, '/clock', 10)
+    stop = threading.Event()
+    sim_start = 5000.0
+
+    def tick() -> None:
+        t = sim_start
+        while not stop.is_set():
+            clock.publish(Clock(clock=Time(sec=int(t), nanosec=int(round(t % 1 * 1e9)))))
+            t += 0.01
+            time.sleep(0.01)
+
+    ticker = threading.Thread(target=tick, daemon=True)
+    ticker.start()
+    try:
+        start_driver(processes, executable, port_link, 'use_sim_time:=true')
+        wait_for(lambda: len(graph.angles) >= 5, 20, what='angles on sim time')
+    finally:
+        stop.set()
+        ticker.join(5)
+    stamps = [m.header.stamp.sec + m.header.stamp.nanosec * 1e-9 for m in graph.angles]
+    assert all(sim_start <= s < sim_start + 100.0 for s in stamps), stamps[:5]
+    assert stamps == sorted(stamps)
+
+
+def test_the_shipped_config_is_accepted_and_documents_every_parameter(
+        processes, executable, wait_for, graph, port_link, emulators):
+    config = Path(get_package_share_directory('bacal_turntable')) / 'config' / 'turntable.yaml'
+    text = config.read_text()
+    values = yaml.safe_load(text)['turntable_driver']['ros__parameters']
+    assert set(values) == set(PARAMETERS)
+    assert {k: v for k, v in values.items() if k != 'port'} == {
+        k: spec[0] for k, spec in PARAMETERS.items() if k != 'port'}
+    lines = text.splitlines()
+    for i, line in enumerate(lines):
+        if line.strip().split(':')[0] in values:
+            assert lines[i - 1].strip().startswith('#'), f'no comment above {line!r}'
+    emulators(port_link, motorised=False, angle_deg=4.0)
+    processes.start('turntable_driver', [
+        str(executable('bacal_turntable', 'turntable_driver')), '--ros-args',
+        '--params-file', str(config), '-p', f'port:={port_link}', '-p', 'autostart:=true'])
+    wait_for(lambda: graph.angles, 20, what='angles with the shipped config')
+    assert abs(graph.latest_deg() - 4.0) <= HALF_LSB_DEG
+
+
+def test_the_launch_file_compiles():
+    path = Path(get_package_share_directory('bacal_turntable')) / 'launch' / 'turntable.launch.py'
+    tree = ast.parse(path.read_text(), str(path))
+    compile(tree, str(path), 'exec')
+    names = {node.name for node in tree.body if isinstance(node, ast.FunctionDef)}
+    assert 'generate_launch_description' in names
