@@ -24,6 +24,8 @@ setup(
     entry_points={
         'console_scripts': [
             'report = bacal_estimator.report_cli:main',
+            'recorder = bacal_estimator.recorder_node:main',
+            'play = bacal_estimator.play:main',
         ],
     },
 )
