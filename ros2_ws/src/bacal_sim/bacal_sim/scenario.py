@@ -15,6 +15,7 @@ from typing import Any, Mapping, Sequence
 
 import yaml
 
+from bacal_estimator.plan import Plan as EstimatorPlan, PlanError
 from bacal_estimator.units import PARAMETER_NAMES
 
 FORMAT = 'bacal-scenario/1'
@@ -262,11 +263,28 @@ class Fault:
 
 @dataclass(frozen=True)
 class Plan:
-    """A suggested plan for the estimator / sequencer (the scenario only carries it)."""
+    """A suggested plan, in the estimator's plan parameters (``bacal_estimator.plan``).
 
-    angles_deg: tuple[float, ...]
+    Attributes
+    ----------
+    name : str
+        'thesis' or 'time_symmetric'.
+    step_deg, half_range_deg : float
+        Step and half width of the ranges around 0° and 180° [deg].
+    settle_s, dwell_s : float
+        Stillness before averaging and averaging interval [s].
+    """
+
+    name: str
+    step_deg: float
+    half_range_deg: float
     settle_s: float
     dwell_s: float
+
+    def angles_deg(self) -> list[float]:
+        """Return the planned table angles of face 1 in order [deg]."""
+        plan = EstimatorPlan.build(self.name, self.step_deg, self.half_range_deg)
+        return [p.phi_deg for p in plan.positions if p.face == 1]
 
 
 @dataclass(frozen=True)
@@ -514,14 +532,15 @@ def _parse_plan(top: _Section) -> Plan | None:
     if 'plan' not in top.data:
         return None
     sec = top.section('plan')
-    angles = sec._raw('angles_deg')
-    if not isinstance(angles, list) or not angles:
-        raise ScenarioError(f'plan.angles_deg: expected a list of angles, got {angles!r}')
-    out = Plan(tuple(_number(a, f'plan.angles_deg[{i}]', -360.0, 360.0, False)
-                     for i, a in enumerate(angles)),
+    out = Plan(name=sec.string('name'), step_deg=sec.number('step_deg', positive=True),
+               half_range_deg=sec.number('half_range_deg', positive=True),
                settle_s=sec.number('settle_s', low=0.0),
                dwell_s=sec.number('dwell_s', positive=True))
     sec.done()
+    try:
+        out.angles_deg()
+    except PlanError as exc:
+        raise ScenarioError(f'scenario.plan: {exc}') from None
     return out
 
 

@@ -326,8 +326,34 @@ class VirtualStand:
             'accel': _plain(asdict(sc.accel)),
         }
         if sc.plan is not None:
-            doc['plan'] = _plain(asdict(sc.plan))
+            doc['plan'] = {**_plain(asdict(sc.plan)), 'angles_deg': sc.plan.angles_deg()}
         return doc
+
+    def stand_parameters(self) -> dict[str, Any]:
+        """Return the estimator's stand parameters (ARCHITECTURE §4.2) for this scenario.
+
+        The known (attested) stand quantities, the suggested plan and its dwell settings, and
+        ``chi_mode`` 'estimate' when the block stays powered through the re-mount (biases
+        continuous) or 'fixed' at the true χ when it is power-cycled (METHOD §3.2).
+        """
+        sc = self.scenario
+        stand = sc.stand
+        out: dict[str, Any] = {
+            'gamma_deg': float(stand.gamma_deg),
+            'delta_arcsec': float(stand.known_delta_arcsec),
+            'g_local_mps2': float(stand.known_g_local_mps2),
+            'level_arcsec': [float(v) for v in stand.known_level_arcsec],
+        }
+        if sc.operator.power == 'kept':
+            out['chi_mode'] = 'estimate'
+        else:
+            out['chi_mode'] = 'fixed'
+            out['chi_arcsec'] = float(sc.parameters['chi'])
+        if sc.plan is not None:
+            out.update({'plan': sc.plan.name, 'plan_step_deg': float(sc.plan.step_deg),
+                        'plan_half_range_deg': float(sc.plan.half_range_deg),
+                        'settle_s': float(sc.plan.settle_s), 'dwell_s': float(sc.plan.dwell_s)})
+        return out
 
 
 def _plain(value: Any) -> Any:

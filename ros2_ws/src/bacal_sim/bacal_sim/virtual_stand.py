@@ -8,7 +8,7 @@ simulated time, and plays the operator: it reads ``/bacal/run/next_angle`` and
 ``<tty_dir>/turntable`` and ``<tty_dir>/accel``. The node itself runs on the system clock.
 
     ros2 run bacal_sim virtual_stand --scenario short --speed 30 --tty-dir /tmp/stand \\
-        --truth-out /tmp/stand/truth.yaml --seed 1
+        --truth-out /tmp/stand/truth.yaml --params-out /tmp/stand/stand.yaml --seed 1
 """
 
 import argparse
@@ -46,7 +46,7 @@ def scenario_path(name: str) -> Path:
     if path.suffix in ('.yaml', '.yml') or os.sep in name:
         return path
     share = Path(get_package_share_directory('bacal_sim'))
-    return share / 'config' / 'scenarios' / f'{name}.yaml'
+    return share / 'scenarios' / f'{name}.yaml'
 
 
 def parse_args(argv: list[str]) -> argparse.Namespace:
@@ -59,6 +59,9 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
                         help='directory for the device symlinks turntable and accel')
     parser.add_argument('--truth-out', default='',
                         help='write the truth (parameters, stand, injected errors) to this YAML')
+    parser.add_argument('--params-out', default='',
+                        help='write the estimator stand parameter file (known stand quantities, '
+                             'plan) for this scenario to this YAML')
     parser.add_argument('--seed', type=int, default=0, help='seed of every random draw')
     parser.add_argument('--clock-rate', type=float, default=100.0,
                         help='/clock messages per wall second (default 100)')
@@ -80,6 +83,8 @@ class VirtualStandNode(Node):
                                         'directory of the device symlinks turntable, accel'))
         self.truth_out = self._param('truth_out', args.truth_out,
                                      'truth YAML file to write (empty: none)')
+        self.params_out = self._param('params_out', args.params_out,
+                                      'estimator stand parameter file to write (empty: none)')
         self.seed = self._param('seed', args.seed, 'seed of every random draw',
                                 integer=(0, 2 ** 31 - 1))
         self.clock_rate = self._param('clock_rate', args.clock_rate,
@@ -105,6 +110,10 @@ class VirtualStandNode(Node):
         self.lock = threading.Lock()
         self.stand.start()
         self._write_truth()
+        if self.params_out:
+            self._write(Path(self.params_out), yaml.safe_dump(
+                {'bacal_estimator': {'ros__parameters': self.stand.stand_parameters()}},
+                sort_keys=False))
         self.sim_clock = SimClock(self.speed, time.monotonic(), self.epoch)
         self.thread = threading.Thread(target=self._run, name='virtual_stand_sim', daemon=True)
         self.thread.start()
@@ -123,14 +132,17 @@ class VirtualStandNode(Node):
                                                      step=1)]
         return self.declare_parameter(name, default, descriptor).value
 
-    def _write_truth(self) -> None:
-        if not self.truth_out:
-            return
-        path = Path(self.truth_out)
+    @staticmethod
+    def _write(path: Path, text: str) -> None:
         path.parent.mkdir(parents=True, exist_ok=True)
         tmp = path.with_name(f'.{path.name}.tmp')
-        tmp.write_text(yaml.safe_dump(self.stand.truth_document(), sort_keys=False))
+        tmp.write_text(text)
         os.replace(tmp, path)
+
+    def _write_truth(self) -> None:
+        if self.truth_out:
+            self._write(Path(self.truth_out),
+                        yaml.safe_dump(self.stand.truth_document(), sort_keys=False))
 
     def _stamp(self, seconds: float) -> Time:
         sec = math.floor(seconds)

@@ -95,8 +95,10 @@ operator:                           # the simulated operator
   pause_s: 1.0                      # pause between the overshoot and the correction, s
   final_error_arcsec: 3.0           # scatter of where the reading is left (1 sigma), arcsec
 
-plan:                               # suggested plan (the estimator's settings decide)
-  angles_deg: [-45, -15, 15, 45, 135, 165, 195, 225]  # per face
+plan:                               # suggested plan, written into --params-out for the estimator
+  name: thesis                      # thesis (each angle once) or time_symmetric
+  step_deg: 30.0                     # step between positions, deg
+  half_range_deg: 45.0              # half width of the ranges around 0 and 180 deg, deg
   settle_s: 20.0                    # stillness before averaging, s
   dwell_s: 40.0                     # averaging interval, s
 
