@@ -104,7 +104,8 @@ def _check(H: Array, z: Array, R: Array) -> tuple[Array, Array, Array]:
     return H, z, R
 
 
-def information_fit(H: npt.ArrayLike, z: npt.ArrayLike, R: npt.ArrayLike) -> CoefficientFit:
+def information_fit(H: npt.ArrayLike, z: npt.ArrayLike, R: npt.ArrayLike,
+                    prior_variance: Optional[float] = None) -> CoefficientFit:
     """
     Solve step (a) in information form: Lambda = sum H^T R^-1 H, x = Lambda^-1 sum H^T R^-1 z.
 
@@ -116,6 +117,8 @@ def information_fit(H: npt.ArrayLike, z: npt.ArrayLike, R: npt.ArrayLike) -> Coe
         Residuals, ug.
     R : (N, 3, 3) array_like
         Measurement noise covariances, ug^2.
+    prior_variance : float, optional
+        Variance of a zero-mean prior, ug^2, as in `filterpy_fit`; None for a diffuse prior.
 
     Returns
     -------
@@ -125,6 +128,10 @@ def information_fit(H: npt.ArrayLike, z: npt.ArrayLike, R: npt.ArrayLike) -> Coe
     Ha, za, Ra = _check(np.asarray(H), np.asarray(z), np.asarray(R))
     W = np.linalg.inv(Ra)
     info = np.einsum('kai,kab,kbj->ij', Ha, W, Ha)
+    if prior_variance is not None:
+        if not (np.isfinite(prior_variance) and prior_variance > 0):
+            raise KalmanError(f'prior_variance must be positive, got {prior_variance!r}')
+        info = info + np.eye(info.shape[0]) / prior_variance
     xi = np.einsum('kai,kab,kb->i', Ha, W, za)
     info = 0.5 * (info + info.T)
     try:

@@ -412,24 +412,59 @@ def _apply(params: Parameters, ext: Array, step_report: Array, model: _Model,
 def _solve_normal(A: Array, g: Array, names: list[str]) -> tuple[Array, Array]:
     """Solve A x = g for the symmetric information A; raise EstimationError if singular."""
     d = np.sqrt(np.abs(np.diag(A)))
-    zero = d == 0
-    if np.any(zero):
-        unseen = [n for n, z in zip(names, zero) if z]
-        raise EstimationError(f'singular design: the data carry no information on '
-                              f'{", ".join(unseen)}')
+    zero = d <= 1e-150
+    d = np.where(zero, 1.0, d)
     S = A / np.outer(d, d)
     w, V = np.linalg.eigh(S)
     bad = w < SINGULAR_RTOL * w[-1]
     if np.any(bad):
-        v = V[:, int(np.argmin(w))]
-        order = np.argsort(-np.abs(v))
-        involved = [f'{names[i]} ({v[i]:+.2f})' for i in order if abs(v[i]) > 0.1][:8]
+        if np.any(zero):
+            what = 'the data carry no information on ' + ', '.join(
+                n for n, z in zip(names, zero) if z)
+        else:
+            v = V[:, int(np.argmin(w))]
+            order = np.argsort(-np.abs(v))
+            what = 'unobservable combination of ' + ', '.join(
+                f'{names[i]} ({v[i]:+.2f})' for i in order if abs(v[i]) > 0.1)
         raise EstimationError(f'singular design: rank {int(np.sum(~bad))} of {len(names)} '
-                              f'unknowns; unobservable combination of '
-                              f'{", ".join(involved)} (check gamma, the plan and the options)')
+                              f'unknowns; {what} (check gamma, the plan and the options)')
     Sinv = (V / w) @ V.T
     cov = Sinv / np.outer(d, d)
     return cov @ g, cov
+
+
+def normal_covariance(jacobian: npt.ArrayLike, noise_weights: npt.ArrayLike,
+                      names: list[str]) -> Array:
+    """
+    Return (H^T W H)^-1 for dwell-level Jacobian columns; raise if they are not all observable.
+
+    Parameters
+    ----------
+    jacobian : (3 N, n) array_like
+        d h / d unknowns, ug per reporting unit, dwell-major rows (as `Estimate.jacobian`).
+    noise_weights : (N, 3, 3) array_like
+        Per-dwell R_k^-1, 1/ug^2.
+    names : list of str
+        Names of the n columns, for the error message.
+
+    Returns
+    -------
+    covariance : (n, n) ndarray
+        Reporting units.
+
+    Raises
+    ------
+    EstimationError
+        The columns are rank deficient; the message names the rank and the unobservable
+        parameters or combination.
+
+    """
+    W = np.asarray(noise_weights, dtype=float)
+    J = np.asarray(jacobian, dtype=float).reshape(W.shape[0], 3, -1)
+    if J.shape[2] != len(names):
+        raise EstimationError(f'jacobian has {J.shape[2]} columns but {len(names)} names')
+    A = np.einsum('kai,kab,kbj->ij', J, W, J)
+    return _solve_normal(0.5 * (A + A.T), np.zeros(len(names)), names)[1]
 
 
 def _step_a(model: _Model, params: Parameters, ext: Array, sigma_phi: float,
@@ -514,10 +549,8 @@ def _finish(model: _Model, options: EstimatorOptions, params: Parameters, ext: A
     r = y - h
     chi2 = float(np.einsum('ka,kab,kb->', r, weights, r))
     J = jac.reshape(3 * n_dwell, model.n)
-    Jf = jac[:, :, free]
-    A = np.einsum('kai,kab,kbj->ij', Jf, weights, Jf)
     names_free = [n for n, f in zip(model.names, free) if f]
-    _, cov_free = _solve_normal(0.5 * (A + A.T), np.zeros(len(names_free)), names_free)
+    cov_free = normal_covariance(jac[:, :, free], weights, names_free)
     cov = np.zeros((model.n, model.n))
     free_idx = np.flatnonzero(free)
     cov[np.ix_(free_idx, free_idx)] = cov_free
