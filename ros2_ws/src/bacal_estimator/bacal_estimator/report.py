@@ -25,6 +25,10 @@ from matplotlib.figure import Figure
 import numpy as np
 import yaml
 
+from bacal_estimator.calfile import Calibration, CalibrationFileError, read_calibration
+from bacal_estimator.geometry import log_so3
+from bacal_estimator.units import ARCSEC
+
 #: 1σ requirements of METHOD.md §5.4 in reporting units, with the row of the table they come from.
 REQUIREMENTS: dict[str, tuple[float, str]] = {
     **{n: (2.0, 'bias b_x, b_y') for n in ('b_x', 'b_y')},
@@ -102,6 +106,9 @@ class ReportData:
         Per control tilt: ``face``, ``phi_deg``, ``ug`` (3 floats) — residual after calibration.
     truth : dict or None
         Parameter name → simulated truth in reporting units.
+    truth_C : numpy.ndarray or None
+        (3, 3) true C_stand_block, when the truth carries it: e_* are then compared through
+        the matrices, whatever nominal orientation each side's e_* refer to.
     info : dict
         Provenance and run description shown in the header (plain strings and numbers).
     missing : list of str
@@ -118,6 +125,7 @@ class ReportData:
     envelope: dict[int, dict[str, list[float]]] = field(default_factory=dict)
     control_test: list[dict] = field(default_factory=list)
     truth: dict[str, float] | None = None
+    truth_C: np.ndarray | None = None
     info: dict[str, Any] = field(default_factory=dict)
     missing: list[str] = field(default_factory=list)
 
@@ -164,42 +172,6 @@ def _vector3(value: Any, key: str) -> list[float]:
     return [_number(v, f'{key}[{i}]') for i, v in enumerate(value)]
 
 
-def parse_parameters(doc: Mapping) -> list[ParameterRow]:
-    """Read the ``parameters`` map of a calibration file (name → {value, sigma, unit})."""
-    params = doc.get('parameters')
-    if not isinstance(params, dict) or not params:
-        raise ReportError(f'parameters: expected a non-empty mapping, got {params!r}')
-    rows = []
-    for name, entry in params.items():
-        if not isinstance(entry, dict):
-            raise ReportError(f'parameters.{name}: expected {{value, sigma, unit}}, got {entry!r}')
-        for key in ('value', 'sigma', 'unit'):
-            if key not in entry:
-                raise ReportError(f'parameters.{name}: missing {key!r}')
-        sigma = _number(entry['sigma'], f'parameters.{name}.sigma')
-        if sigma < 0:
-            raise ReportError(f'parameters.{name}.sigma: negative ({sigma!r})')
-        rows.append(ParameterRow(str(name), _number(entry['value'], f'parameters.{name}.value'),
-                                 sigma, str(entry['unit'])))
-    return rows
-
-
-def parse_alignment(doc: Mapping) -> np.ndarray:
-    """Read ``alignment.C_stand_block`` as a (3, 3) array and check that it is a rotation."""
-    alignment = doc.get('alignment')
-    if not isinstance(alignment, dict) or 'C_stand_block' not in alignment:
-        raise ReportError('alignment.C_stand_block: missing')
-    raw = alignment['C_stand_block']
-    if not isinstance(raw, list) or len(raw) != 3:
-        raise ReportError(f'alignment.C_stand_block: expected 3 rows, got {raw!r}')
-    C = np.array([_vector3(row, f'alignment.C_stand_block[{i}]') for i, row in enumerate(raw)])
-    err = float(np.max(np.abs(C @ C.T - np.eye(3))))
-    if err > 1e-6 or np.linalg.det(C) < 0:
-        raise ReportError(f'alignment.C_stand_block: not a rotation matrix '
-                          f'(|C Cᵀ − I| = {err:.3g}, det = {np.linalg.det(C):.6f})')
-    return C
-
-
 def parse_truth(doc: Mapping) -> dict[str, float]:
     """Read a truth document: ``parameters`` (or the top level) name → value or {value}."""
     source = doc.get('parameters', doc)
@@ -219,13 +191,20 @@ def parse_truth(doc: Mapping) -> dict[str, float]:
     return truth
 
 
-def _section(doc: Mapping, *path: str) -> Any:
-    node: Any = doc
-    for key in path:
-        if not isinstance(node, dict) or key not in node:
-            return None
-        node = node[key]
-    return node
+def parse_truth_alignment(doc: Mapping) -> np.ndarray | None:
+    """Return the truth's ``alignment.C_stand_block`` as (3, 3), or None when it has none."""
+    alignment = doc.get('alignment')
+    if not isinstance(alignment, dict) or 'C_stand_block' not in alignment:
+        return None
+    raw = alignment['C_stand_block']
+    if not isinstance(raw, list) or len(raw) != 3:
+        raise ReportError(f'truth.alignment.C_stand_block: expected 3 rows, got {raw!r}')
+    C = np.array([_vector3(r, f'truth.alignment.C_stand_block[{i}]') for i, r in enumerate(raw)])
+    err = float(np.max(np.abs(C.T @ C - np.eye(3))))
+    if err > 1e-8:
+        raise ReportError(f'truth.alignment.C_stand_block: not orthonormal (max |CᵀC − I| = '
+                          f'{err:.3g})')
+    return C
 
 
 def _parse_iterations(raw: Any) -> list[dict]:
@@ -276,14 +255,24 @@ def _parse_envelope(raw: Any) -> dict[int, dict[str, list[float]]]:
     return out
 
 
-def from_calibration(doc: Mapping, truth: Mapping | None = None) -> ReportData:
-    """Collect the report contents from a parsed calibration file and an optional truth.
+def load_calibration(source: str | Path) -> Calibration:
+    """Read a calibration file (path or text) with the strict reader of ``calfile``."""
+    try:
+        return read_calibration(source)
+    except CalibrationFileError as exc:
+        raise ReportError(f'calibration: {exc}') from None
+    except OSError as exc:
+        raise ReportError(f'calibration: cannot read {source}: {exc.strerror}') from None
+
+
+def from_calibration(cal: Calibration, truth: Mapping | None = None) -> ReportData:
+    """Collect the report contents from a calibration file and an optional truth.
 
     Parameters
     ----------
-    doc : mapping
-        A ``bacal-calibration/1`` document. Required: ``format``, ``parameters``,
-        ``alignment.C_stand_block``. Read when present: ``diagnostics.iterations``,
+    cal : Calibration
+        A calibration file read by ``calfile.read_calibration`` (validated, checksummed).
+        Read from its optional sections when present: ``diagnostics.iterations``,
         ``diagnostics.chi2``/``dof``, ``diagnostics.consistency`` (name → z-score),
         ``residuals`` (list of {face, phi_deg, ug: [x, y, z]}), ``envelope`` (cap_10deg,
         cap_45deg: {max_ug, rms_ug}), ``control_test`` (list like ``residuals``),
@@ -295,10 +284,9 @@ def from_calibration(doc: Mapping, truth: Mapping | None = None) -> ReportData:
     -------
     ReportData
     """
-    fmt = doc.get('format')
-    if fmt != 'bacal-calibration/1':
-        raise ReportError(f'format: expected bacal-calibration/1, got {fmt!r}')
-    data = ReportData(parameters=parse_parameters(doc), C_stand_block=parse_alignment(doc))
+    rows = [ParameterRow(n, cal.values[n], cal.sigmas[n], cal.units[n]) for n in cal.names]
+    data = ReportData(parameters=rows, C_stand_block=np.array(cal.C_stand_block, dtype=float))
+    doc = cal.sections
     raw_diag = doc.get('diagnostics')
     diag: dict = raw_diag if isinstance(raw_diag, dict) else {}
     if 'iterations' in diag:
@@ -333,6 +321,7 @@ def from_calibration(doc: Mapping, truth: Mapping | None = None) -> ReportData:
             data.info[key] = doc[key]
     if truth is not None:
         data.truth = parse_truth(truth)
+        data.truth_C = parse_truth_alignment(truth)
     return data
 
 
@@ -485,16 +474,45 @@ def chi2_test(chi2: float, dof: float, level: float = 0.99) -> tuple[float, floa
     return float(chi2_dist.sf(chi2, dof)), quantile, bool(chi2 <= quantile)
 
 
+def mounting_error_arcsec(C_est: np.ndarray, C_true: np.ndarray) -> np.ndarray:
+    """Return δe = Log(C_trueᵀ C_est) [arcsec]: the estimate's error as a right perturbation.
+
+    Parameters
+    ----------
+    C_est, C_true : numpy.ndarray, shape (3, 3)
+        Estimated and true C_stand_block = R_n Exp(e).
+
+    Returns
+    -------
+    numpy.ndarray, shape (3,)
+        The rotation vector taking the true block frame to the estimated one [arcsec].
+    """
+    return log_so3(C_true.T @ C_est) / ARCSEC
+
+
 def truth_rows(data: ReportData) -> list[tuple[str, float, float, float, float]]:
-    """Return (name, estimate, truth, sigma, z) for each parameter with a truth value."""
+    """Return (name, estimate, truth, sigma, z) for each parameter with a truth value.
+
+    With a true alignment matrix the mounting angles e_x, e_y, e_z are compared through the
+    matrices: z = δe/σ with δe from :func:`mounting_error_arcsec`, and the truth shown is
+    e − δe, the true mounting on the estimate's own nominal orientation.
+    """
     if data.truth is None:
         return []
+    delta = None
+    if data.truth_C is not None:
+        delta = dict(zip(('e_x', 'e_y', 'e_z'),
+                         mounting_error_arcsec(data.C_stand_block, data.truth_C)))
     rows = []
     for row in data.parameters:
-        if row.name in data.truth:
+        if delta is not None and row.name in delta:
+            true = row.value - float(delta[row.name])
+        elif row.name in data.truth:
             true = data.truth[row.name]
-            z = (row.value - true) / row.sigma if row.sigma > 0 else math.inf
-            rows.append((row.name, row.value, true, row.sigma, z))
+        else:
+            continue
+        z = (row.value - true) / row.sigma if row.sigma > 0 else math.inf
+        rows.append((row.name, row.value, true, row.sigma, z))
     return rows
 
 
@@ -692,14 +710,14 @@ def render_markdown(data: ReportData, title: str = 'bacal calibration report') -
     return '\n'.join(out)
 
 
-def write_report(calibration: str | Path | Mapping, output: str | Path,
+def write_report(calibration: str | Path | Calibration, output: str | Path,
                  truth: str | Path | Mapping | None = None, markdown: bool = True) -> list[Path]:
     """Write ``output`` (HTML) and, if ``markdown``, its ``.md`` twin; return the paths written.
 
     Parameters
     ----------
-    calibration : str, Path or mapping
-        The calibration file (path or YAML text) or its parsed document.
+    calibration : str, Path or Calibration
+        The calibration file (path or text) or the file already read.
     output : str or Path
         Path of the HTML report; the Markdown twin goes beside it with the suffix ``.md``.
     truth : str, Path or mapping, optional
@@ -707,12 +725,11 @@ def write_report(calibration: str | Path | Mapping, output: str | Path,
     markdown : bool
         Also write the Markdown twin.
     """
-    doc = calibration if isinstance(calibration, Mapping) else load_yaml(calibration,
-                                                                         'calibration')
+    cal = calibration if isinstance(calibration, Calibration) else load_calibration(calibration)
     truth_doc = None
     if truth is not None:
         truth_doc = truth if isinstance(truth, Mapping) else load_yaml(truth, 'truth')
-    data = from_calibration(doc, truth_doc)
+    data = from_calibration(cal, truth_doc)
     out = Path(output)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(render_html(data))

@@ -1,7 +1,6 @@
 """Tests of the calibration report (pure: no ROS) and of the ``report`` tool."""
 
 import base64
-import copy
 import re
 
 import numpy as np
@@ -9,7 +8,10 @@ import pytest
 import yaml
 
 from bacal_estimator import report
+from bacal_estimator.calfile import format_calibration, read_calibration
+from bacal_estimator.geometry import exp_so3
 from bacal_estimator.report import ReportError
+from bacal_estimator.units import ARCSEC
 
 NAMES = ['b_x', 'b_y', 'b_z', 'm_x', 'm_y', 'm_z', 'eta_xy', 'eta_xz', 'eta_yz', 'k_x', 'k_y',
          'k_z', 'k_xy', 'k_xz', 'k_yx', 'k_yz', 'k_zx', 'k_zy', 'e_x', 'e_y', 'e_z', 'beta_x',
@@ -24,7 +26,7 @@ def unit(name: str) -> str:
 
 
 def synthetic_document(seed: int = 7) -> dict:
-    """Build a calibration document whose estimates scatter about TRUTH by their sigma."""
+    """Build the sections of a calibration whose estimates scatter about TRUTH by their sigma."""
     rng = np.random.default_rng(seed)
     sigma = dict.fromkeys(NAMES, 0.4)
     params = {n: {'value': float(TRUTH[n] + sigma[n] * rng.standard_normal()),
@@ -58,13 +60,21 @@ def synthetic_document(seed: int = 7) -> dict:
     }
 
 
+def calibration(doc: dict):
+    """Write ``doc`` with the calibration-file writer and read it back strictly."""
+    params = {n: (e['value'], e['sigma']) for n, e in doc['parameters'].items()}
+    sections = {k: v for k, v in doc.items() if k not in ('format', 'parameters', 'alignment')}
+    return read_calibration(format_calibration(params, np.array(doc['alignment']['C_stand_block']),
+                                               sections))
+
+
 def figures(text: str) -> list[bytes]:
     return [base64.b64decode(m) for m in re.findall(r'data:image/png;base64,([A-Za-z0-9+/=]+)',
                                                     text)]
 
 
 def test_html_is_self_contained_with_every_figure():
-    data = report.from_calibration(synthetic_document(), {'parameters': TRUTH})
+    data = report.from_calibration(calibration(synthetic_document()), {'parameters': TRUTH})
     text = report.render_html(data)
     pngs = figures(text)
     # residuals, convergence, control test, truth
@@ -82,7 +92,7 @@ def test_verdicts_follow_the_requirements_of_method_5_4():
     doc = synthetic_document()
     doc['parameters']['m_y']['sigma'] = 5.5   # requirement 5 ppm
     doc['parameters']['k_xy']['sigma'] = 9.9  # requirement 10 ug/g2
-    data = report.from_calibration(doc)
+    data = report.from_calibration(calibration(doc))
     verdicts = {r.name: r.passed for r in data.parameters}
     assert verdicts['m_y'] is False
     assert verdicts['k_xy'] is True
@@ -99,7 +109,8 @@ def test_every_estimated_parameter_has_a_requirement():
 def test_truth_deviation_is_in_sigma_units():
     doc = synthetic_document()
     doc['parameters']['b_x'] = {'value': 251.0, 'sigma': 0.5, 'unit': 'ug'}
-    data = report.from_calibration(doc, {'parameters': {'b_x': {'value': 250.0}, 'chi': 8.0}})
+    truth = {'parameters': {'b_x': {'value': 250.0}, 'chi': 8.0}}
+    data = report.from_calibration(calibration(doc), truth)
     rows = {r[0]: r for r in report.truth_rows(data)}
     assert sorted(rows) == ['b_x', 'chi']
     assert rows['b_x'][4] == pytest.approx(2.0)
@@ -110,7 +121,7 @@ def test_missing_sections_are_listed_not_invented():
     doc = synthetic_document()
     for key in ('residuals', 'envelope', 'control_test', 'diagnostics'):
         del doc[key]
-    text = report.render_html(report.from_calibration(doc))
+    text = report.render_html(report.from_calibration(calibration(doc)))
     assert figures(text) == []
     missing = text.split('Not in this calibration file')[1]
     for what in ('diagnostics.iterations', 'diagnostics.chi2', 'diagnostics.consistency',
@@ -127,7 +138,7 @@ def test_chi2_test_against_scipy_quantiles():
 
 def test_residual_statistics_per_face():
     doc = synthetic_document()
-    data = report.from_calibration(doc)
+    data = report.from_calibration(calibration(doc))
     section = next(s for s in report.build_sections(data) if s.title.startswith('Residuals'))
     header, rows = section.tables[0]
     face1 = np.array([r['ug'] for r in doc['residuals'] if r['face'] == 1])
@@ -137,72 +148,23 @@ def test_residual_statistics_per_face():
 
 
 def test_markdown_twin_has_the_same_tables():
-    data = report.from_calibration(synthetic_document(), {'parameters': TRUTH})
+    data = report.from_calibration(calibration(synthetic_document()), {'parameters': TRUTH})
     text = report.render_markdown(data)
     assert text.count('![') == 4
     assert '| parameter | value | 1σ | unit | requirement (1σ) | verdict |' in text
     assert len(re.findall(r'^\| (b_x|chi) \|', text, re.MULTILINE)) == 4
 
 
-def mutate(path: str, value):
-    doc = synthetic_document()
-    node = doc
-    keys = path.split('.')
-    for key in keys[:-1]:
-        node = node[key]
-    if value is KeyError:
-        del node[keys[-1]]
-    else:
-        node[keys[-1]] = value
-    return doc
-
-
-def test_rejects_another_format():
-    with pytest.raises(ReportError, match=r"format: expected bacal-calibration/1, got 'ba-cal/1'"):
-        report.from_calibration(mutate('format', 'ba-cal/1'))
-
-
-def test_rejects_a_parameter_without_sigma():
-    with pytest.raises(ReportError, match=r"parameters\.m_x: missing 'sigma'"):
-        report.from_calibration(mutate('parameters.m_x.sigma', KeyError))
-
-
-def test_rejects_a_negative_sigma():
-    with pytest.raises(ReportError, match=r'parameters\.b_z\.sigma: negative \(-1\.0\)'):
-        report.from_calibration(mutate('parameters.b_z.sigma', -1.0))
-
-
-def test_rejects_a_non_numeric_value():
-    with pytest.raises(ReportError, match=r"parameters\.chi\.value: expected a number, got 'x'"):
-        report.from_calibration(mutate('parameters.chi.value', 'x'))
-
-
-def test_rejects_a_nan_value():
-    with pytest.raises(ReportError, match=r'parameters\.chi\.value: not finite \(nan\)'):
-        report.from_calibration(mutate('parameters.chi.value', float('nan')))
-
-
-def test_rejects_a_matrix_that_is_not_a_rotation():
-    with pytest.raises(ReportError, match=r'C_stand_block: not a rotation matrix'):
-        report.from_calibration(mutate('alignment.C_stand_block',
-                                       [[1.0, 0, 0], [0, 1.0, 0], [0, 0, 1.1]]))
-
-
-def test_rejects_a_missing_alignment():
-    with pytest.raises(ReportError, match=r'alignment\.C_stand_block: missing'):
-        report.from_calibration(mutate('alignment', KeyError))
-
-
 def test_rejects_a_residual_on_an_unknown_face():
     doc = synthetic_document()
     doc['residuals'][3]['face'] = 3
     with pytest.raises(ReportError, match=r'residuals\[3\]\.face: expected 1 or 2, got 3'):
-        report.from_calibration(doc)
+        report.from_calibration(calibration(doc))
 
 
 def test_rejects_a_truth_without_numbers():
     with pytest.raises(ReportError, match=r'truth: no numeric parameter values found'):
-        report.from_calibration(synthetic_document(), {'parameters': {'b_x': 'high'}})
+        report.from_calibration(calibration(synthetic_document()), {'parameters': {'b_x': 'high'}})
 
 
 def test_rejects_yaml_that_is_not_a_mapping():
@@ -210,10 +172,35 @@ def test_rejects_yaml_that_is_not_a_mapping():
         report.load_yaml('- 1\n- 2\n', 'calibration')
 
 
+def write_file(path, doc):
+    params = {n: (e['value'], e['sigma']) for n, e in doc['parameters'].items()}
+    sections = {k: v for k, v in doc.items() if k not in ('format', 'parameters', 'alignment')}
+    path.write_text(format_calibration(params, np.array(doc['alignment']['C_stand_block']),
+                                       sections))
+
+
+def test_mounting_angles_are_compared_through_the_matrices():
+    doc = synthetic_document()
+    R_n = exp_so3(np.radians([0.5, -0.8, 2.0]))
+    e_true = np.array([300.0, -200.0, 450.0]) * ARCSEC
+    C_true = R_n @ exp_so3(e_true)
+    error = np.array([0.8, -0.4, 1.2])  # arcsec, as a right perturbation
+    C_est = C_true @ exp_so3(error * ARCSEC)
+    doc['alignment']['C_stand_block'] = C_est.tolist()
+    for name, e in zip(('e_x', 'e_y', 'e_z'), (7000.0, -9000.0, 3.0)):  # another nominal R_n
+        doc['parameters'][name] = {'value': e, 'sigma': 0.4, 'unit': 'arcsec'}
+    truth = {'parameters': {'e_x': {'value': 300.0}, 'e_y': {'value': -200.0},
+                            'e_z': {'value': 450.0}},
+             'alignment': {'C_stand_block': C_true.tolist()}}
+    rows = {r[0]: r for r in report.truth_rows(report.from_calibration(calibration(doc), truth))}
+    np.testing.assert_allclose([rows[n][4] for n in ('e_x', 'e_y', 'e_z')], error / 0.4,
+                               atol=1e-6)
+
+
 def test_report_tool_writes_html_and_markdown(tmp_path, capsys):
     from bacal_estimator import report_cli
     cal = tmp_path / 'calibration.yaml'
-    cal.write_text(yaml.safe_dump(synthetic_document()))
+    write_file(cal, synthetic_document())
     truth = tmp_path / 'truth.yaml'
     truth.write_text(yaml.safe_dump({'parameters': TRUTH}))
     out = tmp_path / 'out' / 'report.html'
@@ -226,11 +213,10 @@ def test_report_tool_writes_html_and_markdown(tmp_path, capsys):
 def test_report_tool_fails_with_one_clear_line(tmp_path, capsys):
     from bacal_estimator import report_cli
     cal = tmp_path / 'calibration.yaml'
-    doc = copy.deepcopy(synthetic_document())
-    doc['format'] = 'other/2'
-    cal.write_text(yaml.safe_dump(doc))
+    write_file(cal, synthetic_document())
+    cal.write_text(cal.read_text().replace('b_x: {value: ', 'b_x: {value: 1'))
     assert report_cli.main([str(cal), '-o', str(tmp_path / 'r.html')]) == 1
     err = capsys.readouterr().err
-    assert err == "report: format: expected bacal-calibration/1, got 'other/2'\n"
+    assert err.startswith('report: calibration: checksum: mismatch') and err.count('\n') == 1
     assert report_cli.main([str(tmp_path / 'absent.yaml'), '-o', str(tmp_path / 'r.html')]) == 1
     assert 'does not exist' in capsys.readouterr().err
