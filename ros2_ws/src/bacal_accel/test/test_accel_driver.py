@@ -1,0 +1,226 @@
+"""The installed accel_driver as a process, fed over a pty by a small frame generator."""
+
+import os
+from pathlib import Path
+import threading
+import time
+import tty
+
+from diagnostic_msgs.msg import DiagnosticArray
+import numpy as np
+import pytest
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import Imu
+
+from bacal_accel.protocol import counts_from_mps2, encode_frame, Frame, Status
+
+pytestmark = pytest.mark.ros
+
+SCALE = 1e-7
+RATE_HZ = 200.0
+WINDOW_S = 0.5
+N_WINDOW = int(RATE_HZ * WINDOW_S)
+TRUTH = np.array([0.12, -0.34, 9.80665])
+NOISE = 2e-3
+
+
+class Pty:
+    """A pseudo-terminal reached through a symlink, so a test can replace the port under it."""
+
+    def __init__(self, link: Path) -> None:
+        self.link = link
+        self.master = -1
+        self.slave = -1
+        self.make()
+
+    def make(self) -> None:
+        self.master, self.slave = os.openpty()
+        tty.setraw(self.slave)
+        tmp = self.link.with_suffix('.new')
+        tmp.unlink(missing_ok=True)
+        tmp.symlink_to(os.ttyname(self.slave))
+        os.replace(tmp, self.link)
+
+    def close(self) -> None:
+        for fd in (self.slave, self.master):
+            if fd >= 0:
+                os.close(fd)
+        self.master = self.slave = -1
+
+    def send(self, chunks: list[bytes], rate_hz: float) -> None:
+        """Write one chunk per frame period, paced on the monotonic clock."""
+        t0 = time.monotonic()
+        for i, chunk in enumerate(chunks):
+            delay = t0 + i / rate_hz - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
+            if chunk:
+                os.write(self.master, chunk)
+
+
+def noisy_frames(rng, first_seq, n, offset=None):
+    frames = []
+    for i in range(n):
+        y = TRUTH + rng.normal(0.0, NOISE, 3)
+        if offset is not None and i in offset:
+            y = y + offset[i]
+        counts = tuple(counts_from_mps2(v, SCALE) for v in y)
+        seq = (first_seq + i) % 65536
+        frames.append(Frame(seq=seq, tick_us=seq * 5000, counts=counts, temperature_raw=2500))
+    return frames
+
+
+class Listener:
+    """Subscribe to the driver's topics in this process, on the test's own ROS domain."""
+
+    def __init__(self, domain_id: int) -> None:
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context, domain_id=domain_id)
+        self.node = rclpy.create_node('accel_test_listener', context=self.context)
+        self.lock = threading.Lock()
+        self.imu: list[Imu] = []
+        self.diag: dict[str, str] = {}
+        qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+        self.node.create_subscription(Imu, '/bacal/accel/specific_force', self._on_imu, qos)
+        self.node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag, 10)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self.stop = threading.Event()
+        self.thread = threading.Thread(target=self._spin, daemon=True)
+        self.thread.start()
+
+    def _spin(self) -> None:
+        while not self.stop.is_set():
+            self.executor.spin_once(timeout_sec=0.05)
+
+    def _on_imu(self, msg: Imu) -> None:
+        with self.lock:
+            self.imu.append(msg)
+
+    def _on_diag(self, msg: DiagnosticArray) -> None:
+        with self.lock:
+            self.diag = {kv.key: kv.value for kv in msg.status[0].values}
+
+    def diagnostics(self) -> dict[str, str]:
+        with self.lock:
+            return dict(self.diag)
+
+    def windows(self) -> list[Imu]:
+        with self.lock:
+            return list(self.imu)
+
+    def close(self) -> None:
+        self.stop.set()
+        self.thread.join(5)
+        self.executor.shutdown()
+        self.node.destroy_node()
+        self.context.try_shutdown()
+
+
+@pytest.fixture
+def listener(ros_domain_id, monkeypatch):
+    monkeypatch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    ear = Listener(ros_domain_id)
+    yield ear
+    ear.close()
+
+
+def start_driver(processes, executable, port: Path, *extra: str):
+    return processes.start('driver', [
+        str(executable('bacal_accel', 'accel_driver')), '--ros-args',
+        '-p', f'port:={port}', '-p', 'autostart:=true', '-p', f'sample_rate_hz:={RATE_HZ}',
+        '-p', f'window_s:={WINDOW_S}', '-p', 'covariance_method:=white',
+        '-p', 'diagnostics_period_s:=0.2', '-p', 'frame_id:=block_test',
+        '-p', 'reconnect_initial_s:=0.05', '-p', 'reconnect_max_s:=0.2', *extra])
+
+
+def test_driver_publishes_clean_windows_and_counts_rejections(
+        processes, executable, wait_for, listener, tmp_path):
+    pty = Pty(tmp_path / 'accel')
+    try:
+        start_driver(processes, executable, pty.link)
+        wait_for(lambda: listener.diagnostics().get('link_state') == 'connected', 30,
+                 what='the driver to open the port')
+        rng = np.random.default_rng(4)
+        n = 800
+        # frames 250 (corrupt) and 550 (self-test fault) carry a 0.5 m/s^2 offset, 25 sigma of
+        # a window mean: a window that contained one would fail the z-test below
+        frames = noisy_frames(rng, 65300, n, offset={250: 0.5, 550: 0.5})
+        frames[550] = Frame(frames[550].seq, frames[550].tick_us, frames[550].counts,
+                            status=int(Status.SELF_TEST_FAULT), temperature_raw=2500)
+        chunks = [encode_frame(f) for f in frames]
+        corrupt = bytearray(chunks[250])
+        corrupt[9] ^= 0x10
+        chunks[250] = bytes(corrupt)
+        chunks[400] = b''
+        chunks[100] = b'\x00garbage\xa5' + chunks[100]
+        pty.send(chunks, 2 * RATE_HZ)
+
+        def settled():
+            d = listener.diagnostics()
+            return d if d.get('frames_ok') == str(n - 2) else None
+
+        d = wait_for(settled, 20, what='all frames to be counted on /diagnostics')
+        assert d['frames_corrupt'] == '1'
+        assert d['frames_dropped'] == '2'
+        assert d['seq_gaps'] == '2'
+        assert d['frames_malformed'] == '0'
+        assert d['bytes_discarded'] == str(9 + 25)
+        assert d['resyncs'] == '2'
+        assert d['status_self_test_fault'] == '1'
+        assert d['windows_dropped_gap'] == '2'
+        assert d['windows_dropped_status'] == '1'
+        # windows: [0, 100), [100, 200), [251, 351), [401, 501), [601, 701); 701.. incomplete
+        assert d['windows_published'] == '5'
+        imu = wait_for(lambda: len(listener.windows()) >= 5 and listener.windows(), 10,
+                       what='five windows on the topic')
+        assert len(imu) == 5
+        z = []
+        for msg in imu:
+            assert msg.header.frame_id == 'block_test'
+            assert msg.orientation_covariance[0] == -1.0
+            assert msg.angular_velocity_covariance[0] == -1.0
+            acc = msg.linear_acceleration
+            mean = np.array([acc.x, acc.y, acc.z])
+            cov = np.array(msg.linear_acceleration_covariance).reshape(3, 3)
+            np.testing.assert_allclose(cov, cov.T)
+            # white estimate from 99 dof (sd 0.14 of the ratio) near NOISE^2 / n
+            ratio = np.diag(cov) / (NOISE ** 2 / N_WINDOW)
+            assert np.all((ratio > 0.55) & (ratio < 1.6)), ratio
+            z.extend((mean - TRUTH) / np.sqrt(np.diag(cov)))
+        assert np.max(np.abs(z)) < 4.5, z
+        stamps = [m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec for m in imu]
+        assert all(b > a for a, b in zip(stamps, stamps[1:]))
+    finally:
+        pty.close()
+
+
+def test_driver_reopens_a_closed_port(processes, executable, wait_for, listener, tmp_path):
+    pty = Pty(tmp_path / 'accel')
+    try:
+        start_driver(processes, executable, pty.link)
+        wait_for(lambda: listener.diagnostics().get('link_state') == 'connected', 30,
+                 what='the driver to open the port')
+        rng = np.random.default_rng(5)
+        pty.send([encode_frame(f) for f in noisy_frames(rng, 0, 250)], 4 * RATE_HZ)
+        wait_for(lambda: listener.diagnostics().get('windows_published') == '2', 10,
+                 what='two windows before the port closes')
+        pty.close()
+        d = wait_for(lambda: listener.diagnostics().get('link_state') == 'reconnecting'
+                     and listener.diagnostics(), 10, what='the driver to notice the lost port')
+        assert d['link_losses'] == '1'
+        pty.make()
+        wait_for(lambda: listener.diagnostics().get('connects') == '2', 10,
+                 what='the driver to reopen the port')
+        # a new link starts a fresh sequence: no frames counted as dropped across it
+        pty.send([encode_frame(f) for f in noisy_frames(rng, 40000, 220)], 4 * RATE_HZ)
+        d = wait_for(lambda: listener.diagnostics().get('windows_published') == '4'
+                     and listener.diagnostics(), 10, what='two windows after the reconnect')
+        assert d['link_state'] == 'connected'
+        assert d['frames_dropped'] == '0'
+        assert d['windows_dropped_gap'] == '1'
+        assert len(listener.windows()) == 4
+    finally:
+        pty.close()
