@@ -118,7 +118,9 @@ class Player(Node):
             while True:
                 now = time.monotonic()
                 if clock_period is not None and now >= next_clock:
-                    self.publish_clock(first + int((now - start_wall) * speed * 1e9))
+                    # Never ahead of the message due next: its own tick is its log time.
+                    self.publish_clock(min(raw.log_time_ns,
+                                           first + int((now - start_wall) * speed * 1e9)))
                     next_clock += clock_period * max(1, int((now - next_clock) / clock_period))
                 if now >= due:
                     break

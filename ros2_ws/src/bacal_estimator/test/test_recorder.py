@@ -1,0 +1,196 @@
+"""Process tests of the recorder and play executables (each on its own ROS_DOMAIN_ID)."""
+
+import json
+import math
+from pathlib import Path
+import signal
+import sys
+import time
+
+from mcap.reader import make_reader
+import pytest
+from rclpy.serialization import serialize_message
+from rosbags.rosbag2 import Reader as RosbagsReader
+from rosbags.typesys import get_typestore, Stores
+from sensor_msgs.msg import JointState
+from std_msgs.msg import String, UInt8
+import yaml
+
+from bacal_estimator import bag
+
+pytestmark = pytest.mark.ros
+
+PEER = str(Path(__file__).resolve().parent / 'recording_peer.py')
+TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
+STAND_YAML = '/**:\n  ros__parameters:\n    gamma_deg: 45.0\n    delta_arcsec: 12.5\n'
+
+
+def start_recorder(processes, executable, tmp_path: Path, out: Path, *extra: str):
+    params = tmp_path / 'stand.yaml'
+    params.write_text(STAND_YAML)
+    proc = processes.start('recorder', [
+        str(executable('bacal_estimator', 'recorder')), '--ros-args',
+        '-p', f'output_dir:={out}', '-p', f'stand_params_file:={params}',
+        '-p', 'scenario:=unit-test', '-p', 'discovery_period_s:=0.2', *extra])
+    return proc
+
+
+def assert_decodes_everywhere(directory: Path) -> int:
+    """Check every message with the rosbags reader and the CRC-validating MCAP reader."""
+    with RosbagsReader(directory) as reader:
+        n = 0
+        for connection, _, raw in reader.messages():
+            TYPESTORE.deserialize_cdr(raw, connection.msgtype)
+            n += 1
+    for path in directory.glob('*.mcap'):
+        with open(path, 'rb') as f:
+            assert sum(1 for _ in make_reader(f, validate_crcs=True).iter_messages()) == n
+    return n
+
+
+@pytest.mark.parametrize('stop_signal', [signal.SIGINT, signal.SIGTERM])
+def test_recorder_records_contract_topics_and_finishes_on_signal(
+        processes, executable, wait_for, tmp_path, stop_signal):
+    out = tmp_path / 'rec'
+    pub = processes.start('pub', [sys.executable, PEER, 'publish', '--count', '150',
+                                  '--rate', '50', '--face', '2', '--wait', '1.5',
+                                  '--hold', '1'])
+    recorder = start_recorder(processes, executable, tmp_path, out)
+    wait_for(lambda: 'published 150' in processes.log('pub'), 30, what='the publisher')
+    pub.wait(10)
+    time.sleep(0.5)
+    recorder.send_signal(stop_signal)
+    assert recorder.wait(20) == 0, processes.log('recorder')
+    assert (out / 'metadata.yaml').is_file()
+    info = yaml.safe_load((out / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    topics = {e['topic_metadata']['name']: e for e in info['topics_with_message_count']}
+    assert '/not_bacal/chatter' not in topics
+    assert {'/bacal/run/face', '/bacal/run/status', '/bacal/turntable/angle',
+            '/bacal/accel/specific_force'} <= set(topics)
+    face_qos = topics['/bacal/run/face']['topic_metadata']['offered_qos_profiles'][0]
+    assert face_qos['durability'] == 'transient_local'
+    assert info['custom_data']['scenario'] == 'unit-test'
+    assert info['custom_data']['stand_parameters'] == STAND_YAML
+    assert info['custom_data']['software_version']
+    assert assert_decodes_everywhere(out) == info['message_count']
+    with bag.Bag(out) as b:
+        face = [m.data for _, _, m in b.messages(['/bacal/run/face'])]
+        positions = [m.position[0] for _, _, m in b.messages(['/bacal/turntable/angle'])]
+        assert b.metadata['stand_parameters'] == STAND_YAML
+    assert face == [2], 'the latched face published before the recorder started'
+    assert positions == [i * 1e-3 for i in range(150)]
+
+
+def test_recorder_killed_hard_loses_at_most_a_few_seconds(processes, executable, wait_for,
+                                                          tmp_path):
+    out = tmp_path / 'rec'
+    recorder = start_recorder(processes, executable, tmp_path, out,
+                              '-p', 'flush_period_s:=1.0')
+    wait_for(lambda: 'recording /bacal' in processes.log('recorder'), 30, what='the recorder')
+    processes.start('pub', [sys.executable, PEER, 'publish', '--count', '1000',
+                            '--rate', '100', '--wait', '1.0', '--hold', '0'])
+    wait_for(lambda: 'recording /bacal/turntable/angle' in processes.log('recorder'), 30,
+             what='the angle subscription')
+    time.sleep(4.0)
+    killed_at = time.time()
+    recorder.send_signal(signal.SIGKILL)
+    recorder.wait(10)
+    assert not (out / 'metadata.yaml').exists()
+    with bag.Bag(out) as b:
+        angles = [m for _, _, m in b.messages(['/bacal/turntable/angle'])]
+        assert len(b.warnings) == 1 and 'writer died' in b.warnings[0]
+        assert b.metadata['scenario'] == 'unit-test'
+    assert len(angles) > 100
+    positions = [round(m.position[0] * 1e3) for m in angles]
+    assert positions == list(range(positions[0], positions[0] + len(positions)))
+    last_stamp = angles[-1].header.stamp.sec + angles[-1].header.stamp.nanosec * 1e-9
+    assert killed_at - last_stamp < 2.5, f'lost {killed_at - last_stamp:.2f} s'
+
+
+def test_recorder_refuses_an_existing_output(processes, executable, tmp_path):
+    out = tmp_path / 'exists'
+    out.mkdir()
+    result = processes.run('recorder', [str(executable('bacal_estimator', 'recorder')),
+                                        '--ros-args', '-p', f'output_dir:={out}'], timeout=30)
+    assert result.returncode == 1
+    assert f'recorder: {out}: exists already' in result.stderr
+    assert 'Traceback' not in result.stderr
+
+
+def write_playable(directory: Path, n: int = 100, step_ns: int = 20_000_000) -> int:
+    latched = {'history': 'keep_last', 'depth': 1, 'reliability': 'reliable',
+               'durability': 'transient_local', 'deadline': bag.INFINITE_DURATION,
+               'lifespan': bag.INFINITE_DURATION, 'liveliness': 'automatic',
+               'liveliness_lease_duration': bag.INFINITE_DURATION,
+               'avoid_ros_namespace_conventions': False}
+    volatile = dict(latched, depth=10, durability='volatile')
+    writer = bag.BagWriter(directory)
+    writer.add_topic('/bacal/run/face', 'std_msgs/msg/UInt8', [latched])
+    writer.add_topic('/bacal/estimator/result', 'std_msgs/msg/String', [latched])
+    writer.add_topic('/bacal/turntable/angle', 'sensor_msgs/msg/JointState', [volatile])
+    t0 = 1_000_000_000_000
+    writer.write('/bacal/run/face', t0, serialize_message(UInt8(data=1)))
+    for i in range(n):
+        msg = JointState(name=['turntable'], position=[i * 1e-3], velocity=[0.0],
+                         effort=[math.nan])
+        writer.write('/bacal/turntable/angle', t0 + i * step_ns, serialize_message(msg))
+    writer.write('/bacal/estimator/result', t0 + n * step_ns,
+                 serialize_message(String(data='format: bacal-calibration/1\n')))
+    writer.close()
+    return t0
+
+
+def test_play_republishes_with_clock_and_recorded_qos(processes, executable, wait_for,
+                                                      tmp_path):
+    rec = tmp_path / 'rec'
+    t0 = write_playable(rec)
+    processes.start('early', [sys.executable, PEER, 'listen', '--duration', '8',
+                              '--latched', '/bacal/run/face', '/bacal/turntable/angle',
+                              '/bacal/run/face', '/clock'])
+    wait_for(lambda: 'listening' in processes.log('early'), 30, what='the listener')
+    play = processes.start('play', [str(executable('bacal_estimator', 'play')), str(rec),
+                                    '--speed', '4', '--delay', '1.5', '--linger', '6'])
+    wait_for(lambda: 'played 102 messages' in processes.log('play'), 30, what='playback')
+    late = processes.start('late', [sys.executable, PEER, 'listen', '--duration', '2.5',
+                                    '--latched', '/bacal/estimator/result',
+                                    '--latched', '/bacal/run/face',
+                                    '/bacal/estimator/result', '/bacal/run/face'])
+    late.wait(30)
+    play.wait(30)
+    assert play.returncode == 0, processes.log('play')
+    got = json.loads(processes.log('early').splitlines()[-1])
+    assert got['/bacal/turntable/angle'] == [i * 1e-3 for i in range(100)]
+    assert got['/bacal/run/face'] == [1]
+    clocks = got['/clock']
+    assert clocks == sorted(clocks) and len(clocks) > 20
+    assert clocks[0] >= t0 and clocks[-1] == t0 + 100 * 20_000_000
+    late_got = json.loads(processes.log('late').splitlines()[-1])
+    assert late_got['/bacal/estimator/result'] == ['format: bacal-calibration/1\n']
+    assert late_got['/bacal/run/face'] == [1]
+
+
+def test_play_paces_at_the_chosen_speed(processes, executable, tmp_path):
+    rec = tmp_path / 'rec'
+    write_playable(rec, n=100, step_ns=40_000_000)
+    start = time.monotonic()
+    result = processes.run('play', [str(executable('bacal_estimator', 'play')), str(rec),
+                                    '--speed', '2', '--delay', '0', '--linger', '0'], timeout=60)
+    elapsed = time.monotonic() - start
+    assert result.returncode == 0, result.stderr
+    assert 2.0 <= elapsed < 5.0, f'4 s of recording at speed 2 took {elapsed:.2f} s'
+
+
+@pytest.mark.parametrize('content,problem', [
+    (None, 'no such file or directory'),
+    (b'not a recording at all', 'not an MCAP file'),
+])
+def test_play_reports_a_bad_recording_in_one_line(processes, executable, tmp_path,
+                                                  content, problem):
+    path = tmp_path / 'x.mcap'
+    if content is not None:
+        path.write_bytes(content)
+    result = processes.run('play', [str(executable('bacal_estimator', 'play')), str(path),
+                                    '--delay', '0', '--linger', '0'], timeout=60)
+    assert result.returncode == 1
+    assert result.stderr.strip().splitlines()[-1].startswith(f'play: {path}: {problem}')
+    assert 'Traceback' not in result.stderr
