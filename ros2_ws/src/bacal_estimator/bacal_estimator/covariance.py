@@ -171,20 +171,11 @@ def consider_jacobian(phi: npt.ArrayLike, face: npt.ArrayLike, params: Parameter
         sides = []
         for h in (+1.0, -1.0):
             st, pr = stand, params
-            if name in ('lambda_1', 'lambda_2'):
-                lam = list(stand.lambdas)
-                lam[int(name[-1]) - 1] += h * ARCSEC
-                st = replace(stand, lambdas=tuple(lam))
-            elif name == 'Delta':
-                st = replace(stand, delta=stand.delta + h * ARCSEC)
-            elif name == 'G':
-                st = replace(stand, g_ratio=stand.g_ratio * (1.0 + h * PPM))
-            elif name == 'chi':
+            if name == 'chi':
                 pr = params.copy()
                 pr.vector[INDEX['chi']] += h * ARCSEC
             else:
-                raise CovarianceError(f'unknown consider quantity {name!r}; '
-                                      f'known: {CONSIDER_NAMES}')
+                st = _stand_perturbed(stand, name, h)
             y = np.zeros((p.size, 3))
             for j in np.unique(faces):
                 sel = faces == j
@@ -341,45 +332,74 @@ def covariance_at(phi: npt.ArrayLike, face: npt.ArrayLike, R_ug2: Array, params:
     return ConsiderCovariance(names, Pn, S, consider, priors.sigmas(consider))
 
 
-def run_noise_covariances(run: 'RunData', params: Parameters,
-                          sigma_phi_arcsec: float) -> Array:
-    """Return R_k of every dwell of ``run`` at ``params``, (N, 3, 3), μg²."""
-    phi = np.array([d.phi for d in run.dwells])
-    face = np.array([d.face for d in run.dwells])
-    cov = np.array([d.cov for d in run.dwells]) / UG_MPS2 ** 2
-    return noise_covariances(cov, output_slope(phi, face, params, run.stand), sigma_phi_arcsec)
+def _stand_perturbed(stand: Stand, name: str, h: float) -> Stand:
+    if name in ('lambda_1', 'lambda_2'):
+        lam = list(stand.lambdas)
+        lam[int(name[-1]) - 1] += h * ARCSEC
+        return replace(stand, lambdas=tuple(lam))
+    if name == 'Delta':
+        return replace(stand, delta=stand.delta + h * ARCSEC)
+    if name == 'G':
+        return replace(stand, g_ratio=stand.g_ratio * (1.0 + h * PPM))
+    raise CovarianceError(f'{name} is not a stand quantity; known: lambda_1, lambda_2, Delta, G')
 
 
-def consider_covariance(run: 'RunData', estimate: 'Estimate', priors: Priors,
-                        sigma_phi_arcsec: float = 0.2) -> ConsiderCovariance:
+def consider_covariance(run: 'RunData', estimate: 'Estimate',
+                        priors: Priors) -> ConsiderCovariance:
     """Return the noise-only and total covariance of an estimate of ``run`` (METHOD.md §6.2).
 
-    The Jacobians are re-evaluated from the exact model at ``estimate.params``; the noise is
-    each dwell's ``cov`` plus the table-angle term with ``sigma_phi_arcsec``.
+    Uses the estimate's own Jacobian (``jacobian``, μg per reporting unit, with any drift or
+    bias-jump extensions), its noise weights R_k⁻¹ and its ``free`` mask; the consider
+    Jacobians are central differences of ``estimate.predict_ug`` in λ₁, λ₂, Δ (±1″) and G
+    (±1 ppm). When χ is held fixed, its column of the Jacobian makes χ a consider quantity.
 
     Parameters
     ----------
     run : RunData
     estimate : solver.Estimate
-        Uses ``names`` (the 24 or a subset; extensions are not supported here) and ``params``.
     priors : Priors
-    sigma_phi_arcsec : float
-        Table-angle noise 1σ used by the estimator, arcsec.
+
+    Returns
+    -------
+    ConsiderCovariance
+        Over the estimated (free) parameters, in ``estimate.names`` order.
 
     Raises
     ------
     CovarianceError
-        The estimate has parameters this module cannot form Jacobians for.
+        χ is held fixed but ``priors.chi_sigma_arcsec`` is None, or shapes disagree.
     """
     names = list(estimate.names)
-    unknown = [n for n in names if n not in INDEX]
-    if unknown:
-        raise CovarianceError(f'consider covariance for extension parameters {unknown} is not '
-                              f'implemented; estimate without them')
-    phi = np.array([d.phi for d in run.dwells])
-    face = np.array([d.face for d in run.dwells])
-    R = run_noise_covariances(run, estimate.params, sigma_phi_arcsec)
-    return covariance_at(phi, face, R, estimate.params, run.stand, priors, names)
+    free = np.asarray(estimate.free, dtype=bool)
+    J = np.asarray(estimate.jacobian, dtype=float)
+    W = np.asarray(estimate.noise_weights, dtype=float)
+    n_dwell = len(run.dwells)
+    if J.shape != (3 * n_dwell, len(names)) or W.shape != (n_dwell, 3, 3):
+        raise CovarianceError(f'estimate does not match the run: jacobian {J.shape}, '
+                              f'noise_weights {W.shape}, {n_dwell} dwells, {len(names)} names')
+    consider = ['lambda_1', 'lambda_2', 'Delta', 'G']
+    columns = []
+    for name in consider:
+        plus = estimate.predict_ug(run, _stand_perturbed(run.stand, name, +1.0))
+        minus = estimate.predict_ug(run, _stand_perturbed(run.stand, name, -1.0))
+        columns.append(((plus - minus) / 2.0).ravel())
+    held = [n for n, f in zip(names, free) if not f]
+    for name in held:
+        if name != 'chi':
+            raise CovarianceError(f'held parameter {name!r} has no prior; only chi can be held')
+        if priors.chi_sigma_arcsec is None:
+            raise CovarianceError('chi is held fixed (chi_mode fixed): give '
+                                  'priors.chi_sigma_arcsec, the attested chi uncertainty')
+        consider.append('chi')
+        columns.append(J[:, names.index('chi')])
+    Hc = np.stack(columns, axis=1)
+    free_names = [n for n, f in zip(names, free) if f]
+    H = J[:, free]
+    Hk = H.reshape(n_dwell, 3, -1)
+    HtW = np.einsum('nci,ncd->ind', Hk, W).reshape(H.shape[1], 3 * n_dwell)
+    Pn = invert_information(HtW @ H, free_names)
+    S = -Pn @ HtW @ Hc
+    return ConsiderCovariance(free_names, Pn, S, consider, priors.sigmas(consider))
 
 
 # ------------------------------------------------------------------------ working envelope
