@@ -243,12 +243,17 @@ class BlockNoise:
                 + np.asarray(flicker)[:, None] * self.component_var[None, :])
 
     def sample(self, n: int) -> Array:
-        """Return the next ``n`` samples, (n, 3) [g0]."""
+        """Return the next ``n`` samples, (n, 3) [g0].
+
+        The draws are made sample by sample, so the stream does not depend on how it is cut
+        into batches: a seed gives the same noise whatever the caller's tick.
+        """
         if n <= 0:
             return np.zeros((0, 3))
-        out = self.rng.standard_normal((n, 3)) * (self.white * math.sqrt(self.rate_hz))
+        draws = self.rng.standard_normal((n, 1 + len(self.taus), 3))
+        out = draws[:, 0, :] * (self.white * math.sqrt(self.rate_hz))
         for k, a in enumerate(self.a):
-            drive = self.rng.standard_normal((n, 3)) * np.sqrt(self.component_var * (1 - a * a))
+            drive = draws[:, 1 + k, :] * np.sqrt(self.component_var * (1 - a * a))
             y, _ = lfilter([1.0], [1.0, -a], drive, axis=0, zi=(a * self.state[k])[None, :])
             self.state[k] = y[-1]
             out += y
