@@ -1,0 +1,268 @@
+"""Benchmark of accel_driver: a 1 kHz frame stream for 60 s, then a burst, over a pty.
+
+Run with ``./bacal env -- python bench/accel/run_bench.py [--write]``. The script starts the
+installed driver as a process (as ``ros2 run`` would), writes frames into a pseudo-terminal at
+the given rate, subscribes to ``/bacal/accel/specific_force`` and ``/diagnostics`` in this
+process and reports:
+
+- frames dropped / corrupt as counted by the driver (must be 0: the pty loses no bytes, so any
+  drop is the driver falling behind);
+- CPU time of the driver process over the stream (utime + stime from /proc, % of one core);
+- publish latency: from the window's stamp (node clock at its last frame) to receipt by the
+  subscriber, and end to end from the write of the window's last frame into the pty.
+
+``--write`` stores the table in bench/accel/RESULTS.md.
+"""
+
+import argparse
+import datetime
+import os
+from pathlib import Path
+import platform
+import signal
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+import tty
+
+from ament_index_python.packages import get_package_prefix
+from diagnostic_msgs.msg import DiagnosticArray
+import numpy as np
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import Imu
+
+from bacal_accel.protocol import encode_frame, Frame
+
+HERE = Path(__file__).resolve().parent
+SCALE = 1e-7
+TRUTH_LSB = np.array([1.2e6, -3.4e6, 98066500.0])
+NOISE_LSB = 2e4
+
+
+def frames_bytes(n: int, first_seq: int, rate_hz: float, seed: int) -> list[bytes]:
+    """Encode ``n`` noisy frames (seeded) at ``rate_hz`` device rate."""
+    rng = np.random.default_rng(seed)
+    counts = np.rint(TRUTH_LSB + rng.normal(0.0, NOISE_LSB, (n, 3))).astype(np.int64)
+    period_us = 1e6 / rate_hz
+    return [encode_frame(Frame(seq=(first_seq + i) % 65536,
+                               tick_us=int(i * period_us) % (1 << 32),
+                               counts=(int(c[0]), int(c[1]), int(c[2])), temperature_raw=2500))
+            for i, c in enumerate(counts)]
+
+
+def stream(fd: int, chunks: list[bytes], rate_hz: float) -> np.ndarray:
+    """Write the frames at ``rate_hz`` (batches every ms); return each frame's write time."""
+    written = np.zeros(len(chunks))
+    t0 = time.monotonic()
+    wall0 = time.time() - t0
+    i = 0
+    while i < len(chunks):
+        due = min(len(chunks), int((time.monotonic() - t0) * rate_hz) + 1)
+        if due > i:
+            os.write(fd, b''.join(chunks[i:due]))
+            written[i:due] = wall0 + time.monotonic()
+            i = due
+        time.sleep(0.001)
+    return written
+
+
+def cpu_seconds(pid: int) -> float:
+    fields = Path(f'/proc/{pid}/stat').read_text().rsplit(')', 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
+
+
+class Listener:
+    """Record window messages (with receipt time) and the newest diagnostics."""
+
+    def __init__(self, domain_id: int) -> None:
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context, domain_id=domain_id)
+        self.node = rclpy.create_node('accel_bench_listener', context=self.context)
+        self.lock = threading.Lock()
+        self.windows: list[tuple[float, float]] = []
+        self.diag: dict[str, str] = {}
+        qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+        self.node.create_subscription(Imu, '/bacal/accel/specific_force', self._on_imu, qos)
+        self.node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag, 10)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self.stop = threading.Event()
+        self.thread = threading.Thread(target=self._spin, daemon=True)
+        self.thread.start()
+
+    def _spin(self) -> None:
+        while not self.stop.is_set():
+            self.executor.spin_once(timeout_sec=0.05)
+
+    def _on_imu(self, msg: Imu) -> None:
+        now = time.time()
+        stamp = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
+        with self.lock:
+            self.windows.append((stamp, now))
+
+    def _on_diag(self, msg: DiagnosticArray) -> None:
+        with self.lock:
+            self.diag = {kv.key: kv.value for kv in msg.status[0].values}
+
+    def snapshot(self) -> tuple[list[tuple[float, float]], dict[str, str]]:
+        with self.lock:
+            return list(self.windows), dict(self.diag)
+
+    def close(self) -> None:
+        self.stop.set()
+        self.thread.join(5)
+        self.executor.shutdown()
+        self.node.destroy_node()
+        self.context.try_shutdown()
+
+
+def wait(predicate, timeout: float, what: str):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        value = predicate()
+        if value:
+            return value
+        time.sleep(0.05)
+    raise SystemExit(f'run_bench: timed out after {timeout:g} s waiting for {what}')
+
+
+def run_phase(listener: Listener, pid: int, master: int, rate_hz: float, duration_s: float,
+              window: int, first_seq: int, seed: int) -> dict[str, float]:
+    """Stream one phase and measure it against the driver's counters before and after."""
+    n = int(rate_hz * duration_s)
+    chunks = frames_bytes(n, first_seq, rate_hz, seed)
+    before_windows, before = listener.snapshot()
+    cpu0, t0 = cpu_seconds(pid), time.monotonic()
+    written = stream(master, chunks, rate_hz)
+    ok_target = int(before.get('frames_ok', '0')) + n
+
+    def done():
+        _, diag = listener.snapshot()
+        return int(diag.get('frames_ok', '0')) >= ok_target
+    wait(done, 30, 'the driver to count every frame')
+    cpu1, t1 = cpu_seconds(pid), time.monotonic()
+    time.sleep(1.0)
+    windows, after = listener.snapshot()
+    new = windows[len(before_windows):]
+    lead = int(before.get('frames_ok', '0')) % window
+    ends = [written[k * window + window - 1 - lead] for k in range(len(new))
+            if k * window + window - 1 - lead < n]
+    stamp_lat = np.array([now - stamp for stamp, now in new]) * 1e3
+    e2e_lat = np.array([now - end for (_, now), end in zip(new, ends)]) * 1e3
+
+    def delta(key: str) -> int:
+        return int(after.get(key, '0')) - int(before.get(key, '0'))
+    return {
+        'rate_hz': rate_hz, 'duration_s': duration_s, 'frames_sent': n,
+        'frames_ok': delta('frames_ok'), 'frames_dropped': delta('frames_dropped'),
+        'frames_corrupt': delta('frames_corrupt'), 'bytes_discarded': delta('bytes_discarded'),
+        'windows': len(new), 'windows_expected': (lead + n) // window,
+        'cpu_pct': 100.0 * (cpu1 - cpu0) / (t1 - t0),
+        'lat_stamp_med': float(np.median(stamp_lat)), 'lat_stamp_p99': float(np.percentile(
+            stamp_lat, 99)), 'lat_stamp_max': float(stamp_lat.max()),
+        'lat_e2e_med': float(np.median(e2e_lat)), 'lat_e2e_p99': float(np.percentile(
+            e2e_lat, 99)), 'lat_e2e_max': float(e2e_lat.max()),
+    }
+
+
+def table(results: list[dict[str, float]]) -> str:
+    rows = [
+        ('frame rate (wall), Hz', 'rate_hz', '{:.0f}'),
+        ('duration, s', 'duration_s', '{:.0f}'),
+        ('frames sent', 'frames_sent', '{:.0f}'),
+        ('frames decoded', 'frames_ok', '{:.0f}'),
+        ('frames dropped (must be 0)', 'frames_dropped', '{:.0f}'),
+        ('frames corrupt', 'frames_corrupt', '{:.0f}'),
+        ('bytes discarded', 'bytes_discarded', '{:.0f}'),
+        ('windows published / expected', None, None),
+        ('driver CPU, % of one core', 'cpu_pct', '{:.1f}'),
+        ('latency stamp -> receipt, median / p99 / max, ms', 'lat_stamp', None),
+        ('latency last frame written -> receipt, median / p99 / max, ms', 'lat_e2e', None),
+    ]
+    lines = ['| quantity | ' + ' | '.join(f'phase {i + 1}' for i in range(len(results))) + ' |',
+             '|---|' + '---|' * len(results)]
+    for label, key, fmt in rows:
+        cells = []
+        for r in results:
+            if key is None:
+                cells.append(f'{r["windows"]} / {r["windows_expected"]}')
+            elif fmt is None:
+                cells.append(f'{r[key + "_med"]:.2f} / {r[key + "_p99"]:.2f} / '
+                             f'{r[key + "_max"]:.2f}')
+            else:
+                cells.append(fmt.format(r[key]))
+        lines.append(f'| {label} | ' + ' | '.join(cells) + ' |')
+    return '\n'.join(lines)
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument('--rate', type=float, default=1000.0, help='frames/s of phase 1')
+    parser.add_argument('--duration', type=float, default=60.0, help='s of phase 1')
+    parser.add_argument('--burst-rate', type=float, default=10000.0,
+                        help='frames/s of phase 2 (accelerated virtual stand); 0 skips it')
+    parser.add_argument('--burst-duration', type=float, default=10.0, help='s of phase 2')
+    parser.add_argument('--domain-id', type=int,
+                        default=int(os.environ.get('ROS_DOMAIN_ID') or 87))
+    parser.add_argument('--write', action='store_true', help='store bench/accel/RESULTS.md')
+    args = parser.parse_args()
+
+    exe = Path(get_package_prefix('bacal_accel')) / 'lib' / 'bacal_accel' / 'accel_driver'
+    master, slave = os.openpty()
+    tty.setraw(slave)
+    port = os.ttyname(slave)
+    env = dict(os.environ, ROS_DOMAIN_ID=str(args.domain_id),
+               ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    window = int(args.rate)  # window_s = 1 s at the phase-1 rate
+    listener = Listener(args.domain_id)
+    log = open(Path(tempfile.gettempdir()) / 'bacal-accel-bench-driver.log', 'wb')
+    driver = subprocess.Popen(
+        [str(exe), '--ros-args', '-p', f'port:={port}', '-p', 'autostart:=true',
+         '-p', f'sample_rate_hz:={args.rate}', '-p', 'window_s:=1.0'],
+        env=env, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
+    results = []
+    try:
+        wait(lambda: listener.snapshot()[1].get('active') == 'true', 30,
+             'the driver to configure and activate')
+        results.append(run_phase(listener, driver.pid, master, args.rate, args.duration,
+                                 window, 0, 1))
+        if args.burst_rate > 0:
+            seq = int(args.rate * args.duration) % 65536
+            results.append(run_phase(listener, driver.pid, master, args.burst_rate,
+                                     args.burst_duration, window, seq, 2))
+    finally:
+        os.killpg(driver.pid, signal.SIGINT)
+        try:
+            driver.wait(10)
+        except subprocess.TimeoutExpired:
+            os.killpg(driver.pid, signal.SIGKILL)
+        listener.close()
+        os.close(slave)
+        os.close(master)
+    text = table(results)
+    print(text)
+    if args.write:
+        load = os.getloadavg()
+        header = (
+            '# accel_driver benchmark\n\n'
+            'Command: `./bacal env -- python bench/accel/run_bench.py --write`\n\n'
+            f'Measured {datetime.datetime.now(datetime.timezone.utc):%Y-%m-%d %H:%M} UTC on '
+            f'{platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}, '
+            f'load average after the run {load[0]:.2f} (other jobs shared the machine). '
+            'Window 1 s = '
+            f'{window} frames (sample_rate_hz {args.rate:g}, covariance batch_means), frames '
+            'written into a pty in 1 ms batches, subscriber in the benchmark process.\n\n'
+            'Phase 1 is the stand rate (1 kHz); phase 2 a burst as on the accelerated virtual '
+            'stand (the windows there are still 1000 frames, so they come 10x as often).\n\n')
+        (HERE / 'RESULTS.md').write_text(header + text + '\n')
+    ok = all(r['frames_dropped'] == 0 and r['frames_corrupt'] == 0 for r in results)
+    return 0 if ok else 1
+
+
+if __name__ == '__main__':
+    sys.exit(main())
