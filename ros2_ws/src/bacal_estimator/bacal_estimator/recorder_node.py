@@ -98,6 +98,19 @@ def software_version() -> str:
         return 'unknown (no git checkout, no package metadata)'
 
 
+def params_files_from_args(argv: list[str]) -> list[str]:
+    """Return the ``--params-file`` paths among the ROS arguments of a command line."""
+    files, in_ros = [], False
+    for i, arg in enumerate(argv):
+        if arg == '--ros-args':
+            in_ros = True
+        elif arg == '--':
+            in_ros = False
+        elif in_ros and arg == '--params-file' and i + 1 < len(argv):
+            files.append(argv[i + 1])
+    return files
+
+
 def wanted(topic: str, prefixes: Iterable[str]) -> bool:
     """Tell whether ``topic`` is one of ``prefixes`` or lies under one of them."""
     return any(topic == p or topic.startswith(p.rstrip('/') + '/') for p in prefixes)
@@ -135,13 +148,16 @@ class RecorderNode(Node):
         params_file = self._param(
             'stand_params_file', '', ParameterType.PARAMETER_STRING,
             'stand parameter YAML (the file the estimator reads) stored in the recording; '
-            'empty: none')
+            'empty: the --params-file given to this node, if any')
         scenario = self._param(
             'scenario', '', ParameterType.PARAMETER_STRING,
             'scenario of the run (name or YAML text) stored in the recording; empty: none')
         custom = {'software_version': software_version(),
                   'recorder': 'bacal_estimator/recorder',
                   'started_utc': datetime.datetime.now(datetime.timezone.utc).isoformat()}
+        if not params_file:
+            given = params_files_from_args(sys.argv)
+            params_file = given[-1] if given else ''
         if params_file:
             try:
                 custom['stand_parameters'] = Path(params_file).read_text()

@@ -7,6 +7,7 @@ import signal
 import sys
 import time
 
+from ament_index_python.packages import get_package_share_directory
 from mcap.reader import make_reader
 import pytest
 from rclpy.serialization import serialize_message
@@ -26,12 +27,15 @@ STAND_YAML = '/**:\n  ros__parameters:\n    gamma_deg: 45.0\n    delta_arcsec: 1
 
 
 def start_recorder(processes, executable, tmp_path: Path, out: Path, *extra: str):
+    """Start the recorder on its shipped config plus a stand file, as bringup does."""
     params = tmp_path / 'stand.yaml'
     params.write_text(STAND_YAML)
+    shipped = Path(get_package_share_directory('bacal_estimator')) / 'config' / 'recorder.yaml'
     proc = processes.start('recorder', [
         str(executable('bacal_estimator', 'recorder')), '--ros-args',
-        '-p', f'output_dir:={out}', '-p', f'stand_params_file:={params}',
-        '-p', 'scenario:=unit-test', '-p', 'discovery_period_s:=0.2', *extra])
+        '--params-file', str(shipped), '--params-file', str(params),
+        '-p', f'output_dir:={out}', '-p', 'scenario:=unit-test',
+        '-p', 'discovery_period_s:=0.2', *extra])
     return proc
 
 

@@ -1,0 +1,12 @@
+# Parameters of the bacal recorder node (ros2 run bacal_estimator recorder --ros-args
+# --params-file recorder.yaml). Every parameter is read-only: set it at start.
+bacal_recorder:
+  ros__parameters:
+    output_dir: ''                  # rosbag2 directory to create (must not exist); '' = rosbag2_YYYY_MM_DD-HH_MM_SS here
+    topics: ['/bacal', '/diagnostics']  # topic names recorded, each with every topic under it
+    discovery_period_s: 0.5         # how often the graph is searched for new topics, s
+    flush_period_s: 1.0             # wall time after which the open chunk is written out, s (bounds the loss if killed)
+    chunk_size_bytes: 262144        # uncompressed chunk size that closes a chunk early, bytes
+    queue_depth: 1000               # subscription queue depth per topic, messages
+    stand_params_file: ''           # stand parameter YAML stored in the recording; '' = the --params-file given, if any
+    scenario: ''                    # scenario of the run (name or YAML text) stored in the recording; '' = none
