@@ -1,0 +1,118 @@
+"""Monte Carlo validation of the estimator and its error bars (METHOD.md §6.5).
+
+Per run a truth is drawn (b ~ 1 mg, m ~ 1e-3, η ~ 300″, k ~ 30 μg/g², β, χ ~ 20″, Δ ~ 30″,
+misalignment up to 5°), the estimator is told λ = 0 (true λ ~ 0.5″), Δ with a 0.5″ error and
+G with a 1 ppm error; σ_a = 1 μg and the table noise is 0.2″. The averaged dwells come straight
+from ``model.predict`` with seeded noise. The estimate must be unbiased, its total (consider)
+covariance must describe the spread, and the two-step iteration must equal the LM cross-check.
+"""
+
+import numpy as np
+import pytest
+
+from bacal_estimator.covariance import Priors
+from bacal_estimator.montecarlo import (draw_truth, estimation_error, Protocol, run_trial,
+                                        summarize, synthesize_run)
+from bacal_estimator.plan import Plan
+from bacal_estimator.solver import estimate, estimate_lm, EstimatorOptions
+from bacal_estimator.units import ARCSEC, INDEX, PARAMETER_NAMES
+
+N_RUNS = 500
+N_LM = 20
+
+pytestmark = pytest.mark.slow
+
+
+@pytest.fixture(scope='module')
+def trials():
+    return [run_trial(seed) for seed in range(N_RUNS)]
+
+
+@pytest.fixture(scope='module')
+def summary(trials):
+    return summarize(trials)
+
+
+def test_every_run_converges_within_five_iterations(summary):
+    assert summary.converged.all()
+    assert summary.iterations.max() <= 5
+
+
+def test_estimates_are_unbiased(summary):
+    # 3.5 standard errors of a mean of N_RUNS, in units of the predicted sigma.
+    limit = 3.5 * summary.spread_ratio / np.sqrt(N_RUNS)
+    bad = {n: round(float(m), 3) for n, m, lim in
+           zip(PARAMETER_NAMES, summary.mean_over_sigma, limit) if abs(m) > lim}
+    assert not bad, f'biased (mean / sigma):\n{summary.table()}'
+
+
+def test_spread_matches_the_predicted_total_sigma(summary):
+    ratio = summary.spread_ratio
+    bad = {n: round(float(r), 3) for n, r in zip(PARAMETER_NAMES, ratio)
+           if not 0.85 <= r <= 1.15}
+    assert not bad, f'MC std / predicted sigma out of [0.85, 1.15]: {bad}\n{summary.table()}'
+
+
+def test_nees_is_consistent_with_24(summary):
+    # Mean of N_RUNS chi2(24) draws: 24 ± sqrt(48 / N_RUNS) = 24 ± 0.31; the band is METHOD's.
+    assert 23.0 <= summary.nees.mean() <= 25.0
+
+
+def test_noise_only_covariance_is_overconfident(summary):
+    # METHOD.md §6.5: NEES ≈ 167 without the consider terms.
+    assert summary.nees_noise_only.mean() > 100.0
+
+
+def test_two_step_equals_lm(trials):
+    worst = 0.0
+    for trial in trials[:N_LM]:
+        lm = estimate_lm(trial.run, EstimatorOptions())
+        sigma = trial.estimate.sigma
+        worst = max(worst, float(np.max(np.abs(lm.value - trial.estimate.value) / sigma)))
+    assert worst < 1e-3
+
+
+def told_error_shift(seed, **told):
+    """Estimate a noise-free run twice: told the truth, and told it with an error.
+
+    A block close to nominal, so that the first-order relations of METHOD.md §3.2 hold to
+    better than 1 % (with 5° of misalignment and 300″ of η their products reach 2 %).
+    """
+    protocol = Protocol(sigma_a_ug=1e-6, sigma_phi_arcsec=0.0, lambda_sigma_arcsec=0.0,
+                        delta_told_sigma_arcsec=0.0, g_sigma_ppm=0.0, eta_arcsec=10.0,
+                        m_ppm=100.0, misalignment_max_deg=0.05)
+    rng = np.random.default_rng(seed)
+    truth = draw_truth(rng, protocol)
+    run = synthesize_run(truth, Plan.build('thesis'), rng, protocol)
+    options = EstimatorOptions(sigma_phi_arcsec=0.0)
+    exact = estimation_error(estimate(run, options), truth)
+    stand = run.stand
+    if 'delta_arcsec' in told:
+        stand = type(stand)(gamma=stand.gamma, delta=stand.delta + told['delta_arcsec'] * ARCSEC,
+                            lambdas=stand.lambdas, g_ratio=stand.g_ratio)
+    if 'lambda_1_arcsec' in told:
+        stand = type(stand)(gamma=stand.gamma, delta=stand.delta,
+                            lambdas=(told['lambda_1_arcsec'] * ARCSEC, 0.0),
+                            g_ratio=stand.g_ratio)
+    run.stand = stand
+    return estimation_error(estimate(run, options), truth) - exact
+
+
+def test_delta_error_moves_m_x_m_y_and_e_z_only():
+    shift = told_error_shift(1, delta_arcsec=1.0)
+    assert shift[INDEX['m_x']] == pytest.approx(-2.424, abs=0.01)
+    assert shift[INDEX['m_y']] == pytest.approx(+2.424, abs=0.01)
+    assert shift[INDEX['e_z']] == pytest.approx(0.5, abs=0.01)
+    rest = np.delete(np.abs(shift), [INDEX['m_x'], INDEX['m_y'], INDEX['e_z']])
+    assert rest.max() < 0.01
+
+
+def test_lambda_error_moves_only_mounting_angles():
+    shift = told_error_shift(2, lambda_1_arcsec=1.0)
+    assert np.abs(shift[:18]).max() < 1e-3
+    assert np.hypot(shift[INDEX['e_x']], shift[INDEX['e_y']]) == pytest.approx(1.0, abs=0.01)
+
+
+def test_priors_of_the_protocol_are_those_of_method_6_5():
+    assert Protocol().priors == Priors(lambda_sigma_arcsec=0.5, delta_sigma_arcsec=0.5,
+                                       g_sigma_ppm=1.0)
