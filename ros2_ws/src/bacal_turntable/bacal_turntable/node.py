@@ -27,6 +27,7 @@ from rcl_interfaces.msg import (
     FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType)
 import rclpy
 from rclpy.clock import Clock, ClockType
+from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -104,6 +105,7 @@ class TurntableDriver(LifecycleNode):
                                str: ParameterType.PARAMETER_STRING}[type(default)]
             self.declare_parameter(name, default, descriptor)
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self._params: dict[str, object] = {}
         self._codec: TableCodec | None = None
         self._port: serial.SerialBase | None = None
         self._client: TableClient | None = None
@@ -384,7 +386,12 @@ class TurntableDriver(LifecycleNode):
 def main(args: list[str] | None = None) -> int:
     """Run the driver until interrupted; with ``autostart`` configure and activate it first."""
     rclpy.init(args=args)
-    node = TurntableDriver()
+    try:
+        node = TurntableDriver()
+    except ParameterException as exc:
+        print(f'turntable_driver: bad parameter: {exc}', file=sys.stderr)
+        rclpy.try_shutdown()
+        return 2
     try:
         if node.get_parameter('autostart').value:
             if node.trigger_configure() != TransitionCallbackReturn.SUCCESS:

@@ -9,6 +9,7 @@ import ast
 import math
 import os
 from pathlib import Path
+import re
 import select
 import threading
 import time
@@ -344,6 +345,21 @@ def test_missing_port_parameter_fails_autostart_with_a_clear_line(processes, exe
         '-p', 'autostart:=true'], timeout=30)
     assert result.returncode == 1
     assert 'configure failed: port is empty' in result.stderr + result.stdout
+    assert 'Traceback' not in result.stderr
+
+
+@pytest.mark.parametrize('assignment, message', [
+    ('poll_rate_hz:=5000.0', r'poll_rate_hz out of range Min: 0.1, Max: 1000.0, value: 5000.0'),
+    ('poll_rate_hz:=20', r"parameter 'poll_rate_hz' to '20' of type 'INTEGER', expecting type"),
+])
+def test_bad_parameter_values_exit_with_one_clear_line(processes, executable, port_link,
+                                                       assignment, message):
+    result = processes.run('turntable_driver', [
+        str(executable('bacal_turntable', 'turntable_driver')), '--ros-args',
+        '-p', f'port:={port_link}', '-p', assignment, '-p', 'autostart:=true'], timeout=30)
+    assert result.returncode == 2
+    assert result.stderr.startswith('turntable_driver: bad parameter: ')
+    assert re.search(message, result.stderr)
     assert 'Traceback' not in result.stderr
 
 
