@@ -24,8 +24,10 @@ setup(
     entry_points={
         'console_scripts': [
             'report = bacal_estimator.report_cli:main',
+            'design = bacal_estimator.design_cli:main',
             'recorder = bacal_estimator.recorder_node:main',
             'play = bacal_estimator.play:main',
+            'estimator = bacal_estimator.estimator_node:main',
         ],
     },
 )

@@ -42,6 +42,12 @@ from bacal_estimator.units import ARCSEC as ARCSEC_RAD
 
 NS = 1_000_000_000
 
+# Topics the run logic reads (ARCHITECTURE.md 4.1) and the estimator's record of its decisions.
+ANGLE_TOPIC = '/bacal/turntable/angle'
+ACCEL_TOPIC = '/bacal/accel/specific_force'
+FACE_TOPIC = '/bacal/run/face'
+RUN_INPUTS_TOPIC = '/bacal/estimator/run_inputs'
+
 FACE_RANK, ANGLE_RANK, ACCEL_RANK = 0, 1, 2
 STREAM_NAMES = {FACE_RANK: 'face', ANGLE_RANK: 'angle', ACCEL_RANK: 'accel'}
 
@@ -309,6 +315,24 @@ class RunLogic:
             self._count('late face changes applied at the release time')
             stamp_ns = self.processed_ns
         return self._push(stamp_ns, FACE_RANK, face)
+
+    def add_joint_state(self, msg: Any, joint: str = 'turntable') -> list[Event]:
+        """Add a ``sensor_msgs/JointState`` (ROS or decoded from a bag) of the table."""
+        names = list(msg.name)
+        if joint not in names:
+            return self._reject_input('angle', f'JointState has no {joint!r} joint (names '
+                                      f'{names})')
+        i = names.index(joint)
+        if len(msg.position) <= i:
+            return self._reject_input('angle', f'JointState {joint!r} has no position')
+        velocity = float(msg.velocity[i]) if len(msg.velocity) > i else math.nan
+        return self.add_angle(stamp_to_ns(msg.header.stamp), float(msg.position[i]), velocity)
+
+    def add_imu(self, msg: Any) -> list[Event]:
+        """Add a ``sensor_msgs/Imu`` accelerometer window (ROS or decoded from a bag)."""
+        a = msg.linear_acceleration
+        return self.add_accel(stamp_to_ns(msg.header.stamp), [a.x, a.y, a.z],
+                              list(msg.linear_acceleration_covariance))
 
     def flush(self) -> list[Event]:
         """Process every buffered event (end of a recording)."""

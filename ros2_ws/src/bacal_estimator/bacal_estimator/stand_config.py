@@ -17,9 +17,11 @@ from typing import Any, Mapping, Optional, Union
 
 import yaml
 
+from bacal_estimator.covariance import Priors
 from bacal_estimator.model import Stand
 from bacal_estimator.plan import Plan, PLAN_NAMES, PlanError
 from bacal_estimator.run_logic import RunSettings
+from bacal_estimator.solver import EstimatorOptions
 
 NODE_NAME = 'bacal_estimator'
 TYPES = ('double', 'integer', 'bool', 'string', 'double_array')
@@ -362,6 +364,14 @@ class StandConfig:
                 'delta_sigma_arcsec': v['delta_sigma_arcsec'],
                 'g_sigma_ppm': v['g_sigma_ppm'],
                 'chi_sigma_arcsec': v['chi_sigma_arcsec'] if v['chi_mode'] == 'fixed' else None}
+
+    def options(self) -> EstimatorOptions:
+        """Return the estimator options."""
+        return EstimatorOptions(**self.options_kwargs())
+
+    def priors(self) -> Priors:
+        """Return the consider priors."""
+        return Priors(**self.priors_kwargs())
 
     def to_yaml(self, node_name: str = NODE_NAME) -> str:
         """Return the values as a ROS 2 parameter file (what the run used)."""

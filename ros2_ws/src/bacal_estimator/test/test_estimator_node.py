@@ -1,0 +1,228 @@
+"""Estimator node as a process: synthetic topics on simulated time, status, services, result."""
+
+import math
+from pathlib import Path
+import sys
+import time
+
+import numpy as np
+import pytest
+import rclpy
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import Imu, JointState
+from std_msgs.msg import Float64, String, UInt8
+from std_srvs.srv import Trigger
+import yaml
+
+from bacal_estimator.model import Parameters, predict, Stand
+from bacal_estimator.plan import Plan
+from bacal_estimator.units import G0
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from run_streams import NS, Streams  # noqa: E402, I100
+
+pytestmark = pytest.mark.ros
+
+LATCHED = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL,
+                     reliability=ReliabilityPolicy.RELIABLE)
+RELIABLE = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+PLAN = Plan.build('thesis', step_deg=45.0, half_range_deg=45.0)
+STAND = Stand.from_report(gamma_deg=45.0, delta_arcsec=25.0, level_arcsec=(0.0, 0.0),
+                          g_local_mps2=9.8192)
+TRUTH = Parameters.from_report({'b_x': 250.0, 'b_y': -180.0, 'b_z': 120.0, 'm_x': 150.0,
+                                'm_y': -90.0, 'm_z': 210.0, 'eta_xy': 40.0, 'eta_xz': -25.0,
+                                'eta_yz': 30.0, 'k_x': 0.0, 'k_y': 0.0, 'k_z': 0.0, 'k_xy': 0.0,
+                                'k_xz': 0.0, 'k_yx': 0.0, 'k_yz': 0.0, 'k_zx': 0.0, 'k_zy': 0.0,
+                                'e_x': 120.0, 'e_y': -90.0, 'e_z': 200.0, 'beta_x': 15.0,
+                                'beta_y': -10.0, 'chi': 8.0})
+
+
+def params_file(tmp_path: Path, **extra) -> Path:
+    params = {'delta_arcsec': 25.0, 'g_local_mps2': 9.8192, 'level_arcsec': [0.0, 0.0],
+              'settle_s': 1.0, 'dwell_s': 4.0, 'min_windows': 4, 'min_coverage': 0.75,
+              'plan_step_deg': 45.0,
+              'max_angle_gap_s': 1.0, 'reorder_horizon_s': 0.5, 'status_period_s': 0.2,
+              'output_dir': str(tmp_path / 'run'), 'use_sim_time': True, **extra}
+    path = tmp_path / 'stand.yaml'
+    path.write_text(yaml.safe_dump({'bacal_estimator': {'ros__parameters': params}}))
+    return path
+
+
+def synthetic_run(faces=(1, 2)) -> Streams:
+    current = {'face': 1}
+
+    def truth_y(phi):
+        return predict(np.array([phi]), current['face'], TRUTH, STAND)[0] * G0
+
+    s = Streams(seed=21, angle_dt=0.1, window_dt=0.5, sigma_y=1e-5, truth_y=truth_y)
+    s.hold(1.0)
+    for face in faces:
+        current['face'] = face
+        s.set_face(face)
+        s.hold(0.5)
+        for p in PLAN.positions:
+            if p.face == face:
+                s.move_to(p.phi_deg, rate_dps=90.0)
+                s.hold(5.5)
+        s.set_face(0)
+        s.hold(1.0)
+    s.hold(2.0)
+    return s
+
+
+class Feeder:
+    """In-test ROS node that publishes the synthetic streams on simulated time."""
+
+    def __init__(self, domain_id: int) -> None:
+        self.context = Context()
+        rclpy.init(context=self.context, domain_id=domain_id)
+        self.node = rclpy.create_node('test_feeder', context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        n = self.node
+        self.clock = n.create_publisher(Clock, '/clock', 10)
+        self.angle = n.create_publisher(JointState, '/bacal/turntable/angle', RELIABLE)
+        self.accel = n.create_publisher(Imu, '/bacal/accel/specific_force', RELIABLE)
+        self.face = n.create_publisher(UInt8, '/bacal/run/face', LATCHED)
+        self.received: dict[str, list] = {'status': [], 'dwells': [], 'result': [], 'next': [],
+                                          'request': []}
+        n.create_subscription(String, '/bacal/run/status',
+                              lambda m: self.received['status'].append(yaml.safe_load(m.data)),
+                              LATCHED)
+        n.create_subscription(String, '/bacal/estimator/dwells',
+                              lambda m: self.received['dwells'].append(yaml.safe_load(m.data)),
+                              QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
+        n.create_subscription(String, '/bacal/estimator/result',
+                              lambda m: self.received['result'].append(m.data), LATCHED)
+        n.create_subscription(Float64, '/bacal/run/next_angle',
+                              lambda m: self.received['next'].append(m.data), LATCHED)
+        n.create_subscription(UInt8, '/bacal/run/face_request',
+                              lambda m: self.received['request'].append(m.data), LATCHED)
+
+    def spin(self, seconds: float) -> None:
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            self.executor.spin_once(timeout_sec=0.01)
+
+    def wait(self, predicate, timeout: float, what: str):
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            value = predicate()
+            if value:
+                return value
+            self.executor.spin_once(timeout_sec=0.05)
+        pytest.fail(f'timed out after {timeout:g} s waiting for {what}')
+
+    def stamp(self, t_ns: int):
+        msg = Clock()
+        msg.clock.sec, msg.clock.nanosec = divmod(t_ns, NS)
+        return msg.clock
+
+    def publish(self, events: list[tuple]) -> None:
+        for i, (kind, stamp, *payload) in enumerate(events):
+            self.clock.publish(Clock(clock=self.stamp(stamp)))
+            if kind == 'angle':
+                msg = JointState(name=['turntable'], position=[payload[0]],
+                                 velocity=[payload[1]])
+                msg.header.stamp = self.stamp(stamp)
+                self.angle.publish(msg)
+            elif kind == 'accel':
+                msg = Imu()
+                msg.header.stamp = self.stamp(stamp)
+                msg.header.frame_id = 'block'
+                y = payload[0]
+                msg.linear_acceleration.x, msg.linear_acceleration.y = y[0], y[1]
+                msg.linear_acceleration.z = y[2]
+                msg.linear_acceleration_covariance = [float(v) for v in payload[1].ravel()]
+                msg.orientation_covariance[0] = -1.0
+                msg.angular_velocity_covariance[0] = -1.0
+                self.accel.publish(msg)
+            else:
+                self.spin(0.2)     # let /clock reach the node before the face
+                self.face.publish(UInt8(data=payload[0]))
+                self.spin(0.2)
+            if i % 20 == 0:
+                self.executor.spin_once(timeout_sec=0.0)
+                time.sleep(0.002)
+
+    def call(self, service: str, timeout: float = 30.0) -> Trigger.Response:
+        client = self.node.create_client(Trigger, service)
+        assert client.wait_for_service(timeout_sec=timeout), f'no service {service}'
+        future = client.call_async(Trigger.Request())
+        self.executor.spin_until_future_complete(future, timeout_sec=timeout)
+        assert future.done(), f'{service} did not answer'
+        return future.result()
+
+    def close(self) -> None:
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+
+
+@pytest.fixture
+def feeder(ros_domain_id):
+    f = Feeder(ros_domain_id)
+    yield f
+    f.close()
+
+
+def start_estimator(processes, executable, path: Path):
+    return processes.start('estimator', [str(executable('bacal_estimator', 'estimator')),
+                                         '--ros-args', '--params-file', str(path)])
+
+
+def test_full_run_publishes_progress_dwells_and_the_calibration(processes, executable, feeder,
+                                                                tmp_path):
+    start_estimator(processes, executable, params_file(tmp_path))
+    first = feeder.wait(lambda: feeder.received['status'], 30.0, 'the first status')[0]
+    assert first['state'] == 'waiting_for_data'
+    assert first['positions_total'] == {1: 6, 2: 6}
+    feeder.publish(synthetic_run().events('stamp'))
+    result = feeder.wait(lambda: feeder.received['result'], 60.0, 'the result')[0]
+    doc = yaml.safe_load(result)
+    assert doc['format'] == 'bacal-calibration/1'
+    for name in ('b_x', 'm_z', 'eta_xy', 'e_z', 'chi'):
+        truth = TRUTH.report()[name]
+        value, sigma = doc['parameters'][name]['value'], doc['parameters'][name]['sigma']
+        assert abs(value - truth) < 6 * sigma + 1e-6, (name, value, truth, sigma)
+    assert (tmp_path / 'run' / 'calibration.yaml').read_text() == result
+    dwells = feeder.received['dwells']
+    assert len(dwells) == 12 and all(d['accepted'] for d in dwells)
+    assert [round(d['phi_deg']) for d in dwells[:6]] == [-45, 0, 45, 135, 180, 225]
+    feeder.wait(lambda: any(s['state'] == 'complete' and s['estimates'] == 1
+                            for s in feeder.received['status']), 10.0, 'status complete')
+    feeder.wait(lambda: feeder.received['request'][-1] == 0, 10.0, 'face request 0')
+    feeder.wait(lambda: math.isnan(feeder.received['next'][-1]), 10.0, 'next angle NaN')
+    assert 2 in feeder.received['request']
+
+    reset = feeder.call('/bacal_estimator/reset')
+    assert reset.success and reset.message == 'run reset: 12 dwell record(s) forgotten'
+    again = feeder.call('/bacal_estimator/estimate')
+    assert not again.success
+    assert 'estimate failed (requested)' in again.message
+
+
+def test_estimate_on_request_with_one_face_names_the_missing_face(
+        processes, executable, feeder, tmp_path):
+    start_estimator(processes, executable, params_file(tmp_path, estimate_on_complete=False))
+    feeder.wait(lambda: feeder.received['status'], 30.0, 'the first status')
+    feeder.publish(synthetic_run(faces=(1,)).events('stamp'))
+    feeder.wait(lambda: len(feeder.received['dwells']) == 6, 30.0, 'six dwells')
+    response = feeder.call('/bacal_estimator/estimate')
+    assert not response.success
+    assert 'face 2' in response.message
+    assert feeder.received['result'] == []
+
+
+def test_missing_stand_parameters_stop_the_node_with_their_names(processes, executable,
+                                                                 tmp_path):
+    path = tmp_path / 'bad.yaml'
+    path.write_text(yaml.safe_dump({'bacal_estimator': {'ros__parameters': {'dwell_s': 10.0}}}))
+    result = processes.run('estimator', [str(executable('bacal_estimator', 'estimator')),
+                                         '--ros-args', '--params-file', str(path)])
+    assert result.returncode == 1
+    assert ('estimator: required stand parameter(s) not set: delta_arcsec, g_local_mps2, '
+            'level_arcsec') in result.stderr
+    assert 'Traceback' not in result.stderr
