@@ -20,6 +20,8 @@ Array = npt.NDArray[np.float64]
 
 #: Columns of the cross-coupling block k_il: (i, l) for k_xy k_xz k_yx k_yz k_zx k_zy.
 CROSS_PAIRS: tuple[tuple[int, int], ...] = ((0, 1), (0, 2), (1, 0), (1, 2), (2, 0), (2, 1))
+#: The other two axes of each channel, in CROSS_PAIRS order: k_il sits at [i, position of l].
+_OTHER = np.array([[1, 2], [0, 2], [0, 1]])
 #: Order of the degree-2 harmonic basis.
 HARMONICS: tuple[str, ...] = ('1', 'sin phi', 'cos phi', 'sin 2phi', 'cos 2phi')
 
@@ -484,11 +486,11 @@ def coefficients_batch(vectors: npt.ArrayLike, R_n: npt.ArrayLike, face: int,
     us = [np.einsum('pij,pjk,pk->pi', a, k_face, x) for x in platter_force(face, stand, chi)]
     u0, u_s, u_c = us
 
+    kc2 = 0.5 * kc.reshape(-1, 3, 2)
+
     def q(x: Array, y: Array) -> Array:
-        out = k * x * y
-        for col, (i, l) in enumerate(CROSS_PAIRS):
-            out[:, i] += kc[:, col] * 0.5 * (x[:, i] * y[:, l] + x[:, l] * y[:, i])
-        return out
+        cross = x[:, :, None] * y[:, _OTHER] + x[:, _OTHER] * y[:, :, None]
+        return k * x * y + np.sum(kc2 * cross, axis=2)
 
     qss, qcc = q(u_s, u_s), q(u_c, u_c)
     scale = 1.0 + m

@@ -415,6 +415,16 @@ def _solve_normal(A: Array, g: Array, names: list[str]) -> tuple[Array, Array]:
     zero = d <= 1e-150
     d = np.where(zero, 1.0, d)
     S = A / np.outer(d, d)
+    if not np.any(zero):
+        # Cholesky first: cheap, and 1/lambda_min <= trace(S^-1) bounds the conditioning.
+        try:
+            Linv = np.linalg.inv(np.linalg.cholesky(S))
+            Sinv = Linv.T @ Linv
+            if np.trace(Sinv) < 1.0 / SINGULAR_RTOL:
+                cov = Sinv / np.outer(d, d)
+                return cov @ g, cov
+        except np.linalg.LinAlgError:
+            pass
     w, V = np.linalg.eigh(S)
     bad = w < SINGULAR_RTOL * w[-1]
     if np.any(bad):
