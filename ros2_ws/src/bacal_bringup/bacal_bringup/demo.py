@@ -30,9 +30,9 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     parser = argparse.ArgumentParser(prog='demo', description=__doc__.splitlines()[0])
     parser.add_argument('--output', type=Path, default=Path('demo-output'), metavar='DIR',
                         help='run directory (default ./demo-output); must not hold a recording')
-    parser.add_argument('--scenario', type=Path, default=None, metavar='FILE',
-                        help='virtual-stand scenario (bacal-scenario/1); default: the packaged '
-                             'default scenario of bacal_sim')
+    parser.add_argument('--scenario', default=None, metavar='FILE',
+                        help='virtual-stand scenario (bacal-scenario/1): a YAML file or the name '
+                             'of a shipped one (default, short); default: default')
     parser.add_argument('--speed', type=float, default=DEFAULT_SPEED, metavar='N',
                         help=f'simulated seconds per wall second (default {DEFAULT_SPEED:g})')
     parser.add_argument('--timeout', type=float, default=1800.0, metavar='S',
@@ -45,10 +45,13 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     return args
 
 
-def default_scenario() -> Path:
-    """Return the packaged default scenario of the virtual stand."""
+def scenario_file(name: str | None) -> Path:
+    """Return a scenario path: a file, or the name of one shipped with bacal_sim (``short``)."""
+    if name is not None and (name.endswith(('.yaml', '.yml')) or '/' in name):
+        return Path(name).resolve()
     from ament_index_python.packages import get_package_share_directory
-    return Path(get_package_share_directory('bacal_sim')) / 'scenarios' / 'default.yaml'
+    share = Path(get_package_share_directory('bacal_sim')) / 'scenarios'
+    return share / f'{name or "default"}.yaml'
 
 
 def sim_command(scenario: Path, speed: float, out: Path) -> NodeCommand:
@@ -63,7 +66,7 @@ def sim_command(scenario: Path, speed: float, out: Path) -> NodeCommand:
 
 def run_demo(args: argparse.Namespace) -> int:
     out = args.output.resolve()
-    scenario = (args.scenario or default_scenario()).resolve()
+    scenario = scenario_file(args.scenario)
     if not scenario.is_file():
         raise SessionError(f'scenario {scenario} does not exist')
     if (out / 'recording').exists():

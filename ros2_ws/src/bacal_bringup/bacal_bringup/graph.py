@@ -56,7 +56,8 @@ def ros_value(value: Any) -> str:
 
 
 def stand_graph(params_file: Path, output_dir: Path, turntable_port: str | None,
-                accel_port: str | None, use_sim_time: bool) -> list[NodeCommand]:
+                accel_port: str | None, use_sim_time: bool,
+                estimator_parameters: dict[str, Any] | None = None) -> list[NodeCommand]:
     """
     Return the four nodes of a run, recorder first so it sees every message from the start.
 
@@ -71,6 +72,8 @@ def stand_graph(params_file: Path, output_dir: Path, turntable_port: str | None,
         Serial ports (device paths or pyserial URLs); None: the ``port`` of the parameter file.
     use_sim_time : bool
         True on the virtual stand (``/clock``), False on the stand.
+    estimator_parameters : dict, optional
+        Further estimator parameters that override the file (e.g. ``drive_table``).
     """
     common = {'use_sim_time': use_sim_time}
     files = (Path(params_file),)
@@ -79,7 +82,7 @@ def stand_graph(params_file: Path, output_dir: Path, turntable_port: str | None,
     return [
         NodeCommand('recorder', 'bacal_estimator', 'recorder', params_files=files,
                     parameters={**common, 'output_dir': str(Path(output_dir) / 'recording')},
-                    stop_rank=STOP_LAST),
+                    stop_rank=STOP_LAST, node_name='bacal_recorder'),
         NodeCommand('turntable', 'bacal_turntable', 'turntable_driver', params_files=files,
                     parameters={**common, **table, 'autostart': False},
                     node_name='turntable_driver'),
@@ -87,5 +90,7 @@ def stand_graph(params_file: Path, output_dir: Path, turntable_port: str | None,
                     parameters={**common, **accel, 'autostart': False},
                     node_name='accel_driver'),
         NodeCommand('estimator', 'bacal_estimator', 'estimator', params_files=files,
-                    parameters={**common, 'output_dir': str(output_dir)}),
+                    parameters={**common, 'output_dir': str(output_dir),
+                                **(estimator_parameters or {})},
+                    node_name='bacal_estimator'),
     ]

@@ -197,10 +197,14 @@ def render_lines(status: Status, width: int = 80, speed: float | None = None) ->
     return [line[:width] for line in (head, line2, line3, line4)]
 
 
-def event_lines(previous: Status | None, status: Status) -> list[str]:
-    """Return one line per event between two statuses (face, state, progress, warnings)."""
+def event_lines(previous: Status | None, status: Status, t0: float | None = None) -> list[str]:
+    """Return one line per event between two statuses (face, state, progress, warnings).
+
+    Lines start with the run time ``[h:mm:ss]`` since ``t0`` (the status ``time`` of the first
+    status shown) when both are known.
+    """
     lines = []
-    stamp = '' if status.time is None else f'[t={status.time:9.1f} s] '
+    stamp = '' if status.time is None or t0 is None else f'[{clock(status.time - t0):>7s}] '
     if previous is None or status.face != previous.face:
         lines.append(f'{stamp}block ' + ('not mounted' if status.face == 0
                                          else f'mounted on face {status.face}'))
@@ -243,6 +247,7 @@ class ProgressView:
         self.width = width
         self.speed = speed
         self.last: Status | None = None
+        self.t0: float | None = None
         self._drawn = 0
 
     def _erase(self) -> None:
@@ -269,7 +274,9 @@ class ProgressView:
 
     def update(self, status: Status) -> None:
         """Show a new status."""
-        events = event_lines(self.last, status)
+        if self.t0 is None:
+            self.t0 = status.time
+        events = event_lines(self.last, status, self.t0)
         self.last = status
         if self.tty:
             self._erase()

@@ -4,9 +4,9 @@ Starts the same graph as the demo (recorder, turntable driver, accelerometer dri
 on the real serial ports, with the system clock. The operator is guided on the terminal:
 
 1. mount the block on face 1, level face 3, type the level reading λ₁ (arcsec);
-2. turn the table to each angle the progress view names (manual table), or let the runner send
-   the targets (``--drive``, motorised table in remote mode); the estimator waits for the table
-   to arrive and settle, then averages;
+2. turn the table to each angle the progress view names (manual table), or let the estimator
+   send the targets (``--drive``: its ``drive_table``, for a motorised table in remote mode); the
+   estimator waits for the table to arrive and settle, then averages;
 3. when face 1 is complete: the runner publishes face 0, asks for the re-mount on face 2 and
    the level reading λ₂, then publishes face 2;
 4. when the estimator publishes the calibration: the graph stops (recorder last) and the report
@@ -27,15 +27,14 @@ from typing import Callable
 
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
-from std_msgs.msg import Float64, UInt8
+from std_msgs.msg import UInt8
 
 from bacal_bringup.graph import stand_graph
 from bacal_bringup.progress import ProgressView, Status
 from bacal_bringup.session import RunSession, SessionError
 from bacal_bringup.set_face import FACE_QOS, FACE_TOPIC
 
-ESTIMATOR_NODE = '/estimator'
-TARGET_TOPIC = '/bacal/turntable/target'
+ESTIMATOR_NODE = '/bacal_estimator'
 
 
 def parse_level(text: str) -> float:
@@ -70,7 +69,8 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     parser.add_argument('--accel-port', default=None, metavar='PORT',
                         help='serial port of the block electronics (default: from the config)')
     parser.add_argument('--drive', action='store_true',
-                        help='motorised table: send each next angle on /bacal/turntable/target')
+                        help='motorised table: the estimator sends each next angle on '
+                             '/bacal/turntable/target (its drive_table parameter)')
     parser.add_argument('--timeout', type=float, default=8 * 3600.0, metavar='S',
                         help='give up after S seconds (default 8 h, the stability window)')
     return parser.parse_args(argv)
@@ -79,18 +79,14 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
 class Operator:
     """Terminal prompts and the face / level / target messages of a hardware run."""
 
-    def __init__(self, session: RunSession, drive: bool,
-                 ask: Callable[[str], str] = input) -> None:
+    def __init__(self, session: RunSession, ask: Callable[[str], str] = input) -> None:
         self.session = session
         self.ask = ask
         self.face_pub = session.node.create_publisher(UInt8, FACE_TOPIC, FACE_QOS)
-        self.target_pub = session.node.create_publisher(Float64, TARGET_TOPIC, 1) if drive \
-            else None
         self.params = session.node.create_client(SetParameters,
                                                  f'{ESTIMATOR_NODE}/set_parameters')
         self.levels = [math.nan, math.nan]
         self.face = 0
-        self._last_target: float | None = None
 
     def publish_face(self, face: int) -> None:
         """Publish the face on /bacal/run/face (transient local)."""
@@ -131,12 +127,7 @@ class Operator:
         self.publish_face(face)
 
     def follow(self, status: Status) -> None:
-        """React to a status: drive the table, or ask for the next face when one is done."""
-        if self.target_pub is not None and status.state in ('waiting_for_move', 'moving') \
-                and status.next_angle_deg is not None \
-                and status.next_angle_deg != self._last_target:
-            self._last_target = status.next_angle_deg
-            self.target_pub.publish(Float64(data=math.radians(status.next_angle_deg)))
+        """React to a status: ask for the next face when the mounted one is done."""
         if status.face_request not in (None, 0, self.face) and status.face == self.face:
             self.mount(int(status.face_request))
 
@@ -154,10 +145,11 @@ def run(args: argparse.Namespace) -> int:
     with RunSession(out, view) as session:
         view.message(f'bacal run: ROS_DOMAIN_ID={session.domain_id}, output {out}')
         for command in stand_graph(args.config.resolve(), out, args.turntable_port,
-                                   args.accel_port, use_sim_time=False):
+                                   args.accel_port, use_sim_time=False,
+                                   estimator_parameters={'drive_table': bool(args.drive)}):
             session.start(command)
         session.activate_drivers(('turntable_driver', 'accel_driver'), timeout=60.0)
-        operator = Operator(session, args.drive)
+        operator = Operator(session)
         operator.mount(1)
         deadline = time.monotonic() + args.timeout
         while session.result_text is None or not (out / 'calibration.yaml').is_file():

@@ -10,6 +10,7 @@ virtual stand first, the recorder last, so the recording keeps every message.
 
 import os
 from pathlib import Path
+import signal
 import time
 from typing import Callable
 
@@ -202,7 +203,14 @@ class RunSession:
             return
         self._stopped = True
         self.view.close()
-        codes = self.supervisor.stop(timeout=15.0)
+        # A second Ctrl-C must not cut the recorder's shutdown short; stop() has time-outs.
+        previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+        try:
+            if any(c.returncode is None for c in self.supervisor.children):
+                self.view.message('stopping the graph (the recorder last) ...')
+            codes = self.supervisor.stop(timeout=15.0)
+        finally:
+            signal.signal(signal.SIGINT, previous)
         bad = {n: c for n, c in codes.items() if c not in (0, -2, 130)}
         if bad:
             self.view.message('exit status: ' + ', '.join(f'{n} {c}' for n, c in bad.items())

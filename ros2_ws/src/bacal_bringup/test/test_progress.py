@@ -46,17 +46,17 @@ def test_events_are_one_line_each_without_a_tty():
     out = io.StringIO()
     view = progress.ProgressView(out, tty=False)
     view.update(progress.parse_status(status_text()))
-    view.update(progress.parse_status(status_text(dwell_countdown_s=10.0)))
+    view.update(progress.parse_status(status_text(dwell_countdown_s=10.0, time=1299.5)))
     view.update(progress.parse_status(status_text(
-        positions_done={1: 6, 2: 0}, state='waiting_for_move',
+        positions_done={1: 6, 2: 0}, state='waiting_for_move', time=1234.5 + 3725,
         warnings={'rejected dwells': 1})))
     lines = out.getvalue().splitlines()
     assert lines == [
-        '[t=   1234.5 s] block mounted on face 1',
-        '[t=   1234.5 s] averaging at +30.000°',
-        '[t=   1234.5 s] turn the table to the next angle at +30.000°, next +45.000°',
-        '[t=   1234.5 s] position done: 6/28, ETA 1:36:40',
-        '[t=   1234.5 s] warning: rejected dwells: 1',
+        '[   0:00] block mounted on face 1',
+        '[   0:00] averaging at +30.000°',
+        '[1:02:05] turn the table to the next angle at +30.000°, next +45.000°',
+        '[1:02:05] position done: 6/28, ETA 1:36:40',
+        '[1:02:05] warning: rejected dwells: 1',
     ]
     assert '\x1b' not in out.getvalue()
 

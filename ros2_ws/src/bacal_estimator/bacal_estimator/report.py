@@ -653,8 +653,15 @@ def _flatten(value: Any, prefix: str = '') -> dict[str, Any]:
 
 
 def _plain(value: Any) -> str:
-    return value if isinstance(value, str) else yaml.safe_dump(value, default_flow_style=True,
-                                                               width=1000).strip()
+    if isinstance(value, str):
+        return value
+    if isinstance(value, float):
+        return f'{value:.10g}'
+    if isinstance(value, list):
+        return '[' + ', '.join(_plain(v) for v in value) + ']'
+    if value is None or isinstance(value, bool):
+        return yaml.safe_dump(value).splitlines()[0]
+    return str(value)
 
 
 # ----------------------------------------------------------------------------------- rendering
