@@ -24,7 +24,7 @@ import numpy.typing as npt
 from bacal_estimator.calfile import write_calibration
 from bacal_estimator.covariance import (consider_covariance, ConsiderCovariance,
                                         DEFAULT_CAPS_DEG, EnvelopeAccuracy, Priors,
-                                        working_envelope_error)
+                                        working_envelope_errors)
 from bacal_estimator.data import Dwell, RunData
 from bacal_estimator.diagnostics import Diagnostics, evaluate
 from bacal_estimator.geometry import log_so3
@@ -271,10 +271,8 @@ def calibrate(run: RunData, options: EstimatorOptions | None = None,
         assert run.stand.chi_known is not None
         value[names.index('chi')] = run.stand.chi_known / ARCSEC
     env_names = [n for n in names if free[names.index(n)]]
-    envelope = working_envelope_error(cov.total, est.params, env_names, caps_deg,
-                                      run.stand.g_ratio)
-    envelope_noise = working_envelope_error(cov.noise, est.params, env_names, caps_deg,
-                                            run.stand.g_ratio)
+    env = working_envelope_errors({'total': cov.total, 'noise': cov.noise}, est.params,
+                                  env_names, caps_deg, run.stand.g_ratio)
     diagnostics = evaluate(run, est, control)
     lm_diff = None
     if lm_check:
@@ -284,4 +282,4 @@ def calibrate(run: RunData, options: EstimatorOptions | None = None,
         lm_diff = float(np.max(np.abs(diff)))
     return CalibrationResult(run, options, priors, provenance, est, cov, names, value,
                              np.sqrt(np.diag(total)), np.sqrt(np.diag(noise)), total, noise,
-                             envelope, envelope_noise, diagnostics, lm_diff)
+                             env['total'], env['noise'], diagnostics, lm_diff)

@@ -13,7 +13,7 @@ parameters and in μg for the block outputs, so that matrices are well scaled:
 
 from dataclasses import dataclass, field, replace
 import math
-from typing import Sequence, TYPE_CHECKING
+from typing import Mapping, Sequence, TYPE_CHECKING
 
 import numpy as np
 import numpy.typing as npt
@@ -500,16 +500,18 @@ class EnvelopeAccuracy:
                 'max_arcsec': [float(v) for v in self.max_arcsec]}
 
 
-def working_envelope_error(covariance: Array, params: Parameters,
-                           names: Sequence[str] = PARAMETER_NAMES,
-                           caps_deg: Sequence[float] = DEFAULT_CAPS_DEG,
-                           g_ratio: float = 1.0) -> dict[float, EnvelopeAccuracy]:
-    """Map a parameter covariance to the working envelope (METHOD.md §6.3).
+def working_envelope_errors(covariances: Mapping[str, Array], params: Parameters,
+                            names: Sequence[str] = PARAMETER_NAMES,
+                            caps_deg: Sequence[float] = DEFAULT_CAPS_DEG,
+                            g_ratio: float = 1.0) -> dict[str, dict[float, EnvelopeAccuracy]]:
+    """Map several parameter covariances to the working envelope (METHOD.md §6.3).
+
+    The envelope Jacobians are formed once per cap and shared by all covariances.
 
     Parameters
     ----------
-    covariance : (n, n) array_like
-        Parameter covariance in reporting units, rows ``names``.
+    covariances : mapping label -> (n, n) array_like
+        Parameter covariances in reporting units, rows ``names``.
     params : Parameters
         Linearization point (the estimate).
     names : sequence of str
@@ -520,20 +522,34 @@ def working_envelope_error(covariance: Array, params: Parameters,
 
     Returns
     -------
-    dict cap_deg -> EnvelopeAccuracy
+    dict label -> dict cap_deg -> EnvelopeAccuracy
     """
-    P = np.asarray(covariance, dtype=float)
-    if P.shape != (len(names), len(names)):
-        raise CovarianceError(f'covariance has shape {P.shape}, names give {len(names)}')
-    out = {}
+    Ps = {}
+    for label, cov in covariances.items():
+        P = np.asarray(cov, dtype=float)
+        if P.shape != (len(names), len(names)):
+            raise CovarianceError(f'covariance {label!r} has shape {P.shape}, names give '
+                                  f'{len(names)}')
+        Ps[label] = P
+    out: dict[str, dict[float, EnvelopeAccuracy]] = {label: {} for label in Ps}
     for cap in caps_deg:
         up, w = cap_directions(float(cap))
         G = envelope_jacobian(up * g_ratio, params, names)
-        var = np.einsum('mai,ij,maj->ma', G, P, G)
-        sig = np.sqrt(np.maximum(var, 0.0))
-        out[float(cap)] = EnvelopeAccuracy(float(cap), sig.max(axis=0),
-                                           np.sqrt(w @ (sig ** 2)))
+        for label, P in Ps.items():
+            var = np.einsum('mai,ij,maj->ma', G, P, G)
+            sig = np.sqrt(np.maximum(var, 0.0))
+            out[label][float(cap)] = EnvelopeAccuracy(float(cap), sig.max(axis=0),
+                                                      np.sqrt(w @ (sig ** 2)))
     return out
+
+
+def working_envelope_error(covariance: Array, params: Parameters,
+                           names: Sequence[str] = PARAMETER_NAMES,
+                           caps_deg: Sequence[float] = DEFAULT_CAPS_DEG,
+                           g_ratio: float = 1.0) -> dict[float, EnvelopeAccuracy]:
+    """Map one parameter covariance to the working envelope (see `working_envelope_errors`)."""
+    return working_envelope_errors({'covariance': covariance}, params, names, caps_deg,
+                                   g_ratio)['covariance']
 
 
 # ------------------------------------------------------------------------------ design tool
@@ -675,12 +691,8 @@ def predict_plan_accuracy(plan: Plan, averaging_s: float = 200.0,
                           sigma_phi_arcsec)
     names = list(PARAMETER_NAMES if estimate_chi else PARAMETER_NAMES[:-1])
     cov = covariance_at(phi, face, R, params, stand, priors, names)
-    envelope = {}
-    for label, consider in CONTRIBUTIONS.items():
-        envelope[label] = working_envelope_error(cov.contribution(consider), params, names,
-                                                 caps_deg, stand.g_ratio)
-    if 'chi' in cov.consider_names:
-        envelope['all'] = working_envelope_error(cov.total, params, names, caps_deg,
-                                                 stand.g_ratio)
+    covs = {label: cov.contribution(consider) for label, consider in CONTRIBUTIONS.items()}
+    covs['all'] = cov.total
+    envelope = working_envelope_errors(covs, params, names, caps_deg, stand.g_ratio)
     return PlanAccuracy(plan, float(averaging_s), sigma_a, float(sigma_phi_arcsec), cov,
                         envelope)

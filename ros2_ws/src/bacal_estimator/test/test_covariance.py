@@ -183,7 +183,7 @@ def test_envelope_of_a_pure_bias_is_flat():
 
 
 def test_envelope_rejects_shape_mismatch():
-    with pytest.raises(CovarianceError, match=r'covariance has shape \(3, 3\)'):
+    with pytest.raises(CovarianceError, match=r"covariance 'covariance' has shape \(3, 3\)"):
         working_envelope_error(np.eye(3), Parameters.zeros())
 
 
