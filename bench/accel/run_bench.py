@@ -258,7 +258,11 @@ def main() -> int:
             f'{window} frames (sample_rate_hz {args.rate:g}, covariance batch_means), frames '
             'written into a pty in 1 ms batches, subscriber in the benchmark process.\n\n'
             'Phase 1 is the stand rate (1 kHz); phase 2 a burst as on the accelerated virtual '
-            'stand (the windows there are still 1000 frames, so they come 10x as often).\n\n')
+            'stand (the windows there are still 1000 frames, so they come 10x as often). '
+            'Without a simulated clock the driver back-dates a window by 1 ms (one '
+            'sample_rate_hz period) per frame read after it in the same chunk, which is 10x '
+            'too much at the burst rate, so in phase 2 only the end-to-end latency is '
+            'meaningful; on the virtual stand the node clock runs as fast as the frames.\n\n')
         (HERE / 'RESULTS.md').write_text(header + text + '\n')
     ok = all(r['frames_dropped'] == 0 and r['frames_corrupt'] == 0 for r in results)
     return 0 if ok else 1

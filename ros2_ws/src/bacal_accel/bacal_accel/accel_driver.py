@@ -105,6 +105,8 @@ class AccelDriver(LifecycleNode):
         self._connects = 0
         self._link_losses = 0
         self._windows_published = 0
+        self._windows_dropped_clock = 0
+        self._internal_errors = 0
         self._raw_published = 0
         self._last_stamp_ns = 0
         self._reported: dict[str, int] = {}
@@ -149,6 +151,8 @@ class AccelDriver(LifecycleNode):
                                       p['covariance_method'], p['n_batches'])
         self._decoder = FrameDecoder()
         self._reported = {}
+        self._link_losses = self._windows_published = self._raw_published = 0
+        self._windows_dropped_clock = self._internal_errors = self._last_stamp_ns = 0
         self._port = self._open()
         self._connects = 1
         self._link_state = 'connected'
@@ -273,7 +277,13 @@ class AccelDriver(LifecycleNode):
                 self._lose_link(exc)
                 continue
             if data:
-                self._handle(data, self.get_clock().now())
+                try:
+                    self._handle(data, self.get_clock().now())
+                except Exception as exc:  # a bug must not kill the reader: count, log, go on
+                    with self._lock:
+                        self._internal_errors += 1
+                    self.get_logger().error(f'handling {len(data)} bytes failed: {exc!r}',
+                                            throttle_duration_sec=5.0)
 
     def _lose_link(self, exc: Exception) -> None:
         self._close_port()
@@ -303,6 +313,13 @@ class AccelDriver(LifecycleNode):
             return
         last = len(received) - 1
         now_ns = now.nanoseconds
+        if now_ns == 0 and (windows or (active and self._raw_pub is not None)):
+            # use_sim_time before the first /clock: such stamps would mean nothing
+            with self._lock:
+                self._windows_dropped_clock += len(windows)
+            self.get_logger().warn('no clock yet (use_sim_time without /clock): windows '
+                                   'dropped', throttle_duration_sec=5.0)
+            return
         for k, window in windows:
             self._publish_window(window, self._frame_stamp(now_ns, last - k))
         if active and self._raw_pub is not None:
@@ -312,7 +329,7 @@ class AccelDriver(LifecycleNode):
     def _frame_stamp(self, now_ns: int, frames_after: int) -> Time:
         """Back-date a frame of a chunk by the frames read after it, keeping stamps monotonic."""
         ns = now_ns - round(frames_after * self._period_s * 1e9)
-        ns = max(ns, self._last_stamp_ns)
+        ns = max(ns, self._last_stamp_ns, 0)
         self._last_stamp_ns = ns
         return Time(nanoseconds=ns, clock_type=self.get_clock().clock_type)
 
@@ -336,8 +353,8 @@ class AccelDriver(LifecycleNode):
         scale = self._scale
         for k, r in enumerate(received):
             msg = Vector3Stamped()
-            stamp = Time(nanoseconds=now_ns - round((last - k) * self._period_s * 1e9),
-                         clock_type=self.get_clock().clock_type)
+            ns = max(0, now_ns - round((last - k) * self._period_s * 1e9))
+            stamp = Time(nanoseconds=ns, clock_type=self.get_clock().clock_type)
             msg.header.stamp = stamp.to_msg()
             msg.header.frame_id = frame_id
             cx, cy, cz = r.frame.counts
@@ -358,6 +375,8 @@ class AccelDriver(LifecycleNode):
             'bytes_received': s.bytes_received,
             'bytes_discarded': s.bytes_discarded,
             'windows_published': self._windows_published,
+            'windows_dropped_clock': self._windows_dropped_clock,
+            'internal_errors': self._internal_errors,
             'raw_published': self._raw_published,
             'connects': self._connects,
             'link_losses': self._link_losses,
@@ -374,7 +393,7 @@ class AccelDriver(LifecycleNode):
         with self._lock:
             counters = self._counters()
         watched = ('frames_dropped', 'frames_corrupt', 'frames_malformed', 'seq_jumps',
-                   'windows_dropped_gap', 'windows_dropped_status')
+                   'windows_dropped_gap', 'windows_dropped_status', 'internal_errors')
         new = {k: counters[k] - self._reported.get(k, 0) for k in watched
                if counters[k] != self._reported.get(k, 0)}
         if new:
@@ -397,7 +416,8 @@ class AccelDriver(LifecycleNode):
         previous = getattr(self, '_diag_previous', {})
         self._diag_previous = counters
         bad = [k for k in ('frames_dropped', 'frames_corrupt', 'frames_malformed', 'seq_jumps',
-                           'windows_dropped_gap', 'windows_dropped_status')
+                           'windows_dropped_gap', 'windows_dropped_status',
+                           'windows_dropped_clock', 'internal_errors')
                if counters[k] > previous.get(k, 0)]
         if link != 'connected':
             status.level = DiagnosticStatus.ERROR
