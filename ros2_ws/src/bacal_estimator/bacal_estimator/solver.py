@@ -127,7 +127,8 @@ class Estimate:
     face_information : dict int -> (15, 15) or (18, 18) ndarray
         Their information matrices, 1/ug^2.
     jacobian : (3 N, n) ndarray
-        d h / d parameters in ug per reporting unit at the solution, dwell-major rows (x, y, z).
+        d h / d parameters in ug per reporting unit at the solution, dwell-major rows (x, y, z);
+        held parameters (chi when fixed) keep their column, for consider terms.
     noise_weights : (N, 3, 3) ndarray
         Per-dwell R_k^-1 at the solution, 1/ug^2.
     free : (n,) ndarray of bool
@@ -296,6 +297,10 @@ def _check_options(options: EstimatorOptions) -> None:
             or options.max_iterations < 1:
         raise EstimationError(f'options.max_iterations must be a positive integer, '
                               f'got {options.max_iterations!r}')
+    for name in ('drift', 'fallback'):
+        if not isinstance(getattr(options, name), bool):
+            raise EstimationError(f'options.{name} must be True or False, '
+                                  f'got {getattr(options, name)!r}')
     for name in ('step_tol', 'chi2_rel_tol', 'sigma_phi_arcsec'):
         value = getattr(options, name)
         if not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0 \

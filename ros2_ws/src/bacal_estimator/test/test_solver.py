@@ -358,6 +358,8 @@ def test_error_chi_fixed_without_known_chi(good_run):
 def test_error_bad_option_names(good_run):
     with pytest.raises(EstimationError, match="options.initializer must be one of .* 'best'"):
         estimate(good_run, EstimatorOptions(initializer='best'))
+    with pytest.raises(EstimationError, match="options.drift must be True or False, got 'yes'"):
+        estimate(good_run, EstimatorOptions(drift='yes'))
     with pytest.raises(EstimationError, match='options.R_n must be a rotation matrix'):
         estimate(good_run, EstimatorOptions(R_n=np.diag([1.0, 1.0, -1.0])))
 
