@@ -1,0 +1,106 @@
+"""The installed ``virtual_stand`` as a process, and the real drivers against it."""
+
+import json
+import math
+import os
+from pathlib import Path
+import sys
+
+import numpy as np
+import pytest
+import yaml
+
+from bacal_estimator.model import predict
+from bacal_estimator.units import G0
+from bacal_sim.physics import truth_parameters, truth_stand
+from bacal_sim.scenario import parse_scenario
+
+PROBE = Path(__file__).resolve().parent / 'topic_probe.py'
+SCENARIOS = Path(__file__).resolve().parents[1] / 'scenarios'
+
+pytestmark = pytest.mark.ros
+
+
+def _probe(processes, seconds, *topics):
+    result = processes.run('probe', [sys.executable, str(PROBE), str(seconds), *topics],
+                           timeout=seconds + 30)
+    assert result.returncode == 0, result.stderr
+    return json.loads(result.stdout.strip().splitlines()[-1])
+
+
+def _start_stand(processes, executable, tmp_path, scenario, speed):
+    proc = processes.start('virtual_stand', [
+        str(executable('bacal_sim', 'virtual_stand')), '--scenario', str(scenario),
+        '--speed', str(speed), '--tty-dir', str(tmp_path / 'tty'),
+        '--truth-out', str(tmp_path / 'truth.yaml'), '--params-out', str(tmp_path / 'stand.yaml'),
+        '--seed', '3'])
+    return proc
+
+
+def test_clock_runs_at_speed_and_face_1_is_announced(processes, executable, tmp_path,
+                                                     wait_for):
+    speed = 20.0
+    proc = _start_stand(processes, executable, tmp_path, SCENARIOS / 'short.yaml', speed)
+    wait_for(lambda: (tmp_path / 'tty' / 'accel').is_symlink() or proc.poll() is not None,
+             timeout=30, what='the accel pty')
+    assert proc.poll() is None, processes.log('virtual_stand')
+    seen = _probe(processes, 4.0, 'clock', 'face')
+    clock = np.array([(r['wall'], r['t']) for r in seen['clock']])
+    assert clock.shape[0] > 100
+    slope = np.polyfit(clock[:, 0], clock[:, 1], 1)[0]
+    assert slope == pytest.approx(speed, rel=0.05)
+    assert clock[0, 1] > 1.7e9  # stamps on the epoch, never the 'unset' zero
+    assert [r['face'] for r in seen['face']] == [1]
+    truth = yaml.safe_load((tmp_path / 'truth.yaml').read_text())
+    assert truth['format'] == 'bacal-truth/1' and len(truth['parameters']) == 24
+    params = yaml.safe_load((tmp_path / 'stand.yaml').read_text())
+    assert params['bacal_estimator']['ros__parameters']['delta_arcsec'] == 25.3
+    assert processes.stop(proc) == 0
+    assert not (tmp_path / 'tty' / 'accel').exists()
+    assert 'Traceback' not in processes.log('virtual_stand')
+
+
+def test_bad_scenario_is_one_clear_line(processes, executable, tmp_path):
+    bad = tmp_path / 'bad.yaml'
+    bad.write_text('format: bacal-scenario/1\nname: x\n')
+    result = processes.run('virtual_stand', [str(executable('bacal_sim', 'virtual_stand')),
+                                             '--scenario', str(bad), '--tty-dir',
+                                             str(tmp_path / 'tty')], timeout=30)
+    assert result.returncode == 2
+    assert 'scenario.block: missing' in result.stderr and 'Traceback' not in result.stderr
+
+
+def test_drivers_against_the_virtual_stand(processes, executable, tmp_path, wait_for):
+    data = yaml.safe_load((SCENARIOS / 'short.yaml').read_text())
+    data['table'].update(initial_angle_deg=30.0, e1_arcsec=0.0, e2_arcsec=0.0,
+                         position_noise_arcsec=0.0)  # reading = true angle + white noise
+    scenario_file = tmp_path / 'scenario.yaml'
+    scenario_file.write_text(yaml.safe_dump(data))
+    scenario = parse_scenario(data)
+    proc = _start_stand(processes, executable, tmp_path, scenario_file, 10.0)
+    tty = tmp_path / 'tty'
+    wait_for(lambda: (tty / 'accel').is_symlink() or proc.poll() is not None, timeout=30,
+             what='the ptys')
+    common = ['--ros-args', '-p', 'use_sim_time:=true', '-p', 'autostart:=true']
+    processes.start('turntable_driver', [str(executable('bacal_turntable', 'turntable_driver')),
+                                         *common, '-p', f'port:={tty / "turntable"}'])
+    processes.start('accel_driver', [str(executable('bacal_accel', 'accel_driver')),
+                                     *common, '-p', f'port:={tty / "accel"}'])
+    seen = _probe(processes, 8.0, 'angle', 'imu', 'clock')
+    angles = np.array([r['position'][0] for r in seen['angle']])
+    assert angles.size > 20, 'no angles from turntable_driver'
+    # 30 deg with the 0.05 arcsec white reading noise, to the 1e-8 deg of the protocol.
+    assert np.all(np.abs(np.degrees(angles) - 30.0) * 3600 < 5 * 0.05 + 0.1)
+    imu = [r for r in seen['imu'] if r['stamp'] > seen['clock'][0]['t'] - 1e-3]
+    late = [r for r in imu if r['stamp'] - 1.7e9 > 40.0]  # settled, warmed up
+    assert len(late) >= 10, f'{len(imu)} windows, {len(late)} after 40 s'
+    a = np.array([r['a'] for r in late])
+    sigma = np.sqrt(np.array([[r['cov'][0], r['cov'][4], r['cov'][8]] for r in late]))
+    truth = predict([math.radians(30.0)], 1, truth_parameters(scenario),
+                    truth_stand(scenario))[0] * G0
+    # Drift (0.4 ug/h) and the mount transient (tau 5 s) are far below the noise here.
+    z = (a.mean(axis=0) - truth) / (sigma.mean(axis=0) / math.sqrt(len(late)))
+    assert np.all(np.abs(z) < 5.0), z
+    spread = a.std(axis=0, ddof=1) / sigma.mean(axis=0)
+    assert np.all((spread > 0.5) & (spread < 2.0)), spread
+    assert os.path.exists(tty / 'turntable')

@@ -1,0 +1,66 @@
+"""Test helper process: record a few topics for a while and print them as JSON.
+
+    python topic_probe.py SECONDS clock angle imu face
+
+Each record carries the wall time of reception (time.monotonic) and the message fields the
+virtual-stand tests look at. Run it on the test's ROS_DOMAIN_ID (the ``processes`` fixture).
+"""
+
+import json
+import sys
+import time
+
+import rclpy
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import Imu, JointState
+from std_msgs.msg import UInt8
+
+LATCHED = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL,
+                     reliability=ReliabilityPolicy.RELIABLE)
+SENSOR = QoSProfile(depth=100, reliability=ReliabilityPolicy.BEST_EFFORT)
+
+
+def _stamp(header) -> float:
+    return header.stamp.sec + header.stamp.nanosec * 1e-9
+
+
+def main() -> int:
+    duration = float(sys.argv[1])
+    wanted = set(sys.argv[2:])
+    rclpy.init()
+    node = rclpy.create_node('bacal_sim_probe')
+    out: dict[str, list] = {name: [] for name in wanted}
+
+    def keep(name, record):
+        out[name].append({'wall': time.monotonic(), **record})
+
+    if 'clock' in wanted:
+        node.create_subscription(Clock, '/clock', lambda m: keep(
+            'clock', {'t': m.clock.sec + m.clock.nanosec * 1e-9}), 100)
+    if 'face' in wanted:
+        node.create_subscription(UInt8, '/bacal/run/face',
+                                 lambda m: keep('face', {'face': m.data}), LATCHED)
+    if 'angle' in wanted:
+        node.create_subscription(JointState, '/bacal/turntable/angle', lambda m: keep(
+            'angle', {'stamp': _stamp(m.header), 'position': list(m.position),
+                      'velocity': list(m.velocity)}), SENSOR)
+    if 'imu' in wanted:
+        node.create_subscription(Imu, '/bacal/accel/specific_force', lambda m: keep(
+            'imu', {'stamp': _stamp(m.header),
+                    'a': [m.linear_acceleration.x, m.linear_acceleration.y,
+                          m.linear_acceleration.z],
+                    'cov': list(m.linear_acceleration_covariance)}), SENSOR)
+    end = time.monotonic() + duration
+    try:
+        while time.monotonic() < end:
+            rclpy.spin_once(node, timeout_sec=0.05)
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+    print(json.dumps(out))
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
