@@ -12,6 +12,7 @@ import pytest
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu
 
 from bacal_accel.protocol import counts_from_mps2, encode_frame, Frame, Status
@@ -85,6 +86,7 @@ class Listener:
         qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
         self.node.create_subscription(Imu, '/bacal/accel/specific_force', self._on_imu, qos)
         self.node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag, 10)
+        self.clock_pub = self.node.create_publisher(Clock, '/clock', 10)
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
         self.stop = threading.Event()
@@ -222,5 +224,32 @@ def test_driver_reopens_a_closed_port(processes, executable, wait_for, listener,
         assert d['frames_dropped'] == '0'
         assert d['windows_dropped_gap'] == '1'
         assert len(listener.windows()) == 4
+    finally:
+        pty.close()
+
+
+def test_driver_stamps_with_the_simulated_clock_and_waits_for_it(processes, executable,
+                                                                 wait_for, listener, tmp_path):
+    pty = Pty(tmp_path / 'accel')
+    try:
+        start_driver(processes, executable, pty.link, '-p', 'use_sim_time:=true')
+        wait_for(lambda: listener.diagnostics().get('active') == 'true', 30,
+                 what='the driver to activate')
+        rng = np.random.default_rng(6)
+        pty.send([encode_frame(f) for f in noisy_frames(rng, 0, 210)], 4 * RATE_HZ)
+        d = wait_for(lambda: listener.diagnostics().get('frames_ok') == '210'
+                     and listener.diagnostics(), 10, what='the frames without a clock')
+        assert d['windows_dropped_clock'] == '2' and d['windows_published'] == '0'
+        sim = Clock()
+        sim.clock.sec, sim.clock.nanosec = 5000, 250_000_000
+        for _ in range(20):
+            listener.clock_pub.publish(sim)
+            time.sleep(0.05)
+        pty.send([encode_frame(f) for f in noisy_frames(rng, 210, 200)], 4 * RATE_HZ)
+        imu = wait_for(lambda: len(listener.windows()) >= 2 and listener.windows(), 10,
+                       what='windows stamped with the simulated clock')
+        stamps = [m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec for m in imu]
+        # the clock stands still at 5000.25 s; back-dating by frames read later stays < 1 s
+        assert all(4999.25 < t <= 5000.25 for t in stamps), stamps
     finally:
         pty.close()
