@@ -368,3 +368,22 @@ def test_error_dwell_on_an_unmodelled_face(good_run):
     extra = dataclasses.replace(good_run.dwells[0], face=3)
     with pytest.raises(EstimationError, match=r'dwell 28 is on face 3, but the stand models'):
         estimate(RunData(good_run.dwells + [extra], good_run.stand))
+
+
+def test_noise_only_nees_over_random_truths():
+    """Section 6.5 truths with the stand told exactly: NEES ~ chi^2(24), <= 5 iterations."""
+    rng = np.random.default_rng(2026)
+    runs, nees = 40, []
+    sd = np.r_[[1000.0] * 3, [1000.0] * 3, [300.0] * 3, [30.0] * 9, [0.0] * 3, [20.0] * 3]
+    for seed in range(runs):
+        stand = Stand(delta=rng.normal() * 30 * ARCSEC, g_ratio=1.0012)
+        R = exp_so3(random_axis(500 + seed) * math.radians(rng.uniform(0.0, 5.0)))
+        report = dict(zip(PARAMETER_NAMES, rng.normal(size=24) * sd))
+        truth = Parameters.from_report(report, R_n=R)
+        est = estimate(simulate(truth, stand, 600 + seed))
+        assert est.converged and len(est.iterations) <= 5
+        err = est.value - np.array([report[n] for n in PARAMETER_NAMES])
+        err[18:21] = log_so3(R.T @ est.C_stand_block) / ARCSEC  # estimate minus truth
+        nees.append(err @ np.linalg.solve(est.covariance, err))
+    # mean of chi^2(24): 24 +- 3 standard errors sqrt(2 * 24 / runs)
+    assert abs(np.mean(nees) - 24.0) < 3.0 * math.sqrt(48.0 / runs)
