@@ -1,0 +1,140 @@
+"""Benchmark of one full estimate on this machine, and the Monte Carlo statistics of METHOD §6.5.
+
+Run inside the bacal environment (workspace sourced):
+
+    ./bacal env -- python bench/estimator/run_bench.py --repeat 20 --monte-carlo 500 \
+        --output bench/estimator/RESULTS.md
+
+Seeded synthetic runs of the thesis plan (28 averaged positions, σ_a = 1 μg, table 0.2″) are
+made directly from the model. Reported: wall time per call (median and max over the repeats)
+and iterations of each stage of the pipeline.
+"""
+
+import argparse
+import os
+from pathlib import Path
+import platform
+import statistics
+import sys
+import time
+
+import numpy as np
+
+from bacal_estimator.calibration import calibrate
+from bacal_estimator.covariance import consider_covariance, predict_plan_accuracy, Priors
+from bacal_estimator.diagnostics import evaluate
+from bacal_estimator.montecarlo import (draw_truth, Protocol, run_trial, summarize,
+                                        synthesize_run)
+from bacal_estimator.plan import Plan
+from bacal_estimator.solver import estimate, estimate_lm, EstimatorOptions
+
+
+def timed(fn, repeat):
+    """Return (median s, max s, last result) of ``repeat`` calls of ``fn(i)``."""
+    times, result = [], None
+    for i in range(repeat):
+        t0 = time.perf_counter()
+        result = fn(i)
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times), max(times), result
+
+
+def runs(repeat, protocol=Protocol(), seed0=1000):
+    out = []
+    for i in range(repeat):
+        rng = np.random.default_rng(seed0 + i)
+        truth = draw_truth(rng, protocol)
+        out.append(synthesize_run(truth, Plan.build('thesis'), rng, protocol))
+    return out
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument('--repeat', type=int, default=20)
+    p.add_argument('--monte-carlo', type=int, default=500)
+    p.add_argument('--output', type=Path, default=None)
+    args = p.parse_args(argv)
+
+    data = runs(args.repeat)
+    far = runs(args.repeat, Protocol(misalignment_max_deg=20.0), seed0=2000)
+    wide = runs(args.repeat, Protocol(misalignment_max_deg=60.0), seed0=3000)
+    rows = []
+
+    def row(label, fn, iterations=None):
+        med, worst, result = timed(fn, args.repeat)
+        its = ''
+        if iterations is not None:
+            counts = [iterations(r) for r in (result if isinstance(result, list) else [result])]
+            its = f'{max(counts)}'
+        rows.append((label, med * 1e3, worst * 1e3, its))
+        print(f'{label:<60} {med * 1e3:8.1f} ms  (max {worst * 1e3:.1f})  {its}', flush=True)
+        return result
+
+    opts = EstimatorOptions()
+    row('estimate, two-step, filterpy KF, from nominal (≤5°)',
+        lambda i: estimate(data[i], opts), lambda e: len(e.iterations))
+    row('estimate, two-step, information form, from nominal (≤5°)',
+        lambda i: estimate(data[i], EstimatorOptions(kalman='information')),
+        lambda e: len(e.iterations))
+    row('estimate, two-step, from nominal, misalignment ≤20°',
+        lambda i: estimate(far[i], opts), lambda e: len(e.iterations))
+    row('estimate, two-step, polar initializer, misalignment ≤60°',
+        lambda i: estimate(wide[i], EstimatorOptions(initializer='polar')),
+        lambda e: len(e.iterations))
+    row('estimate_lm (single-step LM cross-check)',
+        lambda i: estimate_lm(data[i], opts), lambda e: sum(x['nfev'] for x in e.iterations))
+    ests = [estimate(d, opts) for d in data]
+    row('consider_covariance (λ, Δ, G)',
+        lambda i: consider_covariance(data[i], ests[i], Priors()))
+    row('diagnostics.evaluate (§4.8)', lambda i: evaluate(data[i], ests[i]))
+    results = [None] * args.repeat
+
+    def full(i):
+        results[i] = calibrate(data[i], opts, Priors(), {'bench': i})
+        return results[i]
+    row('calibrate() facade (estimate + covariance + envelope + diagnostics)', full,
+        lambda r: len(r.estimate.iterations))
+    row('CalibrationResult.to_yaml()', lambda i: results[i].to_yaml())
+    row('design: predict_plan_accuracy(thesis plan)',
+        lambda i: predict_plan_accuracy(Plan.build('thesis')))
+
+    t0 = time.perf_counter()
+    trials = [run_trial(seed) for seed in range(args.monte_carlo)]
+    mc_s = time.perf_counter() - t0
+    s = summarize(trials)
+    print(f'Monte Carlo {args.monte_carlo} runs in {mc_s:.1f} s; NEES {s.nees.mean():.2f}',
+          flush=True)
+
+    lines = ['# Estimator benchmark', '',
+             'Produced by:', '',
+             '```',
+             f'./bacal env -- python bench/estimator/run_bench.py --repeat {args.repeat} '
+             f'--monte-carlo {args.monte_carlo} --output bench/estimator/RESULTS.md',
+             '```', '',
+             f'Machine: {platform.machine()}, {os.cpu_count()} CPUs, Python '
+             f'{platform.python_version()}, numpy {np.__version__}; other jobs may have been '
+             'running (shared 2-core machine), so times are upper bounds.', '',
+             f'Thesis plan (28 averaged positions, 84 outputs), σ_a = 1 μg, table 0.2″, '
+             f'{args.repeat} seeded runs per row. Iterations: max over the runs (LM: function '
+             'evaluations over all passes).', '',
+             '| stage | median ms | max ms | iterations |', '|---|---|---|---|']
+    lines += [f'| {label} | {med:.1f} | {worst:.1f} | {its} |' for label, med, worst, its in rows]
+    lines += ['', f'## Monte Carlo (METHOD.md §6.5), {args.monte_carlo} runs, '
+              f'{mc_s:.1f} s', '',
+              f'- NEES mean with the total (consider) covariance: {s.nees.mean():.2f} '
+              '(METHOD: 24.17, band 23.0–25.0)',
+              f'- NEES mean with the noise-only covariance: {s.nees_noise_only.mean():.1f} '
+              '(METHOD: 167)',
+              f'- iterations: max {s.iterations.max()}, all converged: {bool(s.converged.all())}',
+              f'- max |mean| / σ: {np.max(np.abs(s.mean_over_sigma)):.3f}; MC std / predicted σ '
+              f'in [{s.spread_ratio.min():.3f}, {s.spread_ratio.max():.3f}]', '',
+              s.table(), '']
+    text = '\n'.join(lines)
+    if args.output:
+        args.output.write_text(text)
+    else:
+        sys.stdout.write(text)
+
+
+if __name__ == '__main__':
+    main()
