@@ -711,3 +711,81 @@ def estimate_lm(run: RunData, options: Optional[EstimatorOptions] = None,
     fits, coeffs, _ = _step_a(model, params, ext, sigma_phi, 'information')
     return _finish(model, options, params, ext, free, iterations, converged, fits, coeffs,
                    'lm', options.initializer, False)
+
+
+def first_order_solution(coefficients: dict[int, npt.ArrayLike], stand: Stand) -> Parameters:
+    """
+    Solve step (b) in closed form to first order (section 4.5, b1), for R_n = I.
+
+    Each redundant pair is averaged with equal weight. The result is accurate to second order
+    in the small quantities (about 1 ppm / 0.1" / 0.1 ug for raw-block sizes); production uses
+    the weighted exact solve of `estimate`. Useful to understand and cross-check the map.
+
+    Parameters
+    ----------
+    coefficients : dict int -> (3, 5) array_like
+        Generalized coefficients C^j of faces 1 and 2, g0 units, rows x, y, z, columns
+        1, sin phi, cos phi, sin 2phi, cos 2phi.
+    stand : Stand
+        gamma, Delta, lambdas and G are used.
+
+    Returns
+    -------
+    params : Parameters
+        First-order solution, with R_n = I.
+
+    """
+    try:
+        C1, C2 = (np.asarray(coefficients[j], dtype=float) for j in (1, 2))
+    except KeyError as exc:
+        raise EstimationError(f'coefficients of face {exc.args[0]} are missing') from None
+    for j, cj in ((1, C1), (2, C2)):
+        if cj.shape != (3, 5) or not np.all(np.isfinite(cj)):
+            raise EstimationError(f'coefficients[{j}] must be finite with shape (3, 5), '
+                                  f'got {cj.tolist()}')
+    g, s, c = stand.g_ratio, math.sin(stand.gamma), math.cos(stand.gamma)
+    if s * c < 1e-9:
+        raise EstimationError(f'singular design: gamma = {stand.gamma!r} rad leaves X or Y '
+                              'without gravity')
+    delta, (l1, l2) = stand.delta, stand.lambdas
+    x, y, z = 0, 1, 2
+    const, sin1, cos1, sin2, cos2 = range(5)
+    v = np.zeros(N_PARAMETERS)
+
+    def put(name: str, value: float) -> float:
+        v[INDEX[name]] = value
+        return value
+
+    put('m_z', (C1[z, cos1] + C2[z, cos1]) / (2 * g) - 1)
+    put('k_z', (C1[z, cos2] + C2[z, cos2]) / g ** 2)
+    put('b_z', 0.5 * (C1[z, const] - C1[z, cos2] + C2[z, const] - C2[z, cos2]))
+    put('k_zx', (C1[z, sin2] - C2[z, sin2]) / (g * g * s))
+    put('k_zy', (C1[z, sin2] + C2[z, sin2]) / (g * g * c))
+    put('k_xz', (C1[x, sin2] - C2[x, sin2]) / (g * g * s))
+    put('k_yz', (C1[y, sin2] + C2[y, sin2]) / (g * g * c))
+    put('k_x', -(C1[x, cos2] + C2[x, cos2]) / (g * g * s * s))
+    put('k_xy', -(C1[x, cos2] - C2[x, cos2]) / (g * g * s * c))
+    put('k_y', -(C1[y, cos2] + C2[y, cos2]) / (g * g * c * c))
+    put('k_yx', -(C1[y, cos2] - C2[y, cos2]) / (g * g * s * c))
+    d1, d2 = C1[y, const] + C1[y, cos2], C2[y, const] + C2[y, cos2]
+    put('b_y', (d1 + d2) / 2)
+    chi = put('chi', (d2 - d1) / (2 * g * s))
+    put('b_x', 0.5 * (C1[x, const] + C1[x, cos2] + C2[x, const] + C2[x, cos2]) - g * c * chi)
+    s1x, s2x, s1y, s2y = C1[x, sin1], C2[x, sin1], C1[y, sin1], C2[y, sin1]
+    alpha = (s1x + s2x) / (2 * g * c) + delta / 2
+    zeta = (s2y - s1y) / (2 * g * s) + delta / 2
+    put('e_z', (alpha + zeta) / 2)
+    put('eta_xy', zeta - alpha)
+    put('m_x', (s1x - s2x - g * c * delta) / (2 * g * s) - 1)
+    put('m_y', (s1y + s2y + g * s * delta) / (2 * g * c) - 1)
+    u, w = C1[x, cos1] / g - s * l1, C1[y, cos1] / g - c * l1
+    u2, w2 = C2[x, cos1] / g + s * l2, C2[y, cos1] / g - c * l2
+    one = -(C1[z, sin1] / g + l1) - c * w - s * u
+    two = C2[z, sin1] / g + l2 + c * w2 - s * u2
+    eta_xz = put('eta_xz', (one + two) / (2 * s))
+    eta_yz = put('eta_yz', (one - two) / (2 * c))
+    e_y = put('e_y', -u - eta_xz / 2)
+    e_x = put('e_x', w + eta_yz / 2)
+    put('beta_y', -u2 - eta_xz / 2 - e_y)
+    put('beta_x', w2 + eta_yz / 2 - e_x)
+    return Parameters(v)

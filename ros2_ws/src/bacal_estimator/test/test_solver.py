@@ -8,9 +8,9 @@ import pytest
 
 from bacal_estimator.data import Dwell, RunData
 from bacal_estimator.geometry import exp_so3, log_so3
-from bacal_estimator.model import Parameters, predict, Stand
+from bacal_estimator.model import generalized_coefficients, Parameters, predict, Stand
 from bacal_estimator.solver import (estimate, estimate_lm, EstimationError, EstimatorOptions,
-                                    normal_covariance)
+                                    first_order_solution, normal_covariance)
 from bacal_estimator.units import ARCSEC, DRIFT_NAMES, G0, jump_names, PARAMETER_NAMES, UG
 
 LOW = np.arange(-45.0, 45.0 + 1e-9, 15.0)
@@ -387,3 +387,20 @@ def test_noise_only_nees_over_random_truths():
         nees.append(err @ np.linalg.solve(est.covariance, err))
     # mean of chi^2(24): 24 +- 3 standard errors sqrt(2 * 24 / runs)
     assert abs(np.mean(nees) - 24.0) < 3.0 * math.sqrt(48.0 / runs)
+
+
+def test_first_order_closed_form_agrees_to_second_order(method_vectors):
+    """Section 4.5 (b1) inverts the section 2.3 table; its error shrinks as the square."""
+    stand = vector_stand(method_vectors)
+    truth = vector_truth(method_vectors)
+    errors = []
+    for scale in (1.0, 0.1):
+        p = Parameters(truth.vector * scale)
+        coeffs = {j: generalized_coefficients(j, p, stand) for j in (1, 2)}
+        got = first_order_solution(coeffs, stand)
+        errors.append(np.abs(np.array(list(got.report().values()))
+                             - np.array(list(p.report().values()))))
+    assert np.max(errors[0]) < 1.0  # ug, ppm, arcsec, ug/g2
+    assert np.max(errors[1]) < 0.02 * np.max(errors[0])
+    with pytest.raises(EstimationError, match='coefficients of face 2 are missing'):
+        first_order_solution({1: np.zeros((3, 5))}, stand)
