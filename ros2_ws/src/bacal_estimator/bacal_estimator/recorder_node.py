@@ -23,7 +23,6 @@ import rclpy
 from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException
-from rclpy.logging import get_logger
 from rclpy.node import Node
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSProfile,
                        ReliabilityPolicy)
@@ -282,10 +281,10 @@ class RecorderNode(Node):
             self.pending.clear()
         self.writer.close()
         counts = ', '.join(f'{t.name}: {t.message_count}' for t in self.writer.topics.values())
-        # The context is usually shut down by now (signal): log without /rosout.
-        get_logger(self.get_name()).info(
-            f'recording finished in {self.writer.directory}: {self.writer.message_count} '
-            f'messages ({counts or "none"})')
+        # The context is usually shut down by now (signal), so /rosout is gone: plain stderr.
+        print(f'[{self.get_name()}] recording finished in {self.writer.directory}: '
+              f'{self.writer.message_count} messages ({counts or "none"})', file=sys.stderr,
+              flush=True)
 
 
 def main(args: Optional[list[str]] = None) -> int:

@@ -1,9 +1,10 @@
 """Test peer process for the recorder and play tests: publish contract topics, or listen.
 
 ``recording_peer.py publish --count N --rate HZ [--face F] [--hold S]`` publishes the latched
-``/bacal/run/face`` and ``/bacal/run/status`` first, then N angle readings (``position[0]`` = index
-* 1e-3, ``header.stamp`` = wall time), an Imu window every 10th, and a message on a topic the
-recorder must ignore; it prints ``published N`` and holds its publishers for S seconds.
+``/bacal/run/face`` and ``/bacal/run/status`` first, then N angle readings (``position[0]`` =
+index * 1e-3, ``header.stamp`` = wall time; velocity and effort cycle through empty and
+one-element shapes), an Imu window every 10th, and a message on a topic the recorder must
+ignore; it prints ``published N`` and holds its publishers for S seconds.
 
 ``recording_peer.py listen --duration S [--latched T]... TOPIC ...`` subscribes (transient-local
 for the ``--latched`` topics) and prints one JSON document: per topic the list of messages
@@ -43,8 +44,12 @@ def publish(args: argparse.Namespace) -> None:
     start = time.monotonic()
     for i in range(args.count):
         now = time.time()
-        msg = JointState(name=['turntable'], position=[i * 1e-3], velocity=[0.0],
-                         effort=[math.nan])
+        # The shapes Fast-CDR's serialize_message pads oddly (empty float64[]): the wire
+        # form must still decode with rosbags.
+        velocity = [[0.0], [], [0.0]][i % 3]
+        effort = [[], [], [math.nan]][i % 3]
+        msg = JointState(name=['turntable'], position=[i * 1e-3], velocity=velocity,
+                         effort=effort)
         msg.header.stamp.sec, nsec = divmod(int(now * 1e9), 1_000_000_000)
         msg.header.stamp.nanosec = nsec
         angle.publish(msg)

@@ -415,8 +415,10 @@ def test_writer_refuses_to_overwrite_and_bad_arguments(tmp_path):
 def test_fast_cdr_empty_float64_sequence_pitfall(position, velocity, effort, rosbags_ok):
     """Pin which JointState shapes the rosbags reader rejects (ARCHITECTURE.md 4.4).
 
-    Fast-CDR aligns an empty float64[] to 8 bytes after its length; rosbags does not, so the
-    message size check fails unless the padding happens to be zero bytes long.
+    ``rclpy.serialization.serialize_message`` (Fast-CDR) aligns an empty float64[] to 8 bytes
+    after its length; rosbags does not, so its size check fails. The same messages as received
+    from the wire are not padded and decode (test_recorder records that shape); only bags
+    written from ``serialize_message`` output need the one-element shapes.
     """
     data = serialize_message(JointState(name=['turntable'], position=position,
                                         velocity=velocity, effort=effort))

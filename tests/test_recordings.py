@@ -1,0 +1,156 @@
+"""System checks of recordings: the real graph recorded, and record -> play -> record lossless.
+
+Both record with the installed ``recorder`` executable and check every message with the
+``rosbags`` reader and the CRC-validating MCAP reader, the tools outsiders open the files with.
+"""
+
+import math
+from pathlib import Path
+import statistics
+import time
+
+from mcap.reader import make_reader
+import pytest
+from rclpy.serialization import serialize_message
+from rosbags.rosbag2 import Reader as RosbagsReader
+from rosbags.typesys import get_typestore, Stores
+from sensor_msgs.msg import Imu, JointState
+from std_msgs.msg import String, UInt8
+
+from bacal_estimator import bag
+
+pytestmark = pytest.mark.ros
+
+TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
+CONTRACT = {'/bacal/turntable/angle': 'sensor_msgs/msg/JointState',
+            '/bacal/accel/specific_force': 'sensor_msgs/msg/Imu',
+            '/bacal/run/face': 'std_msgs/msg/UInt8'}
+
+
+def check_with_outside_readers(directory: Path) -> dict[str, int]:
+    """Decode every message with rosbags and read every one with MCAP CRC validation."""
+    counts: dict[str, int] = {}
+    with RosbagsReader(directory) as reader:
+        for connection, _, raw in reader.messages():
+            TYPESTORE.deserialize_cdr(raw, connection.msgtype)
+            counts[connection.topic] = counts.get(connection.topic, 0) + 1
+    n = 0
+    for path in directory.glob('*.mcap'):
+        with open(path, 'rb') as f:
+            n += sum(1 for _ in make_reader(f, validate_crcs=True).iter_messages())
+    assert n == sum(counts.values())
+    return counts
+
+
+def recorder(processes, executable, name: str, out: Path, *params: str):
+    return processes.start(name, [str(executable('bacal_estimator', 'recorder')), '--ros-args',
+                                  '-p', f'output_dir:={out}', '-p', 'discovery_period_s:=0.2',
+                                  *params])
+
+
+def test_recording_of_the_virtual_stand_graph_opens_everywhere(processes, executable,
+                                                               wait_for, tmp_path):
+    tty = tmp_path / 'tty'
+    out = tmp_path / 'recording'
+    processes.start('stand', [str(executable('bacal_sim', 'virtual_stand')), '--scenario',
+                              'short', '--speed', '30', '--tty-dir', str(tty), '--seed', '3'])
+    rec = recorder(processes, executable, 'recorder', out, '-p', 'use_sim_time:=true',
+                   '-p', 'scenario:=short')
+    wait_for(lambda: (tty / 'accel').exists() and (tty / 'turntable').exists(), 60,
+             what='the virtual stand ports')
+    sim_time = ['-p', 'use_sim_time:=true', '-p', 'autostart:=true']
+    table = processes.start('turntable', [
+        str(executable('bacal_turntable', 'turntable_driver')), '--ros-args',
+        '-p', f'port:={tty / "turntable"}', *sim_time])
+    accel = processes.start('accel', [
+        str(executable('bacal_accel', 'accel_driver')), '--ros-args',
+        '-p', f'port:={tty / "accel"}', *sim_time])
+    wait_for(lambda: 'recording /bacal/accel/specific_force' in processes.log('recorder'), 60,
+             what='the accelerometer windows to be recorded')
+    time.sleep(3.0)
+    for proc in (table, accel):
+        processes.stop(proc)
+    assert processes.stop(rec) == 0, processes.log('recorder')
+    counts = check_with_outside_readers(out)
+    assert '/clock' not in counts
+    assert counts.get('/diagnostics', 0) > 0
+    with bag.Bag(out) as b:
+        for topic, type_name in CONTRACT.items():
+            assert b.topics[topic].type_name == type_name
+            assert b.topics[topic].message_count > 0, topic
+        assert b.topics['/bacal/run/face'].transient_local
+        assert b.metadata['scenario'] == 'short'
+        lags = []
+        for _, log_time, msg in b.messages(['/bacal/turntable/angle']):
+            stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+            lags.append((log_time - stamp) / 1e9)
+    # Log times are the graph's simulated time (speed 30), not the wall clock.
+    assert abs(statistics.median(lags)) < 3.0, f'median recording lag {statistics.median(lags)}'
+
+
+def synthetic_run(directory: Path) -> list[tuple[str, int, bytes]]:
+    """Write 3 s of a run (angles 50 Hz, windows 5 Hz, latched face and result)."""
+    latched = {'history': 'keep_last', 'depth': 1, 'reliability': 'reliable',
+               'durability': 'transient_local', 'deadline': bag.INFINITE_DURATION,
+               'lifespan': bag.INFINITE_DURATION, 'liveliness': 'automatic',
+               'liveliness_lease_duration': bag.INFINITE_DURATION,
+               'avoid_ros_namespace_conventions': False}
+    volatile = dict(latched, depth=100, durability='volatile')
+    writer = bag.BagWriter(directory, custom_data={'scenario': 'synthetic'})
+    for topic, type_name in CONTRACT.items():
+        writer.add_topic(topic, type_name, [latched if topic == '/bacal/run/face' else volatile])
+    writer.add_topic('/bacal/estimator/result', 'std_msgs/msg/String', [latched])
+    t0 = 1_700_000_000 * 1_000_000_000
+    items = [('/bacal/run/face', t0, UInt8(data=1))]
+    for i in range(150):
+        t = t0 + 100_000_000 + i * 20_000_000
+        angle = JointState(name=['turntable'], position=[math.radians(i / 10)],
+                           velocity=[0.0], effort=[0.0])
+        angle.header.stamp.sec, angle.header.stamp.nanosec = divmod(t, 1_000_000_000)
+        items.append(('/bacal/turntable/angle', t, angle))
+        if i % 10 == 5:
+            window = Imu()
+            window.header.stamp = angle.header.stamp
+            window.linear_acceleration.z = 9.80665 + i * 1e-6
+            window.linear_acceleration_covariance = [1e-10] * 9
+            window.orientation_covariance[0] = -1.0
+            window.angular_velocity_covariance[0] = -1.0
+            items.append(('/bacal/accel/specific_force', t, window))
+    items.append(('/bacal/estimator/result', t0 + 3_200_000_000,
+                  String(data='format: bacal-calibration/1\n')))
+    written = []
+    for topic, t, msg in items:
+        data = serialize_message(msg)
+        writer.write(topic, t, data)
+        written.append((topic, t, data))
+    writer.close()
+    return written
+
+
+def test_play_then_record_gives_the_same_messages_on_the_same_timeline(
+        processes, executable, wait_for, tmp_path):
+    original = tmp_path / 'original'
+    written = synthetic_run(original)
+    copy = tmp_path / 'copy'
+    rec = recorder(processes, executable, 'recorder', copy, '-p', 'use_sim_time:=true')
+    wait_for(lambda: 'recording /bacal' in processes.log('recorder'), 30, what='the recorder')
+    play = processes.run('play', [str(executable('bacal_estimator', 'play')), str(original),
+                                  '--speed', '2', '--delay', '1.5', '--linger', '1.5'],
+                         timeout=60)
+    assert play.returncode == 0, play.stderr
+    time.sleep(0.5)
+    assert processes.stop(rec) == 0, processes.log('recorder')
+    check_with_outside_readers(copy)
+    with bag.Bag(original) as a, bag.Bag(copy) as b:
+        assert b.topics['/bacal/run/face'].transient_local
+        assert b.topics['/bacal/estimator/result'].transient_local
+        for topic in [*CONTRACT, '/bacal/estimator/result']:
+            before = list(a.messages([topic]))
+            after = list(b.messages([topic]))
+            assert [repr(m) for _, _, m in after] == [repr(m) for _, _, m in before], topic
+            if topic == '/bacal/turntable/angle':
+                shifts = [(t2 - t1) / 1e9 for (_, t1, _), (_, t2, _) in zip(before, after)]
+    assert len(written) == sum(1 for _ in bag.Bag(copy).raw_messages())
+    # Re-recorded under the played /clock: the copy keeps the original timeline.
+    assert abs(statistics.median(shifts)) < 0.05, f'median shift {statistics.median(shifts)} s'
+    assert max(abs(s) for s in shifts) < 0.5
