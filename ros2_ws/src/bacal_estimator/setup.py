@@ -28,6 +28,7 @@ setup(
             'recorder = bacal_estimator.recorder_node:main',
             'play = bacal_estimator.play:main',
             'estimator = bacal_estimator.estimator_node:main',
+            'replay = bacal_estimator.replay:main',
         ],
     },
 )

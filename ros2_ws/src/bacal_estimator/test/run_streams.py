@@ -6,6 +6,10 @@ from typing import Any
 
 import numpy as np
 
+from bacal_estimator.model import Parameters, predict, Stand
+from bacal_estimator.plan import Plan
+from bacal_estimator.units import G0
+
 NS = 1_000_000_000
 ARCSEC = math.pi / (180.0 * 3600.0)
 
@@ -107,3 +111,37 @@ def feed(logic, events: list[tuple], flush: bool = True) -> list:
     if flush:
         out += logic.flush()
     return out
+
+
+PLAN = Plan.build('thesis', step_deg=45.0, half_range_deg=45.0)
+STAND = Stand.from_report(gamma_deg=45.0, delta_arcsec=25.0, level_arcsec=(0.0, 0.0),
+                          g_local_mps2=9.8192)
+TRUTH = Parameters.from_report({'b_x': 250.0, 'b_y': -180.0, 'b_z': 120.0, 'm_x': 150.0,
+                                'm_y': -90.0, 'm_z': 210.0, 'eta_xy': 40.0, 'eta_xz': -25.0,
+                                'eta_yz': 30.0, 'k_x': 0.0, 'k_y': 0.0, 'k_z': 0.0, 'k_xy': 0.0,
+                                'k_xz': 0.0, 'k_yx': 0.0, 'k_yz': 0.0, 'k_zx': 0.0, 'k_zy': 0.0,
+                                'e_x': 120.0, 'e_y': -90.0, 'e_z': 200.0, 'beta_x': 15.0,
+                                'beta_y': -10.0, 'chi': 8.0})
+
+
+def synthetic_run(faces=(1, 2)) -> Streams:
+    """Return a run of PLAN on ``faces`` with outputs of the TRUTH block (5.5 s a position)."""
+    current = {'face': 1}
+
+    def truth_y(phi):
+        return predict(np.array([phi]), current['face'], TRUTH, STAND)[0] * G0
+
+    s = Streams(seed=21, angle_dt=0.1, window_dt=0.5, sigma_y=1e-5, truth_y=truth_y)
+    s.hold(1.0)
+    for face in faces:
+        current['face'] = face
+        s.set_face(face)
+        s.hold(0.5)
+        for p in PLAN.positions:
+            if p.face == face:
+                s.move_to(p.phi_deg, rate_dps=90.0)
+                s.hold(5.5)
+        s.set_face(0)
+        s.hold(1.0)
+    s.hold(2.0)
+    return s

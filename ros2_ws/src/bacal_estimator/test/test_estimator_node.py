@@ -5,7 +5,6 @@ from pathlib import Path
 import sys
 import time
 
-import numpy as np
 import pytest
 import rclpy
 from rclpy.context import Context
@@ -17,27 +16,14 @@ from std_msgs.msg import Float64, String, UInt8
 from std_srvs.srv import Trigger
 import yaml
 
-from bacal_estimator.model import Parameters, predict, Stand
-from bacal_estimator.plan import Plan
-from bacal_estimator.units import G0
-
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from run_streams import NS, Streams  # noqa: E402, I100
+from run_streams import NS, synthetic_run, TRUTH  # noqa: E402, I100
 
 pytestmark = pytest.mark.ros
 
 LATCHED = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL,
                      reliability=ReliabilityPolicy.RELIABLE)
 RELIABLE = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
-PLAN = Plan.build('thesis', step_deg=45.0, half_range_deg=45.0)
-STAND = Stand.from_report(gamma_deg=45.0, delta_arcsec=25.0, level_arcsec=(0.0, 0.0),
-                          g_local_mps2=9.8192)
-TRUTH = Parameters.from_report({'b_x': 250.0, 'b_y': -180.0, 'b_z': 120.0, 'm_x': 150.0,
-                                'm_y': -90.0, 'm_z': 210.0, 'eta_xy': 40.0, 'eta_xz': -25.0,
-                                'eta_yz': 30.0, 'k_x': 0.0, 'k_y': 0.0, 'k_z': 0.0, 'k_xy': 0.0,
-                                'k_xz': 0.0, 'k_yx': 0.0, 'k_yz': 0.0, 'k_zx': 0.0, 'k_zy': 0.0,
-                                'e_x': 120.0, 'e_y': -90.0, 'e_z': 200.0, 'beta_x': 15.0,
-                                'beta_y': -10.0, 'chi': 8.0})
 
 
 def params_file(tmp_path: Path, **extra) -> Path:
@@ -49,28 +35,6 @@ def params_file(tmp_path: Path, **extra) -> Path:
     path = tmp_path / 'stand.yaml'
     path.write_text(yaml.safe_dump({'bacal_estimator': {'ros__parameters': params}}))
     return path
-
-
-def synthetic_run(faces=(1, 2)) -> Streams:
-    current = {'face': 1}
-
-    def truth_y(phi):
-        return predict(np.array([phi]), current['face'], TRUTH, STAND)[0] * G0
-
-    s = Streams(seed=21, angle_dt=0.1, window_dt=0.5, sigma_y=1e-5, truth_y=truth_y)
-    s.hold(1.0)
-    for face in faces:
-        current['face'] = face
-        s.set_face(face)
-        s.hold(0.5)
-        for p in PLAN.positions:
-            if p.face == face:
-                s.move_to(p.phi_deg, rate_dps=90.0)
-                s.hold(5.5)
-        s.set_face(0)
-        s.hold(1.0)
-    s.hold(2.0)
-    return s
 
 
 class Feeder:
