@@ -114,8 +114,11 @@ class AccelDriver(LifecycleNode):
         self._acc: WindowAccumulator | None = None
         self._sf_pub = None
         self._raw_pub = None
-        self._diag_pub = None
-        self._diag_timer = None
+        self._diag_previous: dict[str, int] = {}
+        self._diag_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, 10)
+        self._diag_timer = self.create_timer(
+            self.get_parameter('diagnostics_period_s').value, self._publish_diagnostics,
+            clock=self._steady)
         self._autostart_timer = None
         self._autostart_backoff: Backoff | None = None
         if self.get_parameter('autostart').value:
@@ -132,6 +135,8 @@ class AccelDriver(LifecycleNode):
         except (ValueError, serial.SerialException, OSError) as exc:
             self.get_logger().error(f'configure failed: {exc}')
             self._close_port()
+            self._link_state = 'closed'
+            self._link_error = f'configure failed: {exc}'
             return TransitionCallbackReturn.FAILURE
         return TransitionCallbackReturn.SUCCESS
 
@@ -156,6 +161,7 @@ class AccelDriver(LifecycleNode):
         self._port = self._open()
         self._connects = 1
         self._link_state = 'connected'
+        self._link_error = ''
         self.get_logger().info(
             f'opened {p["port"]}: {PROTOCOL_NAME}, {p["sample_rate_hz"]:g} Hz, window '
             f'{n_samples} frames, covariance {p["covariance_method"]}')
@@ -164,9 +170,6 @@ class AccelDriver(LifecycleNode):
         if p['publish_raw']:
             self._raw_pub = self.create_lifecycle_publisher(Vector3Stamped, RAW_TOPIC,
                                                             qos_profile_sensor_data)
-        self._diag_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, 10)
-        self._diag_timer = self.create_timer(p['diagnostics_period_s'], self._publish_diagnostics,
-                                             clock=self._steady)
         self._stop.clear()
         self._thread = threading.Thread(target=self._reader, name='accel_reader', daemon=True)
         self._thread.start()
@@ -210,11 +213,7 @@ class AccelDriver(LifecycleNode):
         for pub in (self._sf_pub, self._raw_pub):
             if pub is not None:
                 self.destroy_lifecycle_publisher(pub)
-        if self._diag_pub is not None:
-            self.destroy_publisher(self._diag_pub)
-        if self._diag_timer is not None:
-            self.destroy_timer(self._diag_timer)
-        self._sf_pub = self._raw_pub = self._diag_pub = self._diag_timer = None
+        self._sf_pub = self._raw_pub = None
 
     def _autostart_step(self) -> None:
         assert self._autostart_timer is not None and self._autostart_backoff is not None
@@ -403,8 +402,6 @@ class AccelDriver(LifecycleNode):
                                    throttle_duration_sec=2.0)
 
     def _publish_diagnostics(self) -> None:
-        if self._diag_pub is None:
-            return
         with self._lock:
             counters = self._counters()
             link = self._link_state
@@ -412,14 +409,17 @@ class AccelDriver(LifecycleNode):
             active = self._active
         status = DiagnosticStatus()
         status.name = f'{self.get_name()}: accelerometer block link'
-        status.hardware_id = self._params['port']
-        previous = getattr(self, '_diag_previous', {})
+        status.hardware_id = str(self.get_parameter('port').value)
+        previous = self._diag_previous
         self._diag_previous = counters
         bad = [k for k in ('frames_dropped', 'frames_corrupt', 'frames_malformed', 'seq_jumps',
                            'windows_dropped_gap', 'windows_dropped_status',
                            'windows_dropped_clock', 'internal_errors')
                if counters[k] > previous.get(k, 0)]
-        if link != 'connected':
+        if link == 'unconfigured':
+            status.level = DiagnosticStatus.WARN
+            status.message = 'unconfigured: port closed, nothing published'
+        elif link != 'connected':
             status.level = DiagnosticStatus.ERROR
             status.message = f'link {link}: {error}'
         elif counters['frames_ok'] == previous.get('frames_ok', 0):
@@ -432,7 +432,7 @@ class AccelDriver(LifecycleNode):
             status.level = DiagnosticStatus.OK
             status.message = 'streaming' if active else 'streaming (inactive, not publishing)'
         values = {'link_state': link, 'protocol': PROTOCOL_NAME, 'active': str(active).lower(),
-                  'sample_rate_hz': f'{self._params["sample_rate_hz"]:g}',
+                  'sample_rate_hz': f'{self.get_parameter("sample_rate_hz").value:g}',
                   'window_frames': str(self._acc.n_samples if self._acc else 0)}
         values.update({k: str(v) for k, v in counters.items()})
         status.values = [KeyValue(key=k, value=v) for k, v in values.items()]

@@ -253,3 +253,21 @@ def test_driver_stamps_with_the_simulated_clock_and_waits_for_it(processes, exec
         assert all(4999.25 < t <= 5000.25 for t in stamps), stamps
     finally:
         pty.close()
+
+
+def test_driver_without_its_port_says_so_and_configures_once_it_appears(
+        processes, executable, wait_for, listener, tmp_path):
+    link = tmp_path / 'accel'
+    start_driver(processes, executable, link)
+    d = wait_for(lambda: listener.diagnostics().get('link_state') == 'closed'
+                 and listener.diagnostics(), 30, what='diagnostics of the missing port')
+    assert d['active'] == 'false'
+    pty = Pty(link)
+    try:
+        wait_for(lambda: listener.diagnostics().get('active') == 'true', 10,
+                 what='autostart to configure and activate once the port exists')
+        rng = np.random.default_rng(8)
+        pty.send([encode_frame(f) for f in noisy_frames(rng, 0, 100)], 4 * RATE_HZ)
+        wait_for(lambda: len(listener.windows()) == 1, 10, what='a window')
+    finally:
+        pty.close()
