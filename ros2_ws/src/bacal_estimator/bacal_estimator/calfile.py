@@ -91,17 +91,23 @@ class Calibration:
         return Parameters.from_report(report, R_n=self.C_stand_block.copy())
 
 
-def _plain(value: Any) -> Any:
-    """Convert numpy scalars and arrays (also nested) into plain Python for YAML."""
+def _plain(value: Any, where: str) -> Any:
+    """Convert numpy scalars and arrays (also nested) into plain Python for YAML.
+
+    Raises CalibrationFileError naming ``where`` for a value YAML cannot carry plainly.
+    """
     if isinstance(value, np.ndarray):
-        return _plain(value.tolist())
+        return _plain(value.tolist(), where)
     if isinstance(value, np.generic):
         return value.item()
     if isinstance(value, Mapping):
-        return {str(k): _plain(v) for k, v in value.items()}
+        return {str(k): _plain(v, f'{where}.{k}') for k, v in value.items()}
     if isinstance(value, (list, tuple)):
-        return [_plain(v) for v in value]
-    return value
+        return [_plain(v, f'{where}[{i}]') for i, v in enumerate(value)]
+    if value is None or isinstance(value, (bool, int, float, str)):
+        return value
+    raise CalibrationFileError(f'{where}: cannot write a value of type {type(value).__name__} '
+                               f'({value!r}); give plain numbers, strings, lists or mappings')
 
 
 def _check_finite_tree(value: Any, where: str) -> None:
@@ -153,7 +159,7 @@ def format_calibration(parameters: Mapping[str, tuple[float, float]],
     for name, content in (sections or {}).items():
         if name not in OPTIONAL_SECTIONS:
             raise CalibrationFileError(f'{name}: unknown section (known: {OPTIONAL_SECTIONS})')
-        doc[name] = _plain(content)
+        doc[name] = _plain(content, name)
     _check_finite_tree(doc, 'calibration')
     body = ('# bacal calibration file; format and units: ARCHITECTURE.md §4.3, METHOD.md §1-§2, '
             '§8.\n')

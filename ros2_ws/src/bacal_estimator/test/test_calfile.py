@@ -170,3 +170,9 @@ def test_rejects_unknown_top_level_section():
     text = edit(sample_text(), 'stand:', 'standd:')
     with pytest.raises(CalibrationFileError, match='standd: unknown section'):
         read_calibration(text)
+
+
+def test_writer_refuses_values_yaml_cannot_carry():
+    with pytest.raises(CalibrationFileError, match=r'provenance.when: cannot write a value'):
+        format_calibration({n: (1.0, 1.0) for n in PARAMETER_NAMES}, np.eye(3),
+                           {'provenance': {'when': object()}})

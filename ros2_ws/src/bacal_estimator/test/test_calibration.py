@@ -109,3 +109,16 @@ def test_fixed_chi_reports_the_attested_value(case):
     assert result.sigma[i] == 1.0
     assert 'jump2_b_y' in result.names
     assert read_calibration(result.to_yaml()).units['jump2_b_y'] == 'ug'
+
+
+def test_drift_extension_is_carried_through():
+    rng = np.random.default_rng(22)
+    truth = draw_truth(rng)
+    run = synthesize_run(truth, Plan.build('time_symmetric'), rng)
+    result = calibrate(run, EstimatorOptions(drift=True))
+    assert result.names[24:] == ['d_x', 'd_y', 'd_z']
+    # METHOD.md §3.2: σ(drift) ≤ 0.23 μg/h with the time-symmetric schedule (σ_a = 1 μg).
+    assert np.all(result.sigma[24:] < 0.3)
+    assert any('drift is estimated' in n for n in result.diagnostics.notes)
+    cal = read_calibration(result.to_yaml())
+    assert cal.units['d_z'] == 'ug/h'
