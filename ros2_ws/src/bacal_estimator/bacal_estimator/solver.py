@@ -219,11 +219,22 @@ class _Model:
         self.H = {j: kalman.face_design(self.phi[j], self.t[j] if self.drift else None,
                                         self.t_face[j], DEGREE) for j in self.faces}
         self.dF = {j: harmonic_basis_derivative(self.phi[j], DEGREE) for j in self.faces}
+        self._last: dict[int, tuple[tuple[int, bytes, bytes], Array]] = {}
+
+    def base_coefficients(self, j: int, params: Parameters) -> Array:
+        """Return the (3, 5) coefficients of face j, ug, remembering the last point per face."""
+        key = (j, params.vector.tobytes(), params.R_n.tobytes())
+        cached = self._last.get(j)
+        if cached is not None and cached[0] == key:
+            return cached[1]
+        c = coefficients_batch(params.vector[None, :], params.R_n, j, self.stand)[0] / UG
+        c.setflags(write=False)
+        self._last[j] = (key, c)
+        return c
 
     def coefficients(self, j: int, params: Parameters, ext: Array) -> Array:
         """Return the extended coefficient vector of face j, ug (drift slopes ug/h)."""
-        c = coefficients_batch(params.vector[None, :], params.R_n, j, self.stand)[0] / UG
-        return self._extend(j, c.ravel(), ext)
+        return self._extend(j, self.base_coefficients(j, params).ravel(), ext)
 
     def _extend(self, j: int, c15: Array, ext: Array) -> Array:
         c = c15.copy()
@@ -254,8 +265,7 @@ class _Model:
 
     def noise(self, j: int, params: Parameters, sigma_phi: float) -> Array:
         """Return R_k = cov_k + sigma_phi^2 dy/dphi dy/dphi^T per dwell of face j, ug^2."""
-        c = coefficients_batch(params.vector[None, :], params.R_n, j, self.stand)[0] / UG
-        dy = self.dF[j] @ c.T
+        dy = self.dF[j] @ self.base_coefficients(j, params).T
         return self.cov_ug[j] + sigma_phi ** 2 * np.einsum('ka,kb->kab', dy, dy)
 
     def predict_direct(self, params: Parameters, ext: Array) -> Array:
