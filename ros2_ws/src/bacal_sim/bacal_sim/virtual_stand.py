@@ -105,6 +105,7 @@ class VirtualStandNode(Node):
                                  LATCHED)
         self.create_timer(1.0, self._publish_diagnostics)
         self.faces_announced: list[int] = []
+        self._lost_reported = 0
         self.stop_event = threading.Event()
         self.failure: BaseException | None = None
         self.lock = threading.Lock()
@@ -207,6 +208,12 @@ class VirtualStandNode(Node):
         if lost:
             status.level = DiagnosticStatus.WARN
             status.message = f'{lost} bytes dropped on full or closed ptys'
+        if lost > self._lost_reported:
+            self.get_logger().warn(
+                f'{lost - self._lost_reported} more bytes dropped on full or closed ptys '
+                f'({lost} in all): is a driver reading {self.tty_dir}?',
+                throttle_duration_sec=10.0)
+            self._lost_reported = lost
         values = {'sim_time_s': f'{t:.3f}', 'face': str(face)}
         values.update({k: str(v) for k, v in counters.items()})
         status.values = [KeyValue(key=k, value=v) for k, v in values.items()]
