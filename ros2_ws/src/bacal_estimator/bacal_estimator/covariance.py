@@ -301,8 +301,8 @@ class ConsiderCovariance:
 
 
 def covariance_at(phi: npt.ArrayLike, face: npt.ArrayLike, R_ug2: Array, params: Parameters,
-                  stand: Stand, priors: Priors,
-                  names: Sequence[str] = PARAMETER_NAMES) -> ConsiderCovariance:
+                  stand: Stand, priors: Priors, names: Sequence[str] = PARAMETER_NAMES,
+                  extra: Mapping[str, Array] | None = None) -> ConsiderCovariance:
     """Return the consider covariance for readings ``phi`` on ``face`` with noise ``R_ug2``.
 
     Parameters
@@ -319,9 +319,15 @@ def covariance_at(phi: npt.ArrayLike, face: npt.ArrayLike, R_ug2: Array, params:
     names : sequence of str
         Estimated parameters; ``chi`` missing means χ is fixed and becomes a consider
         quantity (if ``priors.chi_sigma_arcsec`` is given).
+    extra : mapping name -> (3 N,) ndarray, optional
+        Further estimated unknowns (e.g. drift d_x, d_y, d_z) and their Jacobian columns, μg
+        per reporting unit; appended after ``names``.
     """
-    names = list(names)
     H = observation_jacobian(phi, face, params, stand, names)
+    names = list(names)
+    if extra:
+        H = np.concatenate([H, np.stack(list(extra.values()), axis=1)], axis=1)
+        names += list(extra)
     consider = ['lambda_1', 'lambda_2', 'Delta', 'G']
     if 'chi' not in names and priors.chi_sigma_arcsec is not None:
         consider.append('chi')
@@ -556,6 +562,100 @@ def working_envelope_error(covariance: Array, params: Parameters,
 
 
 @dataclass(frozen=True)
+class Timing:
+    """When the dwells of a plan happen (for drift): settle, average, re-mount between faces.
+
+    Attributes
+    ----------
+    settle_s : float
+        Still time before each average, s.
+    remount_s : float
+        Time between the last dwell of face 1 and the first of face 2, s.
+    """
+
+    settle_s: float = 60.0
+    remount_s: float = 600.0
+
+    def __post_init__(self) -> None:
+        _nonneg('settle_s', self.settle_s)
+        _nonneg('remount_s', self.remount_s)
+
+    def mid_times(self, plan: Plan, averaging_s: float) -> Array:
+        """Return the mid-time of each dwell in plan order, s (first face starts at 0)."""
+        t, out, last_face = 0.0, [], None
+        for pos in plan.positions:
+            if last_face is not None and pos.face != last_face:
+                t += self.remount_s
+            t += self.settle_s
+            out.append(t + averaging_s / 2.0)
+            t += averaging_s
+            last_face = pos.face
+        return np.array(out)
+
+
+def drift_columns(t_mid: Array) -> dict[str, Array]:
+    """Return the Jacobian columns of the drift d_x, d_y, d_z (μg per μg/h), (3 N,) each.
+
+    The reference time is the mean dwell mid-time, as in the estimator.
+    """
+    dt_h = (t_mid - np.mean(t_mid)) / 3600.0
+    out = {}
+    for ch, name in enumerate(('d_x', 'd_y', 'd_z')):
+        col = np.zeros((t_mid.size, 3))
+        col[:, ch] = dt_h
+        out[name] = col.ravel()
+    return out
+
+
+@dataclass(frozen=True)
+class Systematics:
+    """Deterministic errors of a plan (METHOD.md §6.2, §6.4), reported as envelope biases.
+
+    Attributes
+    ----------
+    drift_ug_per_h : float
+        Unmodelled linear drift, the same on every channel, μg/h.
+    encoder_arcsec : tuple of float
+        Amplitudes of the table-encoder periodic error at 1φ and 2φ, arcsec; the worst of
+        phases 0°, 15°, ..., 345° is reported.
+    """
+
+    drift_ug_per_h: float = 0.0
+    encoder_arcsec: tuple[float, float] = (0.0, 0.0)
+
+    @property
+    def active(self) -> bool:
+        """Return whether any systematic term is non-zero."""
+        return self.drift_ug_per_h != 0.0 or any(a != 0.0 for a in self.encoder_arcsec)
+
+    def output_errors(self, phi: Array, t_mid: Array,
+                      slope_ug_per_rad: Array) -> dict[str, list[Array]]:
+        """Return label -> output errors δy (N, 3) μg of each term (encoder: one per phase)."""
+        out = {}
+        if self.drift_ug_per_h:
+            dt_h = (t_mid - t_mid[0]) / 3600.0
+            out[f'drift {self.drift_ug_per_h:g}/h'] = [np.outer(dt_h, np.ones(3))
+                                                       * self.drift_ug_per_h]
+        for order, amp in enumerate(self.encoder_arcsec, start=1):
+            if amp:
+                out[f'enc {order}phi {amp:g}"'] = [
+                    slope_ug_per_rad * (amp * ARCSEC * np.sin(order * phi + math.radians(deg))
+                                        )[:, None] for deg in range(0, 360, 15)]
+        return out
+
+
+def bias_envelope(dp: Array, params: Parameters, names: Sequence[str],
+                  caps_deg: Sequence[float], g_ratio: float) -> dict[float, EnvelopeAccuracy]:
+    """Return the max and RMS over each cap of |G δp|, a deterministic parameter error."""
+    out = {}
+    for cap in caps_deg:
+        up, w = cap_directions(float(cap))
+        err = np.abs(envelope_jacobian(up * g_ratio, params, names) @ dp)
+        out[float(cap)] = EnvelopeAccuracy(float(cap), err.max(axis=0), np.sqrt(w @ err ** 2))
+    return out
+
+
+@dataclass(frozen=True)
 class NoiseModel:
     """Per-dwell noise of an averaged output (METHOD.md §6.1): σ²(T) = N²/T + B².
 
@@ -612,6 +712,9 @@ class PlanAccuracy:
         Noise-only and total, reporting units.
     envelope : dict label -> dict cap_deg -> EnvelopeAccuracy
         Per row of `CONTRIBUTIONS`.
+    systematic : dict label -> dict cap_deg -> EnvelopeAccuracy
+        Deterministic envelope errors of each systematic term (max and RMS of |error|, not
+        1σ; encoder terms: the worst phase per axis), when `Systematics` were given.
     """
 
     plan: Plan
@@ -620,6 +723,7 @@ class PlanAccuracy:
     sigma_phi_arcsec: float
     covariance: ConsiderCovariance
     envelope: dict[str, dict[float, EnvelopeAccuracy]]
+    systematic: dict[str, dict[float, EnvelopeAccuracy]] = field(default_factory=dict)
 
     @property
     def n_positions(self) -> int:
@@ -629,13 +733,13 @@ class PlanAccuracy:
     def table(self) -> str:
         """Return the envelope table as aligned text (μg, per axis x / y / z)."""
         caps = sorted(next(iter(self.envelope.values())))
-        head = f'{"contribution":<12}' + ''.join(
+        head = f'{"contribution":<14}' + ''.join(
             f' | max ±{c:g}° x / y / z   | rms ±{c:g}° x / y / z  ' for c in caps)
         lines = [head, '-' * len(head)]
-        for label, row in self.envelope.items():
+        for label, row in {**self.envelope, **self.systematic}.items():
             cells = ''.join(
                 f' | {_xyz(row[c].max_ug)} | {_xyz(row[c].rms_ug)}' for c in caps)
-            lines.append(f'{label:<12}{cells}')
+            lines.append(f'{label:<14}{cells}')
         return '\n'.join(lines)
 
 
@@ -648,7 +752,9 @@ def predict_plan_accuracy(plan: Plan, averaging_s: float = 200.0,
                           sigma_phi_arcsec: float = 0.2, priors: Priors = Priors(),
                           stand: Stand | None = None, params: Parameters | None = None,
                           caps_deg: Sequence[float] = DEFAULT_CAPS_DEG,
-                          estimate_chi: bool = True) -> PlanAccuracy:
+                          estimate_chi: bool = True, drift: bool = False,
+                          timing: Timing = Timing(),
+                          systematics: Systematics = Systematics()) -> PlanAccuracy:
     """Predict the calibration accuracy of a plan before running it (METHOD.md §6.3-§6.4).
 
     Parameters
@@ -671,6 +777,12 @@ def predict_plan_accuracy(plan: Plan, averaging_s: float = 200.0,
         Tilt caps for the envelope, deg.
     estimate_chi : bool
         False: χ is known (a consider quantity with ``priors.chi_sigma_arcsec``).
+    drift : bool
+        Estimate a per-channel linear drift continuous over both faces (METHOD.md §4.1).
+    timing : Timing
+        Settling and re-mounting times that place the dwells in time (drift only).
+    systematics : Systematics
+        Deterministic errors whose effect on the envelope is reported separately.
 
     Returns
     -------
@@ -689,10 +801,25 @@ def predict_plan_accuracy(plan: Plan, averaging_s: float = 200.0,
     slope = output_slope(phi, face, params, stand)
     R = noise_covariances(np.broadcast_to(np.eye(3) * sigma_a ** 2, (phi.size, 3, 3)), slope,
                           sigma_phi_arcsec)
-    names = list(PARAMETER_NAMES if estimate_chi else PARAMETER_NAMES[:-1])
-    cov = covariance_at(phi, face, R, params, stand, priors, names)
+    base = list(PARAMETER_NAMES if estimate_chi else PARAMETER_NAMES[:-1])
+    t_mid = timing.mid_times(plan, averaging_s)
+    extra = drift_columns(t_mid) if drift else None
+    cov = covariance_at(phi, face, R, params, stand, priors, base, extra)
     covs = {label: cov.contribution(consider) for label, consider in CONTRIBUTIONS.items()}
     covs['all'] = cov.total
-    envelope = working_envelope_errors(covs, params, names, caps_deg, stand.g_ratio)
+    envelope = working_envelope_errors(covs, params, cov.names, caps_deg, stand.g_ratio)
+    bias = {}
+    if systematics.active:
+        H = np.concatenate([observation_jacobian(phi, face, params, stand, base)]
+                           + ([np.stack(list(extra.values()), axis=1)] if extra else []), axis=1)
+        info, HtW = information(H, R)
+        P = invert_information(info, cov.names)
+        for label, errors in systematics.output_errors(phi, t_mid, slope).items():
+            per_phase = [bias_envelope(P @ HtW @ dy.ravel(), params, cov.names, caps_deg,
+                                       stand.g_ratio) for dy in errors]
+            bias[label] = {cap: EnvelopeAccuracy(cap,
+                                                 np.max([b[cap].max_ug for b in per_phase], 0),
+                                                 np.max([b[cap].rms_ug for b in per_phase], 0))
+                           for cap in per_phase[0]}
     return PlanAccuracy(plan, float(averaging_s), sigma_a, float(sigma_phi_arcsec), cov,
-                        envelope)
+                        envelope, bias)

@@ -13,7 +13,8 @@ from typing import Sequence
 
 from bacal_estimator.calibration import REQUIREMENTS
 from bacal_estimator.covariance import (CONSIDER_UNITS, CovarianceError, NoiseModel,
-                                        PlanAccuracy, predict_plan_accuracy, Priors)
+                                        PlanAccuracy, predict_plan_accuracy, Priors,
+                                        Systematics, Timing)
 from bacal_estimator.model import Stand
 from bacal_estimator.plan import Plan, PLAN_NAMES, PlanError
 from bacal_estimator.units import REPORT_UNITS
@@ -47,6 +48,18 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument('--chi-fixed-sigma-arcsec', type=float, default=None,
                    help='hold chi at its attested value with this 1 sigma instead of '
                    'estimating it')
+    p.add_argument('--drift', action='store_true',
+                   help='estimate a per-channel linear drift (use with --schedule time_symmetric)')
+    p.add_argument('--settle-s', type=float, default=60.0,
+                   help='still time before each average, s (places dwells in time for drift)')
+    p.add_argument('--remount-s', type=float, default=600.0,
+                   help='time between the faces, s (places dwells in time for drift)')
+    p.add_argument('--unmodelled-drift', type=float, default=0.0,
+                   help='systematic: linear drift on every channel not modelled, ug/h')
+    p.add_argument('--encoder-1phi-arcsec', type=float, default=0.0,
+                   help='systematic: table-encoder error at 1 phi, amplitude, arcsec')
+    p.add_argument('--encoder-2phi-arcsec', type=float, default=0.0,
+                   help='systematic: table-encoder error at 2 phi, amplitude, arcsec')
     p.add_argument('--gamma-deg', type=float, default=45.0,
                    help='angle between each face trace and the table axis, deg')
     p.add_argument('--caps-deg', type=float, nargs='+', default=[10.0, 45.0],
@@ -65,7 +78,8 @@ def format_result(acc: PlanAccuracy) -> str:
              f'{acc.sigma_phi_arcsec:g} arcsec',
              f'consider (1 sigma): {consider}',
              '',
-             '1-sigma stand-frame specific-force error (ug; 1 arcsec*g0 = 4.848 ug):',
+             '1-sigma stand-frame specific-force error (ug; 1 arcsec*g0 = 4.848 ug); '
+             'systematic rows (drift, enc) are deterministic |error|, worst encoder phase:',
              acc.table(), '',
              f'{"parameter":<10} {"unit":<7} {"noise":>8} {"total":>8} {"required":>9}  ok']
     cov = acc.covariance
@@ -88,7 +102,11 @@ def run(argv: Sequence[str] | None = None) -> str:
     acc = predict_plan_accuracy(plan, args.averaging_s, noise, args.table_noise_arcsec, priors,
                                 Stand(gamma=math.radians(args.gamma_deg)),
                                 caps_deg=args.caps_deg,
-                                estimate_chi=args.chi_fixed_sigma_arcsec is None)
+                                estimate_chi=args.chi_fixed_sigma_arcsec is None,
+                                drift=args.drift, timing=Timing(args.settle_s, args.remount_s),
+                                systematics=Systematics(args.unmodelled_drift,
+                                                        (args.encoder_1phi_arcsec,
+                                                         args.encoder_2phi_arcsec)))
     return format_result(acc)
 
 

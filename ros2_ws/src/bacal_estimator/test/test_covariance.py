@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 from bacal_estimator.covariance import (consider_jacobian, covariance_at, CovarianceError,
-                                        NoiseModel,
-                                        observation_jacobian, predict_plan_accuracy, Priors,
+                                        NoiseModel, observation_jacobian,
+                                        predict_plan_accuracy, Priors, Systematics, Timing,
                                         working_envelope_error)
 from bacal_estimator.model import Parameters, Stand
 from bacal_estimator.plan import Plan, PlanPosition
@@ -191,3 +191,38 @@ def test_table_text_lists_every_contribution(thesis):
     text = thesis.table()
     for label in SECTION_6_4:
         assert label in text
+
+
+def test_time_symmetric_schedule_noise_only_is_method_6_4():
+    acc = predict_plan_accuracy(Plan.build('time_symmetric'), sigma_phi_arcsec=0.0)
+    noise = acc.envelope['noise only']
+    assert noise[10.0].worst_ug == pytest.approx(0.37, abs=0.02)
+    assert noise[45.0].worst_ug == pytest.approx(0.72, abs=0.02)
+
+
+def test_drift_model_needs_the_time_symmetric_schedule():
+    # METHOD.md §3.2: σ(drift) ≤ 0.23 μg/h time-symmetric; σ(d_y) = 4.8 μg/h monotonic.
+    sym = predict_plan_accuracy(Plan.build('time_symmetric'), sigma_phi_arcsec=0.0, drift=True)
+    mono = predict_plan_accuracy(Plan.build('thesis'), sigma_phi_arcsec=0.0, drift=True)
+    assert sym.covariance.names[24:] == ['d_x', 'd_y', 'd_z']
+    assert np.all(sym.covariance.sigma_noise[24:] < 0.235)
+    assert mono.covariance.sigma_noise[25] == pytest.approx(4.8, rel=0.03)
+    assert mono.envelope['noise only'][10.0].worst_ug > 5 * sym.envelope['noise only'][10.0] \
+        .worst_ug
+
+
+def test_unmodelled_drift_and_encoder_errors_are_method_6_4():
+    acc = predict_plan_accuracy(Plan.build('thesis'), systematics=Systematics(
+        drift_ug_per_h=1.0, encoder_arcsec=(0.4, 0.4)))
+    drift = acc.systematic['drift 1/h']
+    assert drift[10.0].worst_ug == pytest.approx(1.0, abs=0.1)
+    enc1, enc2 = acc.systematic['enc 1phi 0.4"'], acc.systematic['enc 2phi 0.4"']
+    assert 0.3 <= enc1[10.0].worst_ug <= 1.4 and 1.0 <= enc1[45.0].worst_ug <= 1.7
+    assert 0.7 <= enc2[10.0].worst_ug <= 0.9 and 0.9 <= enc2[45.0].worst_ug <= 1.7
+    assert 'drift 1/h' in acc.table()
+
+
+def test_timing_places_the_faces_apart():
+    t = Timing(settle_s=60.0, remount_s=600.0).mid_times(Plan.build('thesis'), 200.0)
+    np.testing.assert_allclose(t[:2], [160.0, 420.0])
+    assert t[14] - t[13] == pytest.approx(600.0 + 260.0)
