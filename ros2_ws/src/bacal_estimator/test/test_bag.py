@@ -8,6 +8,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from mcap.reader import make_reader
 from mcap.records import Message
 from mcap.stream_reader import breakup_chunk, StreamReader
+from mcap.writer import CompressionType, Writer
 import pytest
 from rclpy.serialization import serialize_message
 from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability
@@ -237,6 +238,34 @@ def test_reads_a_recording_of_the_rosbags_writer(tmp_path):
     assert got[1][2].data == 'state: 0'
     mcap_file = next(directory.glob('*.mcap'))
     assert len(bag.read_messages(mcap_file)) == 55
+
+
+@pytest.mark.parametrize('chunking,compression', [
+    (False, CompressionType.NONE), (True, CompressionType.LZ4), (True, CompressionType.NONE)])
+def test_reads_bare_mcap_of_the_mcap_library_writer(tmp_path, chunking, compression):
+    """Another writer's layout: unchunked records, lz4 or uncompressed chunks, ros2 profile."""
+    path = tmp_path / 'other.mcap'
+    times = [30, 10, 20, 40, 5]
+    with open(path, 'wb') as f:
+        writer = Writer(f, chunk_size=64, compression=compression, use_chunking=chunking)
+        writer.start(profile='ros2', library='another-writer')
+        schema = writer.register_schema(
+            'std_msgs/msg/UInt8', 'ros2msg', bag.message_definition('std_msgs/msg/UInt8').encode())
+        channel = writer.register_channel('/bacal/run/face', 'cdr', schema,
+                                          {'offered_qos_profiles': bag.qos_yaml([LATCHED])})
+        for t in times:
+            writer.add_message(channel, t, serialize_message(UInt8(data=t)), t)
+        writer.finish()
+    with bag.Bag(path) as b:
+        got = list(b.messages())
+        assert b.topics['/bacal/run/face'].transient_local
+        assert b.warnings == []
+    assert [(t, m.data) for _, t, m in got] == [(t, t) for t in sorted(times)]
+    cut = tmp_path / 'cut.mcap'
+    cut.write_bytes(path.read_bytes()[:-40])
+    with bag.Bag(cut) as b:
+        assert [m.data for _, _, m in b.messages()] == sorted(times)
+        assert len(b.warnings) == 1
 
 
 def test_chunks_out_of_time_order_come_back_sorted(tmp_path):
