@@ -35,7 +35,8 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Imu
 
-from bacal_accel.protocol import encode_frame, Frame
+from bacal_accel.averaging import WindowAccumulator
+from bacal_accel.protocol import encode_frame, Frame, FrameDecoder
 
 HERE = Path(__file__).resolve().parent
 SCALE = 1e-7
@@ -169,6 +170,20 @@ def run_phase(listener: Listener, pid: int, master: int, rate_hz: float, duratio
     }
 
 
+def data_path_throughput(n: int = 100_000, chunk: int = 4096) -> float:
+    """Return the frames/s of decoder + window accumulator alone (no ROS, no port)."""
+    wire = b''.join(frames_bytes(n, 0, 1000.0, 3))
+    decoder, acc = FrameDecoder(), WindowAccumulator(1000, SCALE)
+    t0 = time.perf_counter()
+    for i in range(0, len(wire), chunk):
+        for received in decoder.feed(wire[i:i + chunk]):
+            acc.add(received)
+    dt = time.perf_counter() - t0
+    if decoder.stats.frames_ok != n:
+        raise SystemExit(f'run_bench: decoded {decoder.stats.frames_ok} of {n} frames')
+    return n / dt
+
+
 def table(results: list[dict[str, float]]) -> str:
     rows = [
         ('frame rate (wall), Hz', 'rate_hz', '{:.0f}'),
@@ -244,7 +259,10 @@ def main() -> int:
         listener.close()
         os.close(slave)
         os.close(master)
-    text = table(results)
+    throughput = data_path_throughput()
+    text = (table(results) + '\n\nPure data path (FrameDecoder.feed in 4 KiB chunks + '
+            f'WindowAccumulator.add, one core): {throughput:,.0f} frames/s '
+            f'({1e6 / throughput:.1f} us per frame).')
     print(text)
     if args.write:
         load = os.getloadavg()
