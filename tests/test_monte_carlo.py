@@ -116,3 +116,41 @@ def test_lambda_error_moves_only_mounting_angles():
 def test_priors_of_the_protocol_are_those_of_method_6_5():
     assert Protocol().priors == Priors(lambda_sigma_arcsec=0.5, delta_sigma_arcsec=0.5,
                                        g_sigma_ppm=1.0)
+
+
+def torsion_run(shape, seed=7):
+    """Restricted-method run of the §7.2 torsion-bending truth (bacal_sim), nearly noise-free."""
+    from bacal_sim.physics import torsion_output
+    from bacal_sim.scenario import TorsionConfig
+    from bacal_estimator.model import specific_force_block
+    rng = np.random.default_rng(seed)
+    protocol = Protocol(sigma_a_ug=0.01, sigma_phi_arcsec=0.0, lambda_sigma_arcsec=0.0,
+                        delta_told_sigma_arcsec=0.0, g_sigma_ppm=0.0)
+    truth = draw_truth(rng, protocol)
+    signs = np.array([1.0, -1.0, 1.0])
+    torsion = TorsionConfig(True, shape, tuple(3.0 * signs), tuple(10.0 * signs),
+                            tuple(10.0 * signs), tuple(2.0 * signs))
+    p, stand = truth.params, truth.stand
+
+    def output(phi, face):
+        f = specific_force_block(phi, face, stand, p.R_n, p.e, p.beta, p.chi)
+        return torsion_output(f, p, torsion, stand.g_ratio)
+
+    run = synthesize_run(truth, Plan.build('thesis'), rng, protocol, output=output)
+    est = estimate(run, EstimatorOptions(sigma_phi_arcsec=0.0))
+    return run, est
+
+
+def test_orientation_dependent_truth_leaves_residual_third_harmonic():
+    # METHOD.md §6.5 (iv) and §7.4: the quad torsion shape leaves 3φ residual power (up to
+    # ≈ 1 μg on Z); the threshold shape is zero on the stand (all OA loads ≤ 0.5) and leaves
+    # none: only the Ξ cocking remains, which is of degree 2 in φ (residual RMS 0.04-0.5 μg).
+    from bacal_estimator.diagnostics import evaluate
+    run, est = torsion_run('quad')
+    quad = [h for h in evaluate(run, est).harmonics if h.order == 3]
+    assert any(h.significant for h in quad)
+    assert 0.2 < max(h.amplitude_ug for h in quad) < 1.5
+    run, est = torsion_run('threshold')
+    threshold = [h for h in evaluate(run, est).harmonics if h.order == 3]
+    assert max(h.amplitude_ug for h in threshold) < 0.05
+    assert 0.02 < np.sqrt(np.mean(est.residuals_ug ** 2)) < 0.5

@@ -8,7 +8,7 @@ compared with the truth in units of its predicted total σ.
 
 from dataclasses import dataclass, field
 import math
-from typing import Sequence
+from typing import Callable, Sequence
 
 import numpy as np
 import numpy.typing as npt
@@ -106,7 +106,8 @@ def draw_truth(rng: np.random.Generator, protocol: Protocol = Protocol()) -> Tru
 
 def synthesize_run(truth: Truth, plan: Plan, rng: np.random.Generator,
                    protocol: Protocol = Protocol(),
-                   bias_jump_ug: Sequence[float] = (0.0, 0.0, 0.0)) -> RunData:
+                   bias_jump_ug: Sequence[float] = (0.0, 0.0, 0.0),
+                   output: Callable[[Array, int], Array] | None = None) -> RunData:
     """Return the averaged dwells of ``plan`` for ``truth``, as the estimator would get them.
 
     Parameters
@@ -119,6 +120,9 @@ def synthesize_run(truth: Truth, plan: Plan, rng: np.random.Generator,
         Noise levels and timing.
     bias_jump_ug : sequence of 3 float
         Bias change x, y, z added to every face-2 output (a discontinuity between set-ups), μg.
+    output : callable (phi (N,) rad, face) -> (N, 3) g0, optional
+        Noise-free truth output at true table angles; default ``model.predict`` with the
+        truth (another truth model, e.g. the torsion bending of METHOD.md §7, plugs in here).
 
     Returns
     -------
@@ -134,7 +138,10 @@ def synthesize_run(truth: Truth, plan: Plan, rng: np.random.Generator,
     t = 0.0
     for pos in plan.positions:
         phi_true = pos.phi + protocol.sigma_phi_arcsec * ARCSEC * rng.standard_normal()
-        y = predict(np.array([phi_true]), pos.face, truth.params, truth.stand)[0]
+        if output is None:
+            y = predict(np.array([phi_true]), pos.face, truth.params, truth.stand)[0]
+        else:
+            y = np.asarray(output(np.array([phi_true]), pos.face), dtype=float)[0]
         if pos.face == 2:
             y = y + jump
         y = y * G0 + sigma_y * rng.standard_normal(3)
