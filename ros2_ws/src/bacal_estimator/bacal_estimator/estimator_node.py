@@ -9,8 +9,10 @@ publishes the run status and progress (DESIGN.md 5), and, when both faces are co
 
 Everything the logic decides on that is not in a stamped message is published on
 ``/bacal/estimator/run_inputs`` (YAML, transient-local): the time each face change took effect,
-the parameters in effect (``level_arcsec`` may be set during the run) and which dwells each
-estimate used, so a replay of the recording reproduces the live result bit for bit.
+the stamp of the first table and accelerometer message the node received (a recorder started
+earlier holds more), the parameters in effect (``level_arcsec`` may be set during the run) and
+which dwells each estimate used, so a replay of the recording reproduces the live result bit for
+bit.
 """
 
 import math
@@ -35,7 +37,7 @@ import yaml
 from bacal_estimator.calibration import calibrate
 from bacal_estimator.run_logic import (ACCEL_TOPIC, ANGLE_TOPIC, DwellClosed, FACE_TOPIC,
                                        FaceChanged, InputRejected, PlanComplete, RUN_INPUTS_TOPIC,
-                                       RunLogic)
+                                       RunLogic, stamp_to_ns)
 from bacal_estimator.stand_config import PARAMETERS, SPECS, StandConfig, StandConfigError
 
 RESULT_TOPIC = '/bacal/estimator/result'
@@ -111,6 +113,7 @@ class EstimatorNode(Node):
         self.last_error = ''
         self.level_history: list[dict[str, Any]] = []
         self._last_published: dict[str, Any] = {}
+        self._first_seen: set[str] = set()
 
         self.status_pub = self.create_publisher(String, STATUS_TOPIC, LATCHED)
         self.next_pub = self.create_publisher(Float64, NEXT_ANGLE_TOPIC, LATCHED)
@@ -153,10 +156,19 @@ class EstimatorNode(Node):
     def _now_ns(self) -> int:
         return self.get_clock().now().nanoseconds
 
+    def _first(self, stream: str, msg: Any) -> None:
+        if stream in self._first_seen:
+            return
+        self._first_seen.add(stream)
+        self._publish_inputs({'kind': 'first_data', 'stream': stream,
+                              'stamp_ns': stamp_to_ns(msg.header.stamp)})
+
     def _on_angle(self, msg: JointState) -> None:
+        self._first('angle', msg)
         self._handle(self.logic.add_joint_state(msg))
 
     def _on_accel(self, msg: Imu) -> None:
+        self._first('accel', msg)
         self._handle(self.logic.add_imu(msg))
 
     def _on_face(self, msg: UInt8) -> None:

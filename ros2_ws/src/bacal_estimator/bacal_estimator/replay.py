@@ -8,10 +8,12 @@ during the run), ``--params-file``, then the model-option flags (``--drift``, ``
 ``--initializer polar``, ...).
 
 What the live node decided on that is not in a stamped message is taken from ``run_inputs`` when
-the recording has it: the time each face change took effect, and the dwells the last live
-estimate used (when the run settings are unchanged), so the replay of a live run reproduces its
-calibration bit for bit. Without it (another recorder, no estimator running) the face changes
-take effect at their log time and the dwells are those at plan completion (else all).
+the recording has it: the time each face change took effect, the first table and accelerometer
+message it received (earlier recorded ones are skipped) and the dwells the last live estimate
+used (when the run settings are unchanged), so the replay of a live run reproduces its
+calibration bit for bit; ``--all-dwells`` uses every recorded message and accepted dwell.
+Without ``run_inputs`` (another recorder, no estimator running) the face changes take effect at
+their log time and the dwells are those at plan completion (else all).
 
 Errors print one line on stderr and exit non-zero: 2 for bad arguments or parameters, 3 for an
 unreadable recording, 4 for a recording the method cannot estimate from.
@@ -33,7 +35,7 @@ from bacal_estimator.data import RunData
 from bacal_estimator.plan import FACES
 from bacal_estimator.run_logic import (ACCEL_TOPIC, ANGLE_TOPIC, DwellRecord,
                                        FACE_TOPIC, InputRejected, PlanComplete, RUN_INPUTS_TOPIC,
-                                       RunLogic)
+                                       RunLogic, stamp_to_ns)
 from bacal_estimator.stand_config import load_parameter_file, StandConfig, StandConfigError
 
 RUN_SETTING_NAMES = ('settle_s', 'dwell_s', 'still_tolerance_arcsec', 'still_velocity_arcsec_s',
@@ -148,9 +150,21 @@ class ReplayRun:
     rejected_inputs: int
 
 
+def first_stamps(rec: Recording) -> dict[str, int]:
+    """Return, per data topic, the stamp of the first message the live node received."""
+    topics = {'angle': ANGLE_TOPIC, 'accel': ACCEL_TOPIC}
+    out: dict[str, int] = {}
+    for e in rec.run_inputs:
+        if e.get('kind') == 'first_data' and e.get('stream') in topics:
+            topic = topics[e['stream']]
+            out[topic] = min(out.get(topic, int(e['stamp_ns'])), int(e['stamp_ns']))
+    return out
+
+
 def run_logic_on(rec: Recording, config: StandConfig, all_dwells: bool = False) -> ReplayRun:
     """Feed the recording through the run logic and choose the dwells to estimate from."""
     logic = RunLogic(config.run_settings(), config.plan())
+    first = {} if all_dwells else first_stamps(rec)
     for stamp, face in face_events(rec):
         logic.add_face(stamp, face)
     at_complete: Optional[list[DwellRecord]] = None
@@ -165,6 +179,8 @@ def run_logic_on(rec: Recording, config: StandConfig, all_dwells: bool = False) 
                 rejected += 1
 
     for topic, _, msg in rec.data:
+        if topic in first and stamp_to_ns(msg.header.stamp) < first[topic]:
+            continue
         consume(logic.add_joint_state(msg) if topic == ANGLE_TOPIC else logic.add_imu(msg))
     consume(logic.flush())
     records = list(logic.records)

@@ -209,3 +209,18 @@ def test_the_installed_command_fails_without_a_traceback(tmp_path, cmd):
     assert 'Traceback' not in result.stderr
     assert result.stderr.strip().splitlines()[-1].startswith('replay: ')
     assert 'no_such_bag' in result.stderr
+
+
+def test_messages_before_the_live_node_started_are_skipped(tmp_path, capsys):
+    streams = synthetic_run()
+    start = streams.face[1][0] - 2 * NS          # the live node saw data from before face 2 on
+    first = [(start, {'kind': 'first_data', 'stream': s, 'stamp_ns': start})
+             for s in ('angle', 'accel')]
+    bag = write_bag(tmp_path / 'rec', streams.events(), first)
+    code, _, err = run([bag, '--params-file', params(tmp_path)], capsys)
+    assert code == 4
+    assert err == (f'replay: {bag}: recording is missing face 1: 1 dwell(s) on face 1, all '
+                   'rejected (first: face changed from 1 to 0 during the dwell)\n')
+    code, _, err = run([bag, '--params-file', params(tmp_path), '--all-dwells', '--output',
+                        tmp_path / 'all.yaml'], capsys)
+    assert code == 0 and 'replay: 12 dwells' in err
