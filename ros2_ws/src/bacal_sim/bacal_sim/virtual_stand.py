@@ -117,11 +117,11 @@ class VirtualStandNode(Node):
                 sort_keys=False))
         self.sim_clock = SimClock(self.speed, time.monotonic(), self.epoch)
         self.thread = threading.Thread(target=self._run, name='virtual_stand_sim', daemon=True)
-        self.thread.start()
         self.get_logger().info(
             f'virtual stand "{self.scenario.name}" at {self.speed:g}x: '
             f'{self.tty_dir / "turntable"} ({self.scenario.table.kind} table), '
             f'{self.tty_dir / "accel"} ({self.scenario.accel.rate_hz:g} Hz), seed {self.seed}')
+        self.thread.start()
 
     def _param(self, name, default, description, floating=None, integer=None):
         descriptor = ParameterDescriptor(description=description, read_only=True)
