@@ -21,7 +21,7 @@ import time
 
 from bacal_bringup.graph import NodeCommand, stand_graph, STOP_FIRST
 from bacal_bringup.progress import ProgressView
-from bacal_bringup.session import RunSession, SessionError
+from bacal_bringup.session import interrupt_on_sigterm, RunSession, SessionError
 
 DEFAULT_SPEED = 40.0
 
@@ -108,6 +108,7 @@ def run_demo(args: argparse.Namespace) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(sys.argv[1:] if argv is None else argv)
+    interrupt_on_sigterm()
     try:
         return run_demo(args)
     except SessionError as exc:

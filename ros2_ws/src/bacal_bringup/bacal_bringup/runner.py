@@ -31,7 +31,7 @@ from std_msgs.msg import UInt8
 
 from bacal_bringup.graph import stand_graph
 from bacal_bringup.progress import ProgressView, Status
-from bacal_bringup.session import RunSession, SessionError
+from bacal_bringup.session import interrupt_on_sigterm, RunSession, SessionError
 from bacal_bringup.set_face import FACE_QOS, FACE_TOPIC
 
 ESTIMATOR_NODE = '/bacal_estimator'
@@ -169,6 +169,7 @@ def run(args: argparse.Namespace) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(sys.argv[1:] if argv is None else argv)
+    interrupt_on_sigterm()
     try:
         return run(args)
     except SessionError as exc:

@@ -36,6 +36,13 @@ class SessionError(RuntimeError):
     """The run cannot go on; the message says what failed and where its log is."""
 
 
+def interrupt_on_sigterm() -> None:
+    """Treat SIGTERM (``kill``, a CI time-out) like Ctrl-C: stop the graph in order."""
+    def handler(signum: int, frame: object) -> None:
+        raise KeyboardInterrupt
+    signal.signal(signal.SIGTERM, handler)
+
+
 def installed_executable(package: str, executable: str) -> Path:
     """Return where ``ros2 run package executable`` finds the executable (ament index)."""
     from ament_index_python.packages import get_package_prefix, PackageNotFoundError
@@ -171,8 +178,8 @@ class RunSession:
                 request = ChangeState.Request()
                 request.transition.id = transition
                 if not self._call(change, request, deadline, name).success:
-                    raise SessionError(f'/{name} refused transition {transition}; see its log '
-                                       f'{self.out / "logs" / (name + ".log")}')
+                    raise SessionError(f'/{name} refused transition {transition} (state {state});'
+                                       f' see its log in {self.out / "logs"}')
             self.view.message(f'{name}: active')
             self.node.destroy_client(get)
             self.node.destroy_client(change)

@@ -4,11 +4,14 @@ Each child runs in its own session (process group), so a Ctrl-C at the terminal 
 the supervisor, which then forwards SIGINT group by group: every child of the lowest stop rank
 first (estimator, drivers, virtual stand), waits for them with a time-out, then the next rank
 (the recorder, so that it records everything the others published until the end and closes its
-files). Stragglers get SIGKILL. Each child's output goes to ``<log_dir>/<name>.log``.
+files). A child whose supervisor dies, even by SIGKILL, gets SIGINT from the kernel (Linux
+PR_SET_PDEATHSIG), so nothing is left running. Stragglers get SIGKILL. Each child's output
+goes to ``<log_dir>/<name>.log``.
 
 Pure: no rclpy; times are monotonic wall-clock seconds.
 """
 
+import ctypes
 from dataclasses import dataclass
 import fcntl
 import os
@@ -18,6 +21,17 @@ import subprocess
 import tempfile
 import time
 from typing import IO, Iterable, Mapping
+
+
+PR_SET_PDEATHSIG = 1
+
+
+def _interrupt_when_orphaned() -> None:
+    """In the child before exec: get SIGINT if the supervisor dies (Linux), never leak."""
+    try:
+        ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, int(signal.SIGINT))
+    except (OSError, AttributeError):
+        pass
 
 
 class SupervisorError(RuntimeError):
@@ -67,7 +81,8 @@ class Supervisor:
         log = open(log_path, 'ab')
         try:
             proc = subprocess.Popen(argv, env=self.env, stdin=subprocess.DEVNULL, stdout=log,
-                                    stderr=subprocess.STDOUT, start_new_session=True)
+                                    stderr=subprocess.STDOUT, start_new_session=True,
+                                    preexec_fn=_interrupt_when_orphaned)
         except OSError as exc:
             log.close()
             raise SupervisorError(f'cannot start {name} ({argv[0]}): {exc.strerror}') from exc

@@ -111,3 +111,30 @@ def test_leased_domain_ids_are_exclusive():
     finally:
         second.release()
         lease.release()
+
+
+def test_children_are_interrupted_when_the_supervisor_is_killed(tmp_path):
+    record = tmp_path / 'order.txt'
+    script = (f'import sys, time\n'
+              f'sys.path[:0] = {sys.path!r}\n'
+              f'from bacal_bringup.supervisor import Supervisor\n'
+              f'import os\n'
+              f'sup = Supervisor({str(tmp_path / "logs")!r}, dict(os.environ))\n'
+              f'sup.start("orphan", [sys.executable, "-c", {CHILD!r}, "orphan", '
+              f'{str(record)!r}, "0"])\n'
+              f'print("started", flush=True)\n'
+              f'time.sleep(60)\n')
+    import subprocess
+    parent = subprocess.Popen([sys.executable, '-c', script], stdout=subprocess.PIPE, text=True)
+    assert parent.stdout.readline() == 'started\n'
+    log = tmp_path / 'logs' / 'orphan.log'
+    deadline = time.monotonic() + 10
+    while not (log.exists() and 'orphan ready' in log.read_text()):
+        assert time.monotonic() < deadline
+        time.sleep(0.02)
+    parent.kill()
+    parent.wait()
+    while not record.exists():
+        assert time.monotonic() < deadline, 'the orphan did not get SIGINT'
+        time.sleep(0.02)
+    assert record.read_text().startswith('orphan ')
