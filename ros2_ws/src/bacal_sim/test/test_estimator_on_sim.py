@@ -1,0 +1,87 @@
+"""The method recovers the virtual stand's truth from its bytes (no ROS: protocol level only).
+
+A motorised table is driven through the short plan with MOVE over the turntable emulator, the
+frames of each dwell are decoded with the H4 decoder and averaged, the readings with MEAS?,
+and the two-face estimator gets the scenario's *known* stand (attested Δ, level readings, g).
+Its estimate must match the truth file within the total (consider) uncertainty, which checks
+that the simulator and the estimator share every convention (frames, signs, units, R_n·Exp(e)).
+"""
+
+import math
+
+import numpy as np
+import pytest
+
+from bacal_accel.protocol import FrameDecoder
+from bacal_estimator.calibration import calibrate
+from bacal_estimator.covariance import Priors
+from bacal_estimator.data import Dwell, RunData
+from bacal_estimator.geometry import log_so3
+from bacal_estimator.solver import EstimatorOptions
+from bacal_estimator.units import ARCSEC, PARAMETER_NAMES
+from bacal_sim.physics import known_stand
+from bacal_sim.scenario import parse_scenario
+from bacal_sim.stand import VirtualStand
+from bacal_turntable.protocol import parse_measurement
+
+
+def _dwell(stand, face, angle_deg, t, settle, dwell, lsb):
+    reply = stand.turntable_io(f'MOVE {angle_deg:+.8f}\n'.encode(), t)
+    assert reply == b'OK\n'
+    t = stand.table.profile.t_end + settle
+    stand.advance(t)
+    stand.accel_bytes()
+    readings = []
+    decoder = FrameDecoder()
+    frames = []
+    for k in range(1, int(dwell) + 1):
+        stand.advance(t + k)
+        frames += decoder.feed(stand.accel_bytes())
+        m = parse_measurement(stand.turntable_io(b'MEAS?\n', t + k).rstrip(b'\n'))
+        assert not m.status.moving
+        readings.append(m.angle_deg)
+    assert decoder.stats.frames_corrupt == decoder.stats.frames_dropped == 0
+    y = np.array([r.frame.counts for r in frames], dtype=float) * lsb
+    cov = np.cov(y.T) / y.shape[0]
+    return Dwell(face=face, phi=math.radians(float(np.mean(readings))), y=y.mean(axis=0),
+                 cov=cov, t_start=t, t_end=t + dwell,
+                 phi_std=math.radians(float(np.std(readings))), n_samples=y.shape[0]), t + dwell
+
+
+@pytest.mark.slow
+def test_two_face_estimate_recovers_the_truth(short_data):
+    data = dict(short_data)
+    data['table'] = {**data['table'], 'kind': 'motorised'}
+    data['accel'] = {**data['accel'], 'rate_hz': 10.0}
+    scenario = parse_scenario(data)
+    plan = scenario.plan
+    assert plan is not None
+    stand = VirtualStand(scenario, seed=21)
+    stand.start()
+    t = scenario.operator.mount_s + 1.0
+    assert stand.advance(t) == [1]
+    dwells = []
+    for face in (1, 2):
+        if face == 2:
+            stand.on_face_request(t, 2)
+            announced = []
+            while 2 not in announced:
+                t += 1.0
+                announced += stand.advance(t)
+        for angle in plan.angles_deg():
+            d, t = _dwell(stand, face, angle, t, plan.settle_s, plan.dwell_s,
+                          scenario.accel.lsb_mps2)
+            dwells.append(d)
+    run = RunData(dwells, known_stand(scenario))
+    result = calibrate(run, EstimatorOptions(initializer='polar', kalman='information'),
+                       Priors(lambda_sigma_arcsec=0.5, delta_sigma_arcsec=0.5, g_sigma_ppm=1.0))
+    assert result.estimate.converged
+    truth = stand.truth_document()
+    value = dict(zip(result.names, result.value))
+    sigma = dict(zip(result.names, result.sigma))
+    z = {n: (value[n] - truth['parameters'][n]['value']) / sigma[n]
+         for n in PARAMETER_NAMES if not n.startswith('e_')}
+    assert max(abs(v) for v in z.values()) < 5.0, z
+    assert np.mean(np.square(list(z.values()))) < 4.0, z  # not merely inside a wide band
+    rot = log_so3(result.estimate.C_stand_block.T @ np.array(truth['alignment']['C_stand_block']))
+    assert np.max(np.abs(rot)) / ARCSEC < 3.0, rot / ARCSEC
