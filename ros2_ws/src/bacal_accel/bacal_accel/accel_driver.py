@@ -28,7 +28,7 @@ from sensor_msgs.msg import Imu
 import serial
 
 from bacal_accel.averaging import (
-    COVARIANCE_METHODS, DEFAULT_REJECT_MASK, Window, WindowAccumulator)
+    COVARIANCE_METHODS, DEFAULT_REJECT_MASK, Window, WindowAccumulator, WindowStats)
 from bacal_accel.backoff import Backoff
 from bacal_accel.protocol import check_scale, FrameDecoder, Received
 
@@ -380,12 +380,11 @@ class AccelDriver(LifecycleNode):
             'connects': self._connects,
             'link_losses': self._link_losses,
         }
-        if self._acc is not None:
-            a = self._acc.stats
-            counters['windows_dropped_gap'] = a.windows_dropped_gap
-            counters['windows_dropped_status'] = a.windows_dropped_status
-            for name, count in a.status_bits.items():
-                counters[f'status_{name}'] = count
+        a = self._acc.stats if self._acc is not None else WindowStats()
+        counters['windows_dropped_gap'] = a.windows_dropped_gap
+        counters['windows_dropped_status'] = a.windows_dropped_status
+        for name, count in a.status_bits.items():
+            counters[f'status_{name}'] = count
         return counters
 
     def _warn_on_new_rejections(self) -> None:
@@ -415,7 +414,7 @@ class AccelDriver(LifecycleNode):
         bad = [k for k in ('frames_dropped', 'frames_corrupt', 'frames_malformed', 'seq_jumps',
                            'windows_dropped_gap', 'windows_dropped_status',
                            'windows_dropped_clock', 'internal_errors')
-               if counters[k] > previous.get(k, 0)]
+               if counters.get(k, 0) > previous.get(k, 0)]
         if link == 'unconfigured':
             status.level = DiagnosticStatus.WARN
             status.message = 'unconfigured: port closed, nothing published'

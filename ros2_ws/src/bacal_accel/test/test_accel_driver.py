@@ -7,6 +7,8 @@ import time
 import tty
 
 from diagnostic_msgs.msg import DiagnosticArray
+from lifecycle_msgs.msg import Transition
+from lifecycle_msgs.srv import ChangeState
 import numpy as np
 import pytest
 import rclpy
@@ -87,6 +89,7 @@ class Listener:
         self.node.create_subscription(Imu, '/bacal/accel/specific_force', self._on_imu, qos)
         self.node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag, 10)
         self.clock_pub = self.node.create_publisher(Clock, '/clock', 10)
+        self.change_state = self.node.create_client(ChangeState, '/accel_driver/change_state')
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
         self.stop = threading.Event()
@@ -113,6 +116,19 @@ class Listener:
         with self.lock:
             return list(self.imu)
 
+    def transition(self, transition_id: int) -> bool:
+        """Ask the driver for a lifecycle transition, as a lifecycle manager does."""
+        if not self.change_state.wait_for_service(timeout_sec=20.0):
+            raise AssertionError('no /accel_driver/change_state service')
+        future = self.change_state.call_async(
+            ChangeState.Request(transition=Transition(id=transition_id)))
+        deadline = time.monotonic() + 10.0
+        while not future.done():
+            if time.monotonic() > deadline:
+                raise AssertionError(f'transition {transition_id} got no answer')
+            time.sleep(0.02)
+        return future.result().success
+
     def close(self) -> None:
         self.stop.set()
         self.thread.join(5)
@@ -129,10 +145,11 @@ def listener(ros_domain_id, monkeypatch):
     ear.close()
 
 
-def start_driver(processes, executable, port: Path, *extra: str):
+def start_driver(processes, executable, port: Path, *extra: str, autostart: bool = True):
     return processes.start('driver', [
         str(executable('bacal_accel', 'accel_driver')), '--ros-args',
-        '-p', f'port:={port}', '-p', 'autostart:=true', '-p', f'sample_rate_hz:={RATE_HZ}',
+        '-p', f'port:={port}', '-p', f'autostart:={str(autostart).lower()}',
+        '-p', f'sample_rate_hz:={RATE_HZ}',
         '-p', f'window_s:={WINDOW_S}', '-p', 'covariance_method:=white',
         '-p', 'diagnostics_period_s:=0.2', '-p', 'frame_id:=block_test',
         '-p', 'reconnect_initial_s:=0.05', '-p', 'reconnect_max_s:=0.2', *extra])
@@ -269,5 +286,37 @@ def test_driver_without_its_port_says_so_and_configures_once_it_appears(
         rng = np.random.default_rng(8)
         pty.send([encode_frame(f) for f in noisy_frames(rng, 0, 100)], 4 * RATE_HZ)
         wait_for(lambda: len(listener.windows()) == 1, 10, what='a window')
+    finally:
+        pty.close()
+
+
+def test_driver_follows_lifecycle_transitions_of_a_manager(
+        processes, executable, wait_for, listener, tmp_path):
+    pty = Pty(tmp_path / 'accel')
+    rng = np.random.default_rng(9)
+    try:
+        start_driver(processes, executable, pty.link, autostart=False)
+        wait_for(lambda: listener.diagnostics().get('link_state') == 'unconfigured', 30,
+                 what='diagnostics of the unconfigured driver')
+        assert listener.transition(Transition.TRANSITION_CONFIGURE)
+        d = wait_for(lambda: listener.diagnostics().get('link_state') == 'connected'
+                     and listener.diagnostics(), 10, what='the port to open on configure')
+        assert d['active'] == 'false'
+        # inactive: frames are decoded and counted, nothing is published
+        pty.send([encode_frame(f) for f in noisy_frames(rng, 0, 150)], 4 * RATE_HZ)
+        wait_for(lambda: listener.diagnostics().get('frames_ok') == '150', 10,
+                 what='frames counted while inactive')
+        assert listener.transition(Transition.TRANSITION_ACTIVATE)
+        wait_for(lambda: listener.diagnostics().get('active') == 'true', 10, what='activation')
+        pty.send([encode_frame(f) for f in noisy_frames(rng, 150, 100)], 4 * RATE_HZ)
+        wait_for(lambda: len(listener.windows()) == 1, 10, what='a window once active')
+        assert listener.transition(Transition.TRANSITION_DEACTIVATE)
+        pty.send([encode_frame(f) for f in noisy_frames(rng, 250, 100)], 4 * RATE_HZ)
+        wait_for(lambda: listener.diagnostics().get('frames_ok') == '350', 10,
+                 what='frames counted after deactivation')
+        assert len(listener.windows()) == 1
+        assert listener.transition(Transition.TRANSITION_CLEANUP)
+        wait_for(lambda: listener.diagnostics().get('link_state') == 'unconfigured', 10,
+                 what='the port to close on cleanup')
     finally:
         pty.close()
