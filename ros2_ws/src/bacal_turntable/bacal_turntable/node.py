@@ -123,6 +123,7 @@ class TurntableDriver(LifecycleNode):
         self._targets_rejected = 0
         self._last_rejection = ''
         self._stale_lines = 0
+        self._polls_without_clock = 0
 
     # --- lifecycle ------------------------------------------------------------------------
 
@@ -272,6 +273,12 @@ class TurntableDriver(LifecycleNode):
         if self._client is None or self._link is None or not self._link.up:
             return
         before = self.get_clock().now()
+        if before.nanoseconds == 0:
+            self._polls_without_clock += 1
+            self.get_logger().warning('use_sim_time is set but no /clock has arrived: not '
+                                      'polling, a reading cannot be stamped',
+                                      throttle_duration_sec=THROTTLE_S)
+            return
         try:
             reading = self._client.measure()
         except (ProtocolError, serial.SerialException, OSError) as exc:
@@ -371,6 +378,7 @@ class TurntableDriver(LifecycleNode):
             'consecutive_failures': str(link.consecutive_failures),
             **{f'errors_{kind}': str(count) for kind, count in link.errors.items()},
             'stale_lines': str(self._stale_lines),
+            'polls_without_clock': str(self._polls_without_clock),
             'targets_accepted': str(self._targets_accepted),
             'targets_rejected': str(self._targets_rejected),
             'last_rejection': self._last_rejection,

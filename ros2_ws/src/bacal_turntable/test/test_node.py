@@ -55,6 +55,7 @@ class TableEmulator:
         self.target_deg = angle_deg
         self.rate_deg_s = rate_deg_s
         self.silent = False
+        self.injected: list[bytes | None] = []
         self.commands: list[protocol.Command] = []
         self.lock = threading.Lock()
         self._stop = threading.Event()
@@ -102,6 +103,10 @@ class TableEmulator:
             self.commands.append(command)
             if command.request is R.IDENTIFY:
                 return protocol.format_identity(IDENTITY)
+            if command.request is R.MEASURE and self.injected:
+                injected = self.injected.pop(0)
+                if injected is not None:
+                    return injected
             if command.request is R.MEASURE:
                 return protocol.format_measurement(protocol.Measurement(
                     self.angle_deg, self._velocity(), self._status()))
@@ -311,6 +316,22 @@ def test_a_silent_device_times_out_drops_and_comes_back(
     wait_for(lambda: graph.diagnostics.get('reconnects') == '1', 5, what='the reconnect count')
 
 
+def test_bad_replies_are_counted_by_kind_and_sporadic_ones_keep_the_link(
+        processes, executable, wait_for, graph, port_link, emulators):
+    table = emulators(port_link, motorised=False, angle_deg=1.0)
+    start_driver(processes, executable, port_link)
+    wait_for(lambda: graph.diagnostics.get('readings', '0') != '0', 20, what='a first link')
+    with table.lock:
+        table.injected = [b'\xff+1.0,+0.0,0\n', None, b'ERR -100,"Command error; busy"\n',
+                          None, b'+1.0,+0.0\n', None, b'OK\n', None]
+    wait_for(lambda: not table.injected, 5, what='the injected replies to be used')
+    wait_for(lambda: graph.diagnostics.get('errors_reply') == '3', 5, what='the counts')
+    diag = graph.diagnostics
+    assert (diag['errors_device'], diag['errors_timeout'], diag['errors_port']) == ('1', '0', '0')
+    assert diag['state'] == 'connected' and diag['link_drops'] == '0'
+    assert 'MEAS? got an acknowledgement (OK)' in diag['last_error']
+
+
 def test_lifecycle_transitions_over_change_state(
         processes, executable, wait_for, graph, port_link, emulators):
     emulators(port_link, motorised=False, angle_deg=3.0)
@@ -398,6 +419,16 @@ def test_stamps_follow_sim_time_when_use_sim_time_is_set(
     stamps = [m.header.stamp.sec + m.header.stamp.nanosec * 1e-9 for m in graph.angles]
     assert all(sim_start <= s < sim_start + 100.0 for s in stamps), stamps[:5]
     assert stamps == sorted(stamps)
+
+
+def test_no_reading_is_published_under_sim_time_before_a_clock_arrives(
+        processes, executable, wait_for, graph, port_link, emulators):
+    emulators(port_link, motorised=False, angle_deg=7.0)
+    start_driver(processes, executable, port_link, 'use_sim_time:=true')
+    wait_for(lambda: graph.diagnostics.get('state') == 'connected', 20, what='the link')
+    time.sleep(1.0)
+    assert graph.angles == []
+    assert graph.diagnostics['active'] == 'true'
 
 
 def test_the_shipped_config_is_accepted_and_documents_every_parameter(
