@@ -91,7 +91,8 @@ class AccelDriver(LifecycleNode):
             self.declare_parameter(name, default, ParameterDescriptor(
                 description=description, read_only=True, **extra))
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self._lock = threading.Lock()
+        self._lock = threading.Lock()  # decoder, accumulator and counters
+        self._pub_lock = threading.Lock()  # publishing vs. lifecycle transitions
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._port: serial.SerialBase | None = None
@@ -112,6 +113,7 @@ class AccelDriver(LifecycleNode):
         self._reported: dict[str, int] = {}
         self._decoder = FrameDecoder()
         self._acc: WindowAccumulator | None = None
+        self._last_window: Window | None = None
         self._sf_pub = None
         self._raw_pub = None
         self._diag_previous: dict[str, int] = {}
@@ -176,16 +178,19 @@ class AccelDriver(LifecycleNode):
         self._configured = True
 
     def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
-        with self._lock:
-            if self._acc is not None:
-                self._acc.abandon()
-            self._active = True
-        return super().on_activate(state)
+        with self._pub_lock:
+            result = super().on_activate(state)
+            with self._lock:
+                if self._acc is not None:
+                    self._acc.abandon()
+                self._active = result == TransitionCallbackReturn.SUCCESS
+        return result
 
     def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
-        with self._lock:
-            self._active = False
-        return super().on_deactivate(state)
+        with self._pub_lock:
+            with self._lock:
+                self._active = False
+            return super().on_deactivate(state)
 
     def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
         self.close()
@@ -201,7 +206,7 @@ class AccelDriver(LifecycleNode):
 
     def close(self) -> None:
         """Stop the reader thread, close the port and remove the publishers."""
-        with self._lock:
+        with self._pub_lock, self._lock:
             self._active = False
         self._stop.set()
         if self._thread is not None:
@@ -310,20 +315,25 @@ class AccelDriver(LifecycleNode):
                         windows.append((k, window))
         if not received:
             return
-        last = len(received) - 1
-        now_ns = now.nanoseconds
-        if now_ns == 0 and (windows or (active and self._raw_pub is not None)):
+        with self._pub_lock:
+            if self._active:
+                self._publish(received, windows, now.nanoseconds)
+        self._warn_on_new_rejections()
+
+    def _publish(self, received: list[Received], windows: list[tuple[int, Window]],
+                 now_ns: int) -> None:
+        if now_ns == 0 and (windows or self._raw_pub is not None):
             # use_sim_time before the first /clock: such stamps would mean nothing
             with self._lock:
                 self._windows_dropped_clock += len(windows)
             self.get_logger().warn('no clock yet (use_sim_time without /clock): windows '
                                    'dropped', throttle_duration_sec=5.0)
             return
+        last = len(received) - 1
         for k, window in windows:
             self._publish_window(window, self._frame_stamp(now_ns, last - k))
-        if active and self._raw_pub is not None:
+        if self._raw_pub is not None:
             self._publish_raw(received, now_ns)
-        self._warn_on_new_rejections()
 
     def _frame_stamp(self, now_ns: int, frames_after: int) -> Time:
         """Back-date a frame of a chunk by the frames read after it, keeping stamps monotonic."""
@@ -343,7 +353,9 @@ class AccelDriver(LifecycleNode):
         msg.linear_acceleration_covariance = [float(v) for v in window.cov_mps2.ravel()]
         assert self._sf_pub is not None
         self._sf_pub.publish(msg)
-        self._windows_published += 1
+        with self._lock:
+            self._windows_published += 1
+            self._last_window = window
 
     def _publish_raw(self, received: list[Received], now_ns: int) -> None:
         assert self._raw_pub is not None
@@ -406,6 +418,7 @@ class AccelDriver(LifecycleNode):
             link = self._link_state
             error = self._link_error
             active = self._active
+            window = self._last_window
         status = DiagnosticStatus()
         status.name = f'{self.get_name()}: accelerometer block link'
         status.hardware_id = str(self.get_parameter('port').value)
@@ -434,6 +447,10 @@ class AccelDriver(LifecycleNode):
                   'sample_rate_hz': f'{self.get_parameter("sample_rate_hz").value:g}',
                   'window_frames': str(self._acc.n_samples if self._acc else 0)}
         values.update({k: str(v) for k, v in counters.items()})
+        if window is not None:
+            values['last_window_seq'] = f'{window.first_seq}..{window.last_seq}'
+            values['last_window_temperature_c'] = f'{window.temperature_c:.2f}'
+            values['last_window_mean_mps2'] = ' '.join(f'{v:.7f}' for v in window.mean_mps2)
         status.values = [KeyValue(key=k, value=v) for k, v in values.items()]
         msg = DiagnosticArray()
         msg.header.stamp = self.get_clock().now().to_msg()

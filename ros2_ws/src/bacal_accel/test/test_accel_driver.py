@@ -7,13 +7,14 @@ import time
 import tty
 
 from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import Vector3Stamped
 from lifecycle_msgs.msg import Transition
 from lifecycle_msgs.srv import ChangeState
 import numpy as np
 import pytest
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
-from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.qos import qos_profile_sensor_data, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu
 
@@ -84,10 +85,13 @@ class Listener:
         self.node = rclpy.create_node('accel_test_listener', context=self.context)
         self.lock = threading.Lock()
         self.imu: list[Imu] = []
+        self.raw: list[Vector3Stamped] = []
         self.diag: dict[str, str] = {}
         qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
         self.node.create_subscription(Imu, '/bacal/accel/specific_force', self._on_imu, qos)
         self.node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag, 10)
+        self.node.create_subscription(Vector3Stamped, '/bacal/accel/raw', self._on_raw,
+                                      qos_profile_sensor_data)
         self.clock_pub = self.node.create_publisher(Clock, '/clock', 10)
         self.change_state = self.node.create_client(ChangeState, '/accel_driver/change_state')
         self.executor = SingleThreadedExecutor(context=self.context)
@@ -103,6 +107,10 @@ class Listener:
     def _on_imu(self, msg: Imu) -> None:
         with self.lock:
             self.imu.append(msg)
+
+    def _on_raw(self, msg: Vector3Stamped) -> None:
+        with self.lock:
+            self.raw.append(msg)
 
     def _on_diag(self, msg: DiagnosticArray) -> None:
         with self.lock:
@@ -318,5 +326,32 @@ def test_driver_follows_lifecycle_transitions_of_a_manager(
         assert listener.transition(Transition.TRANSITION_CLEANUP)
         wait_for(lambda: listener.diagnostics().get('link_state') == 'unconfigured', 10,
                  what='the port to close on cleanup')
+    finally:
+        pty.close()
+
+
+def test_driver_publishes_raw_samples_when_asked(processes, executable, wait_for, listener,
+                                                 tmp_path):
+    pty = Pty(tmp_path / 'accel')
+    try:
+        start_driver(processes, executable, pty.link, '-p', 'publish_raw:=true')
+        wait_for(lambda: listener.diagnostics().get('active') == 'true', 30,
+                 what='the driver to activate')
+        wait_for(lambda: listener.node.count_publishers('/bacal/accel/raw') == 1, 10,
+                 what='the raw publisher')
+        time.sleep(0.5)
+        frames = noisy_frames(np.random.default_rng(10), 0, 60)
+        pty.send([encode_frame(f) for f in frames], RATE_HZ)
+        wait_for(lambda: listener.diagnostics().get('raw_published') == '60', 10,
+                 what='60 raw samples published')
+        time.sleep(0.3)
+        with listener.lock:
+            raw = list(listener.raw)
+        # best-effort QoS may lose a sample on a loaded machine, never alter one
+        assert len(raw) >= 50
+        sent = {tuple(np.array(f.counts) * SCALE) for f in frames}
+        for msg in raw:
+            assert msg.header.frame_id == 'block_test'
+            assert (msg.vector.x, msg.vector.y, msg.vector.z) in sent
     finally:
         pty.close()
