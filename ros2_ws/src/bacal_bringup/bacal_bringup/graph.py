@@ -55,6 +55,19 @@ def ros_value(value: Any) -> str:
     return text if text and all(c.isalnum() or c in '/._-' for c in text) else repr(text)
 
 
+def port_in_params(doc: Any, node_name: str) -> str | None:
+    """Return the ``port`` a ROS parameter file gives ``node_name`` (its key or ``/**``)."""
+    if not isinstance(doc, dict):
+        return None
+    for key in (node_name, f'/{node_name}', '/**'):
+        section = doc.get(key)
+        if isinstance(section, dict) and isinstance(section.get('ros__parameters'), dict):
+            port = section['ros__parameters'].get('port')
+            if isinstance(port, str) and port:
+                return port
+    return None
+
+
 def stand_graph(params_file: Path, output_dir: Path, turntable_port: str | None,
                 accel_port: str | None, use_sim_time: bool,
                 estimator_parameters: dict[str, Any] | None = None) -> list[NodeCommand]:

@@ -28,8 +28,9 @@ from typing import Callable
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
 from std_msgs.msg import UInt8
+import yaml
 
-from bacal_bringup.graph import stand_graph
+from bacal_bringup.graph import port_in_params, stand_graph
 from bacal_bringup.progress import ProgressView, Status
 from bacal_bringup.session import interrupt_on_sigterm, RunSession, SessionError
 from bacal_bringup.set_face import FACE_QOS, FACE_TOPIC
@@ -135,6 +136,15 @@ class Operator:
 def run(args: argparse.Namespace) -> int:
     if not args.config.is_file():
         raise SessionError(f'stand configuration {args.config} does not exist')
+    try:
+        params = yaml.safe_load(args.config.read_text())
+    except yaml.YAMLError as exc:
+        raise SessionError(f'{args.config} is not valid YAML: {exc}') from None
+    for flag, given, node in (('--turntable-port', args.turntable_port, 'turntable_driver'),
+                              ('--accel-port', args.accel_port, 'accel_driver')):
+        if given is None and port_in_params(params, node) is None:
+            raise SessionError(f'no serial port for {node}: give {flag} PORT or set '
+                               f'{node}.ros__parameters.port in {args.config}')
     out = (args.output or Path('runs') / time.strftime('%Y%m%dT%H%M%SZ', time.gmtime()))
     out = out.resolve()
     if (out / 'recording').exists():
