@@ -153,8 +153,9 @@ class VirtualStandNode(Node):
         try:
             self._loop()
         except BaseException as exc:  # reported by the main thread, which then exits non-zero
-            self.failure = exc
-            self.get_logger().fatal(f'simulation thread failed: {exc!r}')
+            if self.context.ok() and not self.stop_event.is_set():
+                self.failure = exc
+                self.get_logger().fatal(f'simulation thread failed: {exc!r}')
         finally:
             self.stop_event.set()
 
@@ -246,6 +247,9 @@ def main(argv: list[str] | None = None) -> int:
     except ScenarioError as exc:
         print(f'virtual_stand: {exc}', file=sys.stderr)
         return 2
+    except OSError as exc:
+        print(f'virtual_stand: cannot set up the devices: {exc}', file=sys.stderr)
+        return 1
     except (KeyboardInterrupt, ExternalShutdownException):
         return 0
     finally:
