@@ -16,7 +16,8 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from bacal_estimator.units import PARAMETER_NAMES, REPORT_UNITS
+from bacal_estimator.geometry import log_so3
+from bacal_estimator.units import ARCSEC, PARAMETER_NAMES, REPORT_UNITS
 from bacal_sim.devices import AccelEmulator, TurntableEmulator
 from bacal_sim.physics import (BiasProcess, BlockNoise, BlockTruth, IN_HAND_NOISE,
                                output_to_mps2)
@@ -293,7 +294,9 @@ class VirtualStand:
 
         ``parameters`` uses the calibration-file naming and reporting units; e_* are relative
         to ``alignment.R_n`` (the scenario's nominal mounting), and ``alignment.C_stand_block``
-        = R_n Exp(e) is the frame-independent truth to compare with a calibration file.
+        = R_n Exp(e) is the frame-independent truth to compare with a calibration file;
+        ``alignment.rotvec_arcsec`` = Log(C_stand_block) is what an estimator whose nominal R_n
+        is the identity reports as e_*.
         ``known`` holds the stand parameters as the estimator is to be told them
         (ARCHITECTURE §4.2 names).
         """
@@ -307,7 +310,8 @@ class VirtualStand:
             'parameters': {name: {'value': float(sc.parameters[name]),
                                   'unit': REPORT_UNITS[name]} for name in PARAMETER_NAMES},
             'alignment': {'C_stand_block': p.C_stand_block.tolist(), 'R_n': p.R_n.tolist(),
-                          'mounting_nominal_deg': list(sc.mounting_nominal_deg)},
+                          'mounting_nominal_deg': list(sc.mounting_nominal_deg),
+                          'rotvec_arcsec': (log_so3(p.C_stand_block) / ARCSEC).tolist()},
             'stand': {'gamma_deg': stand.gamma_deg, 'delta_arcsec': stand.delta_arcsec,
                       'level_arcsec': list(stand.level_arcsec),
                       'g_local_mps2': stand.g_local_mps2,

@@ -7,8 +7,9 @@ import numpy.testing as npt
 import pytest
 
 from bacal_accel.protocol import FrameDecoder
+from bacal_estimator.geometry import exp_so3
 from bacal_estimator.model import predict
-from bacal_estimator.units import G0, PARAMETER_NAMES, UG
+from bacal_estimator.units import ARCSEC, G0, PARAMETER_NAMES, UG
 from bacal_sim.physics import truth_parameters, truth_stand
 from bacal_sim.scenario import parse_scenario
 from bacal_sim.stand import SimClock, VirtualStand
@@ -161,6 +162,8 @@ def test_truth_document_holds_the_24_parameters_and_the_stand(short_data):
     assert doc['parameters']['chi']['unit'] == 'arcsec'
     npt.assert_allclose(doc['alignment']['C_stand_block'],
                         truth_parameters(scenario).C_stand_block, rtol=0, atol=0)
+    npt.assert_allclose(exp_so3(np.array(doc['alignment']['rotvec_arcsec']) * ARCSEC),
+                        truth_parameters(scenario).C_stand_block, atol=1e-12)
     assert doc['stand']['level_arcsec'] == [0.3, -0.4]
     assert doc['known']['delta_arcsec'] == 25.3
     assert doc['errors']['setups'][0]['face'] == 1

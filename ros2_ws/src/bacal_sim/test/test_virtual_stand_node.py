@@ -57,7 +57,8 @@ def test_clock_runs_at_speed_and_face_1_is_announced(processes, executable, tmp_
     assert params['bacal_estimator']['ros__parameters']['delta_arcsec'] == 25.3
     assert processes.stop(proc) == 0
     assert not (tmp_path / 'tty' / 'accel').exists()
-    assert 'Traceback' not in processes.log('virtual_stand')
+    log = processes.log('virtual_stand')
+    assert 'Traceback' not in log and 'FATAL' not in log, log
 
 
 def test_bad_scenario_is_one_clear_line(processes, executable, tmp_path):
