@@ -1,7 +1,6 @@
 """The shipped config, launch file and backoff agree with the node."""
 
 from pathlib import Path
-import py_compile
 
 import pytest
 import yaml
@@ -25,7 +24,8 @@ def test_config_sets_every_parameter_to_its_default_with_a_comment():
 
 
 def test_launch_file_compiles():
-    py_compile.compile(str(PKG / 'launch' / 'accel.launch.py'), doraise=True)
+    path = PKG / 'launch' / 'accel.launch.py'
+    compile(path.read_text(), str(path), 'exec')  # no .pyc left in the source tree
 
 
 def test_backoff_doubles_up_to_the_limit_and_resets():
