@@ -226,3 +226,31 @@ def test_timing_places_the_faces_apart():
     t = Timing(settle_s=60.0, remount_s=600.0).mid_times(Plan.build('thesis'), 200.0)
     np.testing.assert_allclose(t[:2], [160.0, 420.0])
     assert t[14] - t[13] == pytest.approx(600.0 + 260.0)
+
+
+# γ deg -> (max ±10° x/y/z, max ±45° x/y/z, σm_x, σm_y, σk_x, σk_y), METHOD.md §1.5 table.
+GAMMA_TABLE = {
+    15.0: ((1.9, 2.4, 1.2), (8.2, 2.5, 2.1), 4.9, 1.2, 15.1, 1.3),
+    30.0: ((1.5, 2.2, 1.1), (2.8, 2.2, 2.0), 2.5, 1.3, 4.2, 1.6),
+    35.26: ((1.6, 2.0, 1.1), (2.3, 2.0, 2.0), 2.1, 1.4, 3.3, 1.7),
+    60.0: ((2.2, 1.4, 1.1), (2.2, 2.8, 2.0), 1.3, 2.5, 1.6, 4.2),
+}
+
+
+@pytest.mark.parametrize('gamma_deg', list(GAMMA_TABLE))
+def test_reproduces_method_1_5_gamma_table(gamma_deg):
+    cap10, cap45, mx, my, kx, ky = GAMMA_TABLE[gamma_deg]
+    acc = predict_plan_accuracy(Plan.build('thesis'), stand=Stand(gamma=math.radians(gamma_deg)))
+    np.testing.assert_allclose(acc.envelope['all'][10.0].max_ug, cap10, atol=0.06)
+    np.testing.assert_allclose(acc.envelope['all'][45.0].max_ug, cap45, atol=0.11)
+    s = dict(zip(acc.covariance.names, acc.covariance.sigma))
+    np.testing.assert_allclose([s['m_x'], s['m_y'], s['k_x'], s['k_y']], [mx, my, kx, ky],
+                               rtol=0.03, atol=0.06)
+
+
+@pytest.mark.parametrize('gamma_deg', [0.0, 90.0])
+def test_gamma_0_and_90_are_unobservable(gamma_deg):
+    # METHOD.md §1.5: X or Y never sees gravity. At the nominal point the rank is 15 / 16
+    # (METHOD quotes 16 / 17, presumably away from nominal, where second-order terms add one).
+    with pytest.raises(CovarianceError, match=r'not observable.*rank 1[5-7] of 24'):
+        predict_plan_accuracy(Plan.build('thesis'), stand=Stand(gamma=math.radians(gamma_deg)))
