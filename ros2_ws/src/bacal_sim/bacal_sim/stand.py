@@ -79,12 +79,12 @@ class VirtualStand:
     def __init__(self, scenario: Scenario, seed: int, tty_dir: Path | None = None) -> None:
         self.scenario = scenario
         self.seed = int(seed)
-        streams = np.random.SeedSequence(self.seed).spawn(5)
+        streams = np.random.SeedSequence(self.seed).spawn(6)
         rng = [np.random.default_rng(s) for s in streams]
         self.truth = BlockTruth(scenario)
         self.noise = BlockNoise(scenario.noise, scenario.accel.rate_hz, rng[0])
         self.bias = BiasProcess(scenario.noise, scenario.transient, rng[1])
-        self.table = Table(scenario.table, rng[2])
+        self.table = Table(scenario.table, rng[2], rng[5])
         self.operator = Operator(scenario.operator, scenario.table.kind == 'manual', rng[3])
         self.hand_rng = rng[4]
         self.turntable = TurntableEmulator(self.table, scenario.table)
@@ -179,7 +179,7 @@ class VirtualStand:
                                 'power_on': self.bias.power_ons,
                                 'turn_on_offset_ug': (self.bias.turn_on * 1e6).tolist()})
             return []
-        current = float(self.table.reading(t)[0])
+        current = self.table.indicated(t)
         target = action.target_deg if action.final else \
             self.operator.first_turn_target(current, action.target_deg)
         end = self.table.move_to(t, target, action.rate_deg_s, action.accel_deg_s2)

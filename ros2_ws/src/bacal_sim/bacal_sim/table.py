@@ -155,12 +155,17 @@ class Table:
     config : TableConfig
         Kind, limits, angle-error model.
     rng : numpy.random.Generator
-        Draws the per-stop and per-reading errors.
+        Draws the per-stop errors (one per move).
+    reading_rng : numpy.random.Generator
+        Draws the white noise of each reading; separate, so that how often a driver polls does
+        not change the rest of a seeded run.
     """
 
-    def __init__(self, config: TableConfig, rng: np.random.Generator) -> None:
+    def __init__(self, config: TableConfig, rng: np.random.Generator,
+                 reading_rng: np.random.Generator) -> None:
         self.config = config
         self.rng = rng
+        self.reading_rng = reading_rng
         self.motorised = config.kind == 'motorised'
         self.stop_error = self._draw_stop_error()
         start = self._true_for_reading(config.initial_angle_deg)
@@ -197,12 +202,17 @@ class Table:
             vel = vel + dv
         return pos, vel
 
+    def indicated(self, t: float) -> float:
+        """Return the reading [deg] at ``t`` without its white noise (what a person sees)."""
+        pos, _ = self.true_angle([t])
+        return float(pos[0] + self.periodic_error(pos[0]) + self.stop_error)
+
     def reading(self, t: float) -> tuple[float, float]:
         """Return one reading [deg] (true + periodic + stop error + white) and the rate [deg/s]."""
-        pos, vel = self.true_angle([t])
-        noise = float(self.rng.standard_normal()) * self.config.reading_noise_arcsec * ARCSEC_DEG
-        value = float(pos[0] + self.periodic_error(pos[0]) + self.stop_error + noise)
-        return value, float(vel[0])
+        _, vel = self.true_angle([t])
+        noise = float(self.reading_rng.standard_normal()) * self.config.reading_noise_arcsec \
+            * ARCSEC_DEG
+        return self.indicated(t) + noise, float(vel[0])
 
     def moving(self, t: float) -> bool:
         """Whether the table is moving at ``t`` (a move in progress or a bump ringing)."""

@@ -120,7 +120,7 @@ def test_table_periodic_error_has_the_two_harmonics(quiet_scenario):
     cfg = quiet_scenario.table.__class__(**{**quiet_scenario.table.__dict__, 'e1_arcsec': 0.3,
                                             'alpha1_deg': 40.0, 'e2_arcsec': 0.2,
                                             'alpha2_deg': -70.0})
-    table = Table(cfg, np.random.default_rng(0))
+    table = Table(cfg, np.random.default_rng(0), np.random.default_rng(1))
     true = np.linspace(-180.0, 180.0, 73)
     err = table.periodic_error(true) * 3600.0
     phi = np.radians(true)
@@ -138,7 +138,7 @@ def test_table_reading_minus_truth_is_periodic_error_plus_stop_noise(quiet_scena
     cfg = quiet_scenario.table.__class__(**{**quiet_scenario.table.__dict__, 'e1_arcsec': 0.3,
                                             'alpha1_deg': 40.0, 'position_noise_arcsec': 0.2,
                                             'reading_noise_arcsec': 0.0, 'kind': 'motorised'})
-    table = Table(cfg, np.random.default_rng(4))
+    table = Table(cfg, np.random.default_rng(4), np.random.default_rng(5))
     residuals = []
     t = 0.0
     for k in range(300):

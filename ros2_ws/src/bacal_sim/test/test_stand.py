@@ -185,3 +185,21 @@ def test_same_seed_same_bytes_whatever_the_tick(short_data):
 def test_advance_before_start_is_refused(short_data):
     with pytest.raises(RuntimeError, match=r'advance\(\) before start\(\)'):
         VirtualStand(parse_scenario(short_data), seed=0).advance(1.0)
+
+
+def test_polling_the_table_does_not_change_a_seeded_run(short_data):
+    scenario = parse_scenario(short_data)
+    runs = []
+    for polls in (0, 7):
+        stand = VirtualStand(scenario, seed=12)
+        stand.start()
+        _run(stand, 8.0)
+        stand.on_next_angle(8.0, math.radians(15.0))
+        t = 8.0
+        while t < 40.0:
+            t += 0.5
+            stand.advance(t)
+            for _ in range(polls):
+                stand.turntable_io(b'MEAS?\n', t)
+        runs.append((stand.accel_bytes(), stand.table.indicated(t)))
+    assert runs[0] == runs[1]
