@@ -16,6 +16,7 @@ import time
 from typing import Any, Optional
 
 import rclpy
+from rclpy.exceptions import NotInitializedException
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -111,6 +112,8 @@ class Player(Node):
         sent = 0
         next_clock = 0.0
         for raw in self.recording.raw_messages(wanted):
+            if not rclpy.ok():
+                break
             if start_wall is None:
                 start_wall, first = time.monotonic(), raw.log_time_ns
                 next_clock = start_wall
@@ -122,10 +125,12 @@ class Player(Node):
                     self.publish_clock(min(raw.log_time_ns,
                                            first + int((now - start_wall) * speed * 1e9)))
                     next_clock += clock_period * max(1, int((now - next_clock) / clock_period))
-                if now >= due:
+                if now >= due or not rclpy.ok():
                     break
                 wake = due if clock_period is None else min(due, next_clock)
                 time.sleep(max(0.0, min(wake - now, 0.05)))
+            if not rclpy.ok():
+                break
             self.publish_clock(raw.log_time_ns)
             publisher = self.publishers_by_topic.get(raw.topic)
             if publisher is None:
@@ -144,15 +149,27 @@ def main(argv: Optional[list[str]] = None) -> int:
         recording = bag.Bag(args.bag)
         node = Player(recording, args.topics)
         time.sleep(args.delay)
+        node.get_logger().info(f'playing {args.bag} at speed {args.speed:g}: '
+                               + ', '.join(node.publishers_by_topic))
         sent = node.play(args.speed, args.clock_hz)
         for warning in recording.warnings:
             node.get_logger().warning(warning)
         for topic, n in node.skipped.items():
             node.get_logger().warning(f'{topic}: {n} messages not played (type not installed)')
+        if not rclpy.ok():
+            print(f'play: stopped after {sent} messages', file=sys.stderr)
+            return 0
         node.get_logger().info(f'played {sent} messages of {args.bag} at speed {args.speed:g}')
-        time.sleep(args.linger)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
+        deadline = time.monotonic() + args.linger
+        while rclpy.ok() and time.monotonic() < deadline:
+            time.sleep(0.05)
+    except (KeyboardInterrupt, ExternalShutdownException, NotInitializedException):
+        pass  # a signal before or during playback: stop quietly
+    except Exception:  # noqa: B902 - rclpy's RCLError has no public name
+        if rclpy.ok():
+            raise
+        # SIGTERM shut the context down between the ok() check and a publish.
+        print('play: stopped', file=sys.stderr)
     except bag.BagError as exc:
         print(f'play: {exc}', file=sys.stderr)
         return 1

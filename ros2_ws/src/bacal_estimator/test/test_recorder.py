@@ -3,6 +3,7 @@
 import json
 import math
 from pathlib import Path
+import re
 import signal
 import sys
 import time
@@ -176,12 +177,16 @@ def test_play_republishes_with_clock_and_recorded_qos(processes, executable, wai
 def test_play_paces_at_the_chosen_speed(processes, executable, tmp_path):
     rec = tmp_path / 'rec'
     write_playable(rec, n=100, step_ns=40_000_000)
-    start = time.monotonic()
     result = processes.run('play', [str(executable('bacal_estimator', 'play')), str(rec),
                                     '--speed', '2', '--delay', '0', '--linger', '0'], timeout=60)
-    elapsed = time.monotonic() - start
     assert result.returncode == 0, result.stderr
-    assert 2.0 <= elapsed < 5.0, f'4 s of recording at speed 2 took {elapsed:.2f} s'
+    stamps = {}
+    for line in result.stderr.splitlines():
+        match = re.match(r'\[INFO\] \[([0-9.]+)\] \[bacal_play\]: (playing|played) ', line)
+        if match:
+            stamps[match.group(2)] = float(match.group(1))
+    elapsed = stamps['played'] - stamps['playing']
+    assert 1.95 <= elapsed < 3.0, f'4 s of recording at speed 2 took {elapsed:.2f} s'
 
 
 @pytest.mark.parametrize('content,problem', [
@@ -198,3 +203,16 @@ def test_play_reports_a_bad_recording_in_one_line(processes, executable, tmp_pat
     assert result.returncode == 1
     assert result.stderr.strip().splitlines()[-1].startswith(f'play: {path}: {problem}')
     assert 'Traceback' not in result.stderr
+
+
+@pytest.mark.parametrize('stop_signal', [signal.SIGINT, signal.SIGTERM])
+def test_play_stops_cleanly_on_a_signal(processes, executable, wait_for, tmp_path, stop_signal):
+    rec = tmp_path / 'rec'
+    write_playable(rec, n=500, step_ns=100_000_000)
+    play = processes.start('play', [str(executable('bacal_estimator', 'play')), str(rec),
+                                    '--delay', '0.5'])
+    wait_for(lambda: 'playing' in processes.log('play'), 30, what='playback to start')
+    time.sleep(1.0)
+    play.send_signal(stop_signal)
+    assert play.wait(10) == 0, processes.log('play')
+    assert 'Traceback' not in processes.log('play')
