@@ -15,6 +15,7 @@ which dwells each estimate used, so a replay of the recording reproduces the liv
 bit.
 """
 
+import array
 import math
 from pathlib import Path
 import sys
@@ -87,6 +88,13 @@ def descriptor(spec: Any) -> ParameterDescriptor:
     return desc
 
 
+def ros_value(value: Any) -> Any:
+    """Return a ROS parameter value with arrays (``array('d')``) as lists."""
+    if isinstance(value, (array.array, tuple)):
+        return list(value)
+    return value
+
+
 def plain(value: Any) -> Any:
     """Return ``value`` with numpy scalars and tuples turned into YAML-safe types."""
     if isinstance(value, dict):
@@ -147,7 +155,7 @@ class EstimatorNode(Node):
 
     def _value(self, name: str) -> Any:
         try:
-            return self.get_parameter(name).value
+            return ros_value(self.get_parameter(name).value)
         except ParameterUninitializedException:
             return None
 
@@ -185,7 +193,7 @@ class EstimatorNode(Node):
         for p in params:
             if p.name not in SPECS:
                 continue
-            overrides[p.name] = p.value
+            overrides[p.name] = ros_value(p.value)
         try:
             config = self.config.with_overrides(overrides)
         except StandConfigError as exc:

@@ -5,10 +5,14 @@ from pathlib import Path
 import sys
 import time
 
+from diagnostic_msgs.msg import DiagnosticArray
 import pytest
+from rcl_interfaces.msg import SetParametersResult
+from rcl_interfaces.srv import SetParameters
 import rclpy
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu, JointState
@@ -190,3 +194,46 @@ def test_missing_stand_parameters_stop_the_node_with_their_names(processes, exec
     assert ('estimator: required stand parameter(s) not set: delta_arcsec, g_local_mps2, '
             'level_arcsec') in result.stderr
     assert 'Traceback' not in result.stderr
+
+
+def set_parameter(feeder: Feeder, name: str, value) -> SetParametersResult:
+    client = feeder.node.create_client(SetParameters, '/bacal_estimator/set_parameters')
+    assert client.wait_for_service(timeout_sec=30.0)
+    request = SetParameters.Request(parameters=[Parameter(name, value=value).to_parameter_msg()])
+    future = client.call_async(request)
+    feeder.executor.spin_until_future_complete(future, timeout_sec=30.0)
+    return future.result().results[0]
+
+
+def test_level_set_during_the_run_is_used_and_read_only_parameters_are_refused(
+        processes, executable, feeder, tmp_path):
+    start_estimator(processes, executable, params_file(tmp_path, drive_table=True))
+    targets = []
+    feeder.node.create_subscription(Float64, '/bacal/turntable/target',
+                                    lambda m: targets.append(m.data),
+                                    QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
+    diagnostics = []
+    feeder.node.create_subscription(DiagnosticArray, '/diagnostics',
+                                    lambda m: diagnostics.extend(m.status), 10)
+    feeder.wait(lambda: feeder.received['status'], 30.0, 'the first status')
+    refused = set_parameter(feeder, 'dwell_s', 10.0)
+    assert not refused.successful and 'read-only' in refused.reason
+    bad = set_parameter(feeder, 'level_arcsec', [1.0])
+    assert not bad.successful and 'level_arcsec must hold 2 values, got 1' in bad.reason
+    streams = synthetic_run()
+    events = streams.events('stamp')
+    second = next(i for i, e in enumerate(events) if e[0] == 'face' and e[2] == 2)
+    feeder.publish(events[:second])
+    assert set_parameter(feeder, 'level_arcsec', [0.4, -0.3]).successful
+    feeder.publish(events[second:])
+    result = yaml.safe_load(feeder.wait(lambda: feeder.received['result'], 60.0, 'result')[0])
+    assert result['provenance']['level_arcsec'] == [0.4, -0.3]
+    assert result['provenance']['level_history'][-1]['level_arcsec'] == [0.4, -0.3]
+    status = feeder.wait(lambda: [s for s in feeder.received['status']
+                                  if s['level_arcsec'] == [0.4, -0.3]], 10.0, 'status level')
+    assert status
+    # the motorised table was driven through the plan, first to -45 deg
+    feeder.wait(lambda: len(targets) >= 11, 10.0, 'table targets')
+    assert math.degrees(targets[0]) == pytest.approx(-45.0)
+    feeder.wait(lambda: any(d.name == 'bacal_estimator: run' for d in diagnostics), 10.0,
+                'estimator diagnostics')
