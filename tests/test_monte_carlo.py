@@ -154,3 +154,77 @@ def test_orientation_dependent_truth_leaves_residual_third_harmonic():
     threshold = [h for h in evaluate(run, est).harmonics if h.order == 3]
     assert max(h.amplitude_ug for h in threshold) < 0.05
     assert 0.02 < np.sqrt(np.mean(est.residuals_ug ** 2)) < 0.5
+
+
+def envelope_rms_error(params_hat, C_hat, output_of_stand_force, cap_deg, g_ratio):
+    """Return the solid-angle RMS per axis of the compensated stand-frame force error, μg."""
+    from bacal_estimator.compensation import Compensator
+    from bacal_estimator.covariance import cap_directions
+    from bacal_estimator.units import G0
+    up, w = cap_directions(cap_deg)
+    f = up * g_ratio
+    y = output_of_stand_force(f) * G0
+    err = (Compensator(params_hat, C_hat).stand_frame(y) / G0 - f) / 1e-6
+    return np.sqrt(w @ err ** 2)
+
+
+def tumble_vs_restricted(enabled):
+    """Return the ±10° RMS errors (restricted, tumble) per axis for the torsion truth."""
+    from scipy.optimize import least_squares
+    from bacal_sim.physics import torsion_output
+    from bacal_sim.scenario import TorsionConfig
+    from bacal_estimator.geometry import exp_so3
+    from bacal_estimator.model import block_output, Parameters, specific_force_block
+    from bacal_estimator.units import UG
+    rng = np.random.default_rng(12)
+    protocol = Protocol(sigma_a_ug=1e-6, sigma_phi_arcsec=0.0, lambda_sigma_arcsec=0.0,
+                        delta_told_sigma_arcsec=0.0, g_sigma_ppm=0.0, misalignment_max_deg=1.0)
+    truth = draw_truth(rng, protocol)
+    p, stand, g = truth.params, truth.stand, truth.stand.g_ratio
+    torsion = TorsionConfig(enabled, 'threshold', (3.0, -3.0, 3.0), (10.0, -10.0, 10.0),
+                            (10.0, -10.0, 10.0), (2.0, -2.0, 2.0))
+    C_true = p.C_stand_block
+
+    def truth_of_stand_force(f_stand):
+        return torsion_output(f_stand @ C_true, p, torsion, g)
+
+    def output(phi, face):
+        f = specific_force_block(phi, face, stand, p.R_n, p.e, p.beta, p.chi)
+        return torsion_output(f, p, torsion, g)
+
+    run = synthesize_run(truth, Plan.build('thesis'), rng, protocol, output=output)
+    est = estimate(run, EstimatorOptions(sigma_phi_arcsec=0.0))
+    restricted = envelope_rms_error(est.params, est.C_stand_block, truth_of_stand_force, 10.0, g)
+
+    theta = np.radians(np.arange(0.0, 360.0, 15.0))
+    s, c, z = np.sin(theta), np.cos(theta), np.zeros_like(theta)
+    up = np.concatenate([np.stack([z, s, c], 1), np.stack([-s, z, c], 1), np.stack([c, s, z], 1)])
+    f_fixture = up * g
+    y = truth_of_stand_force(f_fixture)
+
+    def residual(x):
+        q = Parameters.zeros()
+        q.vector[:18] = x[:18] * UG
+        return ((block_output(f_fixture @ exp_so3(x[18:] * UG), q) - y) / UG).ravel()
+
+    fit = least_squares(residual, np.zeros(21), method='lm', xtol=1e-14, ftol=1e-14)
+    classical = Parameters.zeros()
+    classical.vector[:18] = fit.x[:18] * UG
+    tumble = envelope_rms_error(classical, exp_so3(fit.x[18:] * UG), truth_of_stand_force, 10.0,
+                                g)
+    return restricted, tumble
+
+
+def test_restricted_method_beats_the_classical_tumble_in_the_working_cap():
+    # METHOD.md §7.4: with the threshold torsion truth the classical 360° tumble (block x, y, z
+    # in turn along a horizontal axis, 15° steps, error-free stand, 18 parameters + C_k by LM)
+    # leaves ≈ 8 μg RMS on the horizontal channels in the ±10° cap; the restricted method
+    # leaves ≈ 0.1 μg. Noise-free, one truth.
+    restricted, tumble = tumble_vs_restricted(True)
+    assert np.all(restricted[:2] < 0.5), restricted
+    assert np.all(tumble[:2] > 5.0), tumble
+
+
+def test_both_methods_are_exact_for_constant_coefficients():
+    restricted, tumble = tumble_vs_restricted(False)
+    assert np.all(restricted < 1e-3) and np.all(tumble < 1e-3), (restricted, tumble)
