@@ -17,7 +17,8 @@ import numpy as np
 import numpy.typing as npt
 
 from bacal_estimator.geometry import log_so3
-from bacal_estimator.units import ARCSEC, PARAMETER_NAMES, REPORT_UNITS
+from bacal_estimator.units import (ARCSEC, DRIFT_NAMES, jump_names, PARAMETER_NAMES,
+                                   REPORT_UNITS)
 from bacal_sim.devices import AccelEmulator, TurntableEmulator
 from bacal_sim.physics import (BiasProcess, BlockNoise, BlockTruth, IN_HAND_NOISE,
                                output_to_mps2)
@@ -292,8 +293,10 @@ class VirtualStand:
     def truth_document(self) -> dict[str, Any]:
         """Return the truth (parameters, stand, injected errors) as a YAML-ready mapping.
 
-        ``parameters`` uses the calibration-file naming and reporting units; e_* are relative
-        to ``alignment.R_n`` (the scenario's nominal mounting), and ``alignment.C_stand_block``
+        ``parameters`` uses the calibration-file naming and reporting units: the 24, then the
+        drift rates d_* and, when the block is power-cycled for face 2, its turn-on bias jumps
+        jump2_b_* (face 2 minus face 1); e_* are relative to ``alignment.R_n`` (the scenario's
+        nominal mounting), and ``alignment.C_stand_block``
         = R_n Exp(e) is the frame-independent truth to compare with a calibration file;
         ``alignment.rotvec_arcsec`` = Log(C_stand_block) is what an estimator whose nominal R_n
         is the identity reports as e_*.
@@ -329,6 +332,14 @@ class VirtualStand:
             'faults': [_plain(asdict(f)) for f in sc.faults],
             'accel': _plain(asdict(sc.accel)),
         }
+        for name, rate in zip(DRIFT_NAMES, sc.noise.drift_ug_per_h):
+            doc['parameters'][name] = {'value': float(rate), 'unit': REPORT_UNITS[name]}
+        first = next((s for s in self.setups if s['face'] == 1), None)
+        second = next((s for s in reversed(self.setups) if s['face'] == 2), None)
+        if sc.operator.power == 'cycled' and first is not None and second is not None:
+            for name, a, b in zip(jump_names(2), first['turn_on_offset_ug'],
+                                  second['turn_on_offset_ug']):
+                doc['parameters'][name] = {'value': float(b - a), 'unit': REPORT_UNITS[name]}
         if sc.plan is not None:
             doc['plan'] = {**_plain(asdict(sc.plan)), 'angles_deg': sc.plan.angles_deg()}
         return doc

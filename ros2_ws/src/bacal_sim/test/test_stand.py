@@ -133,6 +133,8 @@ def test_power_mode_decides_bias_continuity(short_data, make_quiet, power, jumps
         assert (params['chi_mode'], params['chi_arcsec']) == ('fixed', 6.0)
         bias_now = stand.bias.offset([120.0])[0] / UG
         npt.assert_allclose(bias_now, offsets, atol=1e-9)
+        jumps = [stand.truth_document()['parameters'][f'jump2_b_{c}']['value'] for c in 'xyz']
+        npt.assert_allclose(jumps, offsets, rtol=1e-12)  # face 1 kept the scenario bias
 
 
 def test_turn_kicks_the_settling_transient(short_data, make_quiet):
@@ -157,7 +159,8 @@ def test_truth_document_holds_the_24_parameters_and_the_stand(short_data):
     stand.start()
     stand.advance(10.0)
     doc = stand.truth_document()
-    assert list(doc['parameters']) == list(PARAMETER_NAMES)
+    assert list(doc['parameters']) == [*PARAMETER_NAMES, 'd_x', 'd_y', 'd_z']
+    assert doc['parameters']['d_z'] == {'value': 0.4, 'unit': 'ug/h'}
     assert doc['parameters']['b_x'] == {'value': 450.0, 'unit': 'ug'}
     assert doc['parameters']['chi']['unit'] == 'arcsec'
     npt.assert_allclose(doc['alignment']['C_stand_block'],
