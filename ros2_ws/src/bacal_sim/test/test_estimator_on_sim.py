@@ -7,6 +7,7 @@ Its estimate must match the truth file within the total (consider) uncertainty, 
 that the simulator and the estimator share every convention (frames, signs, units, R_n·Exp(e)).
 """
 
+from dataclasses import replace
 import math
 
 import numpy as np
@@ -49,10 +50,13 @@ def _dwell(stand, face, angle_deg, t, settle, dwell, lsb):
 
 
 @pytest.mark.slow
-def test_two_face_estimate_recovers_the_truth(short_data):
+@pytest.mark.parametrize('power', ['kept', 'cycled'])
+def test_two_face_estimate_recovers_the_truth(short_data, power):
     data = dict(short_data)
     data['table'] = {**data['table'], 'kind': 'motorised'}
     data['accel'] = {**data['accel'], 'rate_hz': 10.0}
+    data['operator'] = {**data['operator'], 'power': power}
+    data['noise'] = {**data['noise'], 'turn_on_ug': [20.0, 20.0, 20.0]}
     scenario = parse_scenario(data)
     plan = scenario.plan
     assert plan is not None
@@ -72,15 +76,23 @@ def test_two_face_estimate_recovers_the_truth(short_data):
             d, t = _dwell(stand, face, angle, t, plan.settle_s, plan.dwell_s,
                           scenario.accel.lsb_mps2)
             dwells.append(d)
-    run = RunData(dwells, known_stand(scenario))
-    result = calibrate(run, EstimatorOptions(initializer='polar', kalman='information'),
-                       Priors(lambda_sigma_arcsec=0.5, delta_sigma_arcsec=0.5, g_sigma_ppm=1.0))
+    told = stand.stand_parameters()
+    known = known_stand(scenario)
+    if told['chi_mode'] == 'fixed':  # power cycled: biases jump, chi held at its attestation
+        known = replace(known, chi_known=told['chi_arcsec'] * ARCSEC)
+    run = RunData(dwells, known)
+    result = calibrate(run, EstimatorOptions(initializer='polar', kalman='information',
+                                             chi_mode=told['chi_mode']),
+                       Priors(lambda_sigma_arcsec=0.5, delta_sigma_arcsec=0.5, g_sigma_ppm=1.0,
+                              chi_sigma_arcsec=0.5 if told['chi_mode'] == 'fixed' else None))
     assert result.estimate.converged
     truth = stand.truth_document()
+    jumps = [n for n in truth['parameters'] if n.startswith('jump2_')]
+    assert len(jumps) == (3 if power == 'cycled' else 0)
     value = dict(zip(result.names, result.value))
     sigma = dict(zip(result.names, result.sigma))
     z = {n: (value[n] - truth['parameters'][n]['value']) / sigma[n]
-         for n in PARAMETER_NAMES if not n.startswith('e_')}
+         for n in [*PARAMETER_NAMES, *jumps] if not n.startswith('e_')}
     assert max(abs(v) for v in z.values()) < 5.0, z
     assert np.mean(np.square(list(z.values()))) < 4.0, z  # not merely inside a wide band
     rot = log_so3(result.estimate.C_stand_block.T @ np.array(truth['alignment']['C_stand_block']))
