@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import enum
 import math
 import struct
-from typing import NamedTuple
+from typing import BinaryIO, Iterator, NamedTuple
 
 SYNC = b'\xa5\x5a'
 FRAME_SIZE = 25
@@ -396,3 +396,31 @@ class FrameDecoder:
             return Received(frame, step - 1)
         stats.seq_jumps += 1
         return Received(frame, 0, seq_jump=True)
+
+
+def iter_frames(stream: BinaryIO, decoder: FrameDecoder | None = None,
+                chunk_size: int = 4096) -> Iterator[Received]:
+    """Yield the frames of a binary stream (a file, a socket's makefile, a capture) to its end.
+
+    Parameters
+    ----------
+    stream : binary file-like
+        Anything with ``read(n) -> bytes``; ``b''`` ends the iteration.
+    decoder : FrameDecoder, optional
+        Decoder whose counters should accumulate; a new one if omitted.
+    chunk_size : int
+        Bytes per read (> 0).
+
+    Yields
+    ------
+    Received
+        Each valid frame with its sequence information.
+    """
+    if chunk_size <= 0:
+        raise ValueError(f'chunk_size must be positive, got {chunk_size}')
+    decoder = FrameDecoder() if decoder is None else decoder
+    while True:
+        data = stream.read(chunk_size)
+        if not data:
+            return
+        yield from decoder.feed(data)

@@ -1,5 +1,6 @@
 """Tests of the bacal-frame/1 codec and the streaming decoder."""
 
+import io
 import struct
 
 from hypothesis import given, settings
@@ -9,7 +10,7 @@ import pytest
 from bacal_accel.protocol import (
     counts_from_mps2, crc16_ccitt_false, decode_frame, DecoderStats, encode_frame, Frame,
     FRAME_SIZE, FrameCrcError, FrameDecoder, FrameFieldError, FrameLengthError,
-    FrameMalformedError, FrameSyncError, Status, SYNC)
+    FrameMalformedError, FrameSyncError, iter_frames, Status, SYNC)
 
 INT32 = st.integers(-(1 << 31), (1 << 31) - 1)
 VALID_STATUS = st.sampled_from([0, 0x01, 0x02, 0x04, 0x08, 0x80, 0x8F])
@@ -269,3 +270,13 @@ def test_reset_sequence_forgets_the_last_frame_and_the_buffer():
     assert out[0].continuous
     assert decoder.stats.frames_dropped == 0
     assert decoder.stats.bytes_discarded == 10
+
+
+def test_iter_frames_reads_a_file_like_stream_to_its_end():
+    wire = b'junk' + stream([frame(i) for i in range(10)]) + encode_frame(frame(10))[:7]
+    decoder = FrameDecoder()
+    out = list(iter_frames(io.BytesIO(wire), decoder, chunk_size=13))
+    assert [r.frame.seq for r in out] == list(range(10))
+    assert decoder.stats.bytes_discarded == 4 and decoder.buffered == 7
+    with pytest.raises(ValueError, match='chunk_size must be positive, got 0'):
+        next(iter_frames(io.BytesIO(wire), chunk_size=0))
