@@ -13,6 +13,12 @@ deactivate
 cleanup / shutdown
     close the port.
 
+Readings are ``sensor_msgs/JointState`` with ``name: ["turntable"]`` (fixed by the contract, so
+not a parameter) and an empty ``header.frame_id`` (joint states carry no frame), published
+reliable with depth 10; ``header.stamp`` is the node clock at the middle of the MEAS?
+transaction. Whether the table is motorised is not configured but read from the controller
+(STAT? bit 1) and reported; ``allow_move`` can forbid motion on a motorised table.
+
 ``/diagnostics`` is published from configure on, every ``diagnostics_period_s`` of wall time,
 with the link state, the counters and the device identity. Reconnect attempts run on wall time
 too: they are about the physical port, not the simulated stand.
@@ -370,6 +376,8 @@ class TurntableDriver(LifecycleNode):
                            for name in ('motorised', 'moving', 'fault', 'remote')})
         values.update({
             'angle_deg': f'{self._angle_deg:.8f}',
+            'angle_resolution_arcsec': (f'{self._codec.angle_resolution_deg * 3600.0:.2g}'
+                                        if self._codec is not None else ''),
             'readings': str(link.readings),
             'connects': str(link.connects),
             'reconnects': str(link.reconnects),

@@ -244,6 +244,7 @@ def test_published_angle_tracks_the_table_within_its_resolution(
         'BACAL', 'VT-1 emulator', 'SN-0042', '1.0')
     assert diag['state'] == 'connected' and diag['motorised'] == 'false'
     assert graph.diagnostic_level == b'\x00'
+    assert float(diag['angle_resolution_arcsec']) <= 0.01
 
 
 def test_move_drives_a_motorised_table_to_the_target(

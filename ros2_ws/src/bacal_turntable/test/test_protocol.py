@@ -14,6 +14,8 @@ statuses = st.builds(Status, st.booleans(), st.booleans(), st.booleans(), st.boo
 field_text = st.text(alphabet=st.characters(min_codepoint=0x20, max_codepoint=0x7e,
                                             blacklist_characters=',"'),
                      min_size=1, max_size=30).filter(lambda s: s == s.strip())
+# Fixed examples per test (derived from its name), no example database: runs are reproducible.
+SEEDED = settings(derandomize=True, database=None, max_examples=100)
 messages = st.text(alphabet=st.characters(min_codepoint=0x20, max_codepoint=0x7e), max_size=80)
 
 
@@ -49,6 +51,7 @@ class FakeTransport:
 # --- round trips and properties -----------------------------------------------------------
 
 
+@SEEDED
 @given(angle=angles, velocity=velocities, status=statuses)
 def test_measurement_round_trip_within_resolution(angle, velocity, status):
     line = protocol.format_measurement(Measurement(angle, velocity, status))
@@ -68,12 +71,14 @@ def test_angle_resolution_is_better_than_a_hundredth_of_an_arcsecond():
     assert second - first == pytest.approx(step, abs=protocol.ANGLE_RESOLUTION_DEG)
 
 
+@SEEDED
 @given(angle=angles)
 def test_angle_query_round_trip(angle):
     parsed = protocol.parse_angle(protocol.format_angle(angle).rstrip(b'\n'))
     assert abs(parsed - angle) <= protocol.ANGLE_RESOLUTION_DEG / 2 * 1.001
 
 
+@SEEDED
 @given(status=statuses)
 def test_status_round_trip_and_bits(status):
     line = protocol.format_status(status)
@@ -87,12 +92,14 @@ def test_status_bits_are_those_of_the_design():
     assert protocol.status_to_bits(Status(fault=True)) == 4
 
 
+@SEEDED
 @given(maker=field_text, model=field_text, serial=field_text, firmware=field_text)
 def test_identity_round_trip(maker, model, serial, firmware):
     identity = Identity(maker, model, serial, firmware)
     assert protocol.parse_identity(protocol.format_identity(identity)[:-1]) == identity
 
 
+@SEEDED
 @given(code=st.integers(min_value=-999, max_value=-1), text=messages)
 def test_error_reply_round_trip_maps_to_device_error(code, text):
     line = protocol.format_error(code, text)[:-1]
@@ -102,12 +109,14 @@ def test_error_reply_round_trip_maps_to_device_error(code, text):
     assert (info.value.code, info.value.text) == (code, text)
 
 
+@SEEDED
 @given(code=st.integers(min_value=-999, max_value=999), text=messages)
 def test_system_error_round_trip(code, text):
     assert protocol.parse_system_error(protocol.format_system_error(code, text)[:-1]) == (
         code, text)
 
 
+@SEEDED
 @given(angle=st.floats(min_value=-360.0, max_value=360.0, allow_nan=False))
 def test_move_command_round_trip(angle):
     line = protocol.format_command(protocol.Command(protocol.Request.MOVE, angle))
@@ -141,7 +150,7 @@ def test_scpi_number_forms_are_read():
     assert protocol.parse_angle(b'-.5') == -0.5
 
 
-@settings(max_examples=50)
+@SEEDED
 @given(lines=st.lists(st.binary(max_size=20).map(lambda b: b.replace(b'\n', b'')),
                       max_size=10),
        cuts=st.lists(st.integers(min_value=0, max_value=300), max_size=10))
