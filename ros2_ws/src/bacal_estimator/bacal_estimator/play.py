@@ -165,14 +165,14 @@ def main(argv: Optional[list[str]] = None) -> int:
             time.sleep(0.05)
     except (KeyboardInterrupt, ExternalShutdownException, NotInitializedException):
         pass  # a signal before or during playback: stop quietly
+    except bag.BagError as exc:
+        print(f'play: {exc}', file=sys.stderr)
+        return 1
     except Exception:  # noqa: B902 - rclpy's RCLError has no public name
         if rclpy.ok():
             raise
         # SIGTERM shut the context down between the ok() check and a publish.
         print('play: stopped', file=sys.stderr)
-    except bag.BagError as exc:
-        print(f'play: {exc}', file=sys.stderr)
-        return 1
     finally:
         if node is not None:
             node.destroy_node()
