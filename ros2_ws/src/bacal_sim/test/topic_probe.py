@@ -1,9 +1,10 @@
 """Test helper process: record a few topics for a while and print them as JSON.
 
-    python topic_probe.py SECONDS clock angle imu face
+    python topic_probe.py SECONDS clock angle imu face [target=RAD]
 
-Each record carries the wall time of reception (time.monotonic) and the message fields the
-virtual-stand tests look at. Run it on the test's ROS_DOMAIN_ID (the ``processes`` fixture).
+``target=RAD`` also publishes RAD on ``/bacal/turntable/target`` once a second. Each record
+carries the wall time of reception (time.monotonic) and the message fields the virtual-stand
+tests look at. Run it on the test's ROS_DOMAIN_ID (the ``processes`` fixture).
 """
 
 import json
@@ -14,7 +15,7 @@ import rclpy
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu, JointState
-from std_msgs.msg import UInt8
+from std_msgs.msg import Float64, UInt8
 
 LATCHED = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL,
                      reliability=ReliabilityPolicy.RELIABLE)
@@ -27,9 +28,14 @@ def _stamp(header) -> float:
 
 def main() -> int:
     duration = float(sys.argv[1])
-    wanted = set(sys.argv[2:])
+    targets = [float(a.split('=', 1)[1]) for a in sys.argv[2:] if a.startswith('target=')]
+    wanted = {a for a in sys.argv[2:] if not a.startswith('target=')}
     rclpy.init()
     node = rclpy.create_node('bacal_sim_probe')
+    target_pub = node.create_publisher(
+        Float64, '/bacal/turntable/target', QoSProfile(depth=1,
+                                                       reliability=ReliabilityPolicy.RELIABLE))
+    last_target = 0.0
     out: dict[str, list] = {name: [] for name in wanted}
 
     def keep(name, record):
@@ -55,6 +61,10 @@ def main() -> int:
     try:
         while time.monotonic() < end:
             rclpy.spin_once(node, timeout_sec=0.05)
+            if targets and time.monotonic() - last_target > 1.0 \
+                    and target_pub.get_subscription_count() > 0:
+                target_pub.publish(Float64(data=targets[0]))
+                last_target = time.monotonic()
     finally:
         node.destroy_node()
         rclpy.try_shutdown()
