@@ -1,0 +1,109 @@
+"""Benchmark of the run logic and the replay path: does a live node keep up, is replay quick.
+
+    ./bacal env -- python bench/run_logic.py [--recording DIR]
+
+Feeds a synthetic thesis-plan run (28 positions, settle 60 s, dwell 200 s, table readings at
+10 Hz, accelerometer windows at 1 Hz, about 2.2 h of data) through ``RunLogic`` message by
+message, as the node does, and reports messages per second and the cost per message. With
+``--recording`` (e.g. a ``./bacal demo`` output's ``recording``) it also times the stages of a
+replay of that recording: reading and decoding, the run logic, and ``calibrate``. Prints a
+markdown table (committed as bench/run_logic.md).
+"""
+
+import argparse
+import math
+from pathlib import Path
+import platform
+import time
+
+import numpy as np
+
+from bacal_estimator.calibration import calibrate
+from bacal_estimator.data import RunData
+from bacal_estimator.plan import Plan
+from bacal_estimator.replay import effective_config, read_recording, run_logic_on
+from bacal_estimator.run_logic import RunLogic, RunSettings
+
+NS = 1_000_000_000
+
+
+def synthetic_events(seed: int = 1) -> list[tuple]:
+    """Return (kind, stamp_ns, ...) of a thesis-plan run at 10 Hz / 1 Hz."""
+    rng = np.random.default_rng(seed)
+    plan = Plan.build()
+    events: list[tuple] = []
+    t = 0.0
+    cov = np.eye(3) * 1e-10
+    for face in (1, 2):
+        events.append(('face', int(t * NS), face))
+        for pos in plan.positions:
+            if pos.face != face:
+                continue
+            for _ in range(2800):                   # 280 s: 10 s turn, settle, dwell, 10 s
+                t += 0.1
+                moving = _ < 100
+                phi = pos.phi - (0.01 if moving else 0.0) + rng.normal(0, 1e-6)
+                events.append(('angle', int(round(t * NS)), phi, 0.01 if moving else 0.0))
+                if _ % 10 == 9:
+                    y = 9.81 * np.array([0.7 * math.sin(pos.phi), 0.7 * math.sin(pos.phi),
+                                         math.cos(pos.phi)]) + rng.normal(0, 1e-5, 3)
+                    events.append(('accel', int(round(t * NS)), y, cov))
+        events.append(('face', int(t * NS), 0))
+    return events
+
+
+def bench_logic() -> tuple[int, float, int]:
+    events = synthetic_events()
+    logic = RunLogic(RunSettings(), Plan.build())
+    t0 = time.perf_counter()
+    for kind, stamp, *payload in events:
+        if kind == 'angle':
+            logic.add_angle(stamp, payload[0], payload[1])
+        elif kind == 'accel':
+            logic.add_accel(stamp, payload[0], payload[1])
+        else:
+            logic.add_face(stamp, payload[0])
+    logic.flush()
+    return len(events), time.perf_counter() - t0, len(logic.accepted)
+
+
+def bench_replay(path: Path) -> list[tuple[str, float, str]]:
+    rows = []
+    t0 = time.perf_counter()
+    rec = read_recording(path)
+    rows.append(('read + decode the recording', time.perf_counter() - t0,
+                 f'{len(rec.data)} data messages'))
+    config = effective_config(rec, None, {})
+    t0 = time.perf_counter()
+    run = run_logic_on(rec, config)
+    rows.append(('run logic', time.perf_counter() - t0, f'{len(run.selected)} dwells'))
+    data = RunData(dwells=[r.to_dwell() for r in run.selected], stand=config.stand())
+    t0 = time.perf_counter()
+    calibrate(data, config.options(), config.priors(), {})
+    rows.append(('calibrate (estimate, consider covariance, diagnostics)',
+                 time.perf_counter() - t0, ''))
+    return rows
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument('--recording', type=Path, help='a recording to time replay on')
+    args = parser.parse_args()
+    n, seconds, dwells = bench_logic()
+    print('# run_logic: run-logic throughput and replay stages\n')
+    print(f'Command: `./bacal env -- python bench/run_logic.py'
+          f'{" --recording " + str(args.recording) if args.recording else ""}`; '
+          f'{platform.machine()}, Python {platform.python_version()}.\n')
+    print('| step | messages | seconds | messages/s | per message |')
+    print('|---|---:|---:|---:|---:|')
+    print(f'| RunLogic, synthetic thesis run ({dwells} dwells) | {n} | {seconds:.2f} | '
+          f'{n / seconds:,.0f} | {1e6 * seconds / n:.1f} us |')
+    if args.recording:
+        print('\n| replay stage | seconds | note |')
+        print('|---|---:|---|')
+        for name, sec, note in bench_replay(args.recording):
+            print(f'| {name} | {sec:.2f} | {note} |')
+
+
+if __name__ == '__main__':
+    main()
