@@ -87,9 +87,7 @@ def read_recording(path: Path) -> Recording:
                 if topic == FACE_TOPIC:
                     rec.face_messages.append((log_time, int(msg.data)))
                 elif topic == RUN_INPUTS_TOPIC:
-                    entry = yaml.safe_load(msg.data)
-                    if isinstance(entry, dict):
-                        rec.run_inputs.append(entry)
+                    rec.run_inputs.append(_run_input(path, log_time, msg.data))
                 else:
                     rec.data.append((topic, log_time, msg))
             rec.warnings += list(bag.warnings)
@@ -99,6 +97,24 @@ def read_recording(path: Path) -> Recording:
         raise ReplayError(f'{path}: no {ANGLE_TOPIC} or {ACCEL_TOPIC} messages in the recording',
                           4)
     return rec
+
+
+RUN_INPUT_KEYS = {'parameters': ('stamp_ns', 'parameters'), 'face': ('stamp_ns', 'face'),
+                  'first_data': ('stamp_ns', 'stream'), 'estimate': ('stamp_ns', 'dwells'),
+                  'reset': ('stamp_ns',)}
+
+
+def _run_input(path: Path, log_time: int, text: str) -> dict[str, Any]:
+    try:
+        entry = yaml.safe_load(text)
+    except yaml.YAMLError:
+        entry = None
+    kind = entry.get('kind') if isinstance(entry, dict) else None
+    if kind not in RUN_INPUT_KEYS or any(k not in entry for k in RUN_INPUT_KEYS[kind]) or \
+            not isinstance(entry['stamp_ns'], int):
+        raise ReplayError(f'{path}: {RUN_INPUTS_TOPIC} message at log time {log_time} ns is not '
+                          f'a run-input entry: {text[:80]!r}', 3)
+    return entry
 
 
 def effective_config(rec: Recording, params_file: Optional[Path],

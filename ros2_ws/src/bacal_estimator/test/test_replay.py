@@ -224,3 +224,12 @@ def test_messages_before_the_live_node_started_are_skipped(tmp_path, capsys):
     code, _, err = run([bag, '--params-file', params(tmp_path), '--all-dwells', '--output',
                         tmp_path / 'all.yaml'], capsys)
     assert code == 0 and 'replay: 12 dwells' in err
+
+
+def test_a_malformed_run_input_entry_is_refused_naming_it(tmp_path, capsys):
+    bag = write_bag(tmp_path / 'rec', synthetic_run(faces=(1,)).events(),
+                    [(5 * NS, {'kind': 'face', 'face': 1})])
+    code, _, err = run([bag, '--params-file', params(tmp_path)], capsys)
+    assert code == 3
+    assert err.startswith(f'replay: {bag}: /bacal/estimator/run_inputs message at log time '
+                          '5000000000 ns is not a run-input entry: ')
