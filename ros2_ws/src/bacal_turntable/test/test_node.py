@@ -335,7 +335,7 @@ def test_bad_replies_are_counted_by_kind_and_sporadic_ones_keep_the_link(
 
 def test_lifecycle_transitions_over_change_state(
         processes, executable, wait_for, graph, port_link, emulators):
-    emulators(port_link, motorised=False, angle_deg=3.0)
+    table = emulators(port_link, motorised=False, angle_deg=3.0)
     start_driver(processes, executable, port_link, autostart=False)
     state = graph.call(GetState, '/turntable_driver/get_state', GetState.Request())
     assert state.current_state.label == 'unconfigured'
@@ -359,6 +359,13 @@ def test_lifecycle_transitions_over_change_state(
     count = len(graph.angles)
     time.sleep(0.5)
     assert len(graph.angles) == count
+    for transition in (Transition.TRANSITION_CLEANUP, Transition.TRANSITION_CONFIGURE):
+        reply = graph.call(ChangeState, '/turntable_driver/change_state',
+                           ChangeState.Request(transition=Transition(id=transition)))
+        assert reply.success
+    assert table.requests().count(protocol.Request.IDENTIFY) == 2
+    state = graph.call(GetState, '/turntable_driver/get_state', GetState.Request())
+    assert state.current_state.label == 'inactive'
 
 
 def test_missing_port_parameter_fails_autostart_with_a_clear_line(processes, executable):
