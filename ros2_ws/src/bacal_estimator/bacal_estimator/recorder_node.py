@@ -256,6 +256,8 @@ class RecorderNode(Node):
             self.flushes += 1
 
     def publish_diagnostics(self) -> None:
+        if not rclpy.ok():
+            return
         status = DiagnosticStatus(
             level=DiagnosticStatus.WARN if self.skipped or self.dropped_pending
             else DiagnosticStatus.OK,
@@ -298,6 +300,10 @@ def main(args: Optional[list[str]] = None) -> int:
     except (ValueError, bag.BagError) as exc:
         print(f'recorder: {exc}', file=sys.stderr)
         return 1
+    except Exception:  # noqa: B902 - rclpy's RCLError has no public name
+        if rclpy.ok():
+            raise
+        # SIGTERM shut the context down while a callback was publishing: finish the file.
     finally:
         if node is not None:
             node.close()

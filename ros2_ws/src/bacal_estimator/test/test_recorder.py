@@ -11,6 +11,8 @@ import time
 from ament_index_python.packages import get_package_share_directory
 from mcap.reader import make_reader
 import pytest
+from rclpy.duration import Duration, Infinite
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import serialize_message
 from rosbags.rosbag2 import Reader as RosbagsReader
 from rosbags.typesys import get_typestore, Stores
@@ -18,7 +20,8 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String, UInt8
 import yaml
 
-from bacal_estimator import bag
+from bacal_estimator import bag, recorder_node
+from bacal_estimator.recorder_node import matching_qos, qos_to_dict
 
 pytestmark = pytest.mark.ros
 
@@ -51,6 +54,41 @@ def assert_decodes_everywhere(directory: Path) -> int:
         with open(path, 'rb') as f:
             assert sum(1 for _ in make_reader(f, validate_crcs=True).iter_messages()) == n
     return n
+
+
+def test_recorder_subscribes_with_a_qos_every_publisher_can_serve():
+    latched = {'reliability': 'reliable', 'durability': 'transient_local'}
+    volatile = {'reliability': 'reliable', 'durability': 'volatile'}
+    best_effort = {'reliability': 'best_effort', 'durability': 'volatile'}
+    qos = matching_qos([latched, latched], 7)
+    assert (qos.durability, qos.reliability, qos.depth) == (
+        DurabilityPolicy.TRANSIENT_LOCAL, ReliabilityPolicy.RELIABLE, 7)
+    assert matching_qos([latched, volatile], 1).durability == DurabilityPolicy.VOLATILE
+    assert matching_qos([volatile, best_effort], 1).reliability == ReliabilityPolicy.BEST_EFFORT
+
+
+def test_offered_qos_converts_to_the_rosbag2_v9_form():
+    offered = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL,
+                         reliability=ReliabilityPolicy.RELIABLE, deadline=Infinite,
+                         lifespan=Duration(seconds=2, nanoseconds=5))
+    assert qos_to_dict(offered) == {
+        'history': 'keep_last', 'depth': 1, 'reliability': 'reliable',
+        'durability': 'transient_local', 'deadline': bag.INFINITE_DURATION,
+        'lifespan': {'sec': 2, 'nsec': 5}, 'liveliness': 'system_default',
+        'liveliness_lease_duration': {'sec': 0, 'nsec': 0},
+        'avoid_ros_namespace_conventions': False}
+
+
+def test_recorder_topic_selection_and_params_file_lookup():
+    assert recorder_node.wanted('/bacal/run/face', ['/bacal', '/diagnostics'])
+    assert recorder_node.wanted('/diagnostics', ['/bacal', '/diagnostics'])
+    assert not recorder_node.wanted('/bacalx/run', ['/bacal'])
+    assert not recorder_node.wanted('/diagnostics_agg', ['/diagnostics'])
+    argv = ['recorder', '--params-file', 'not-ros.yaml', '--ros-args', '--params-file',
+            'a.yaml', '-p', 'x:=1', '--params-file', 'b.yaml', '--', '--params-file', 'c']
+    assert recorder_node.params_files_from_args(argv) == ['a.yaml', 'b.yaml']
+    with pytest.raises(ValueError, match="type 'nope_msgs/msg/X' is not installed"):
+        recorder_node.message_class('nope_msgs/msg/X')
 
 
 @pytest.mark.parametrize('stop_signal', [signal.SIGINT, signal.SIGTERM])
