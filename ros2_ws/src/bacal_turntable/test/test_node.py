@@ -55,6 +55,7 @@ class TableEmulator:
         self.target_deg = angle_deg
         self.rate_deg_s = rate_deg_s
         self.silent = False
+        self.refuse_moves = False
         self.injected: list[bytes | None] = []
         self.commands: list[protocol.Command] = []
         self.lock = threading.Lock()
@@ -112,6 +113,9 @@ class TableEmulator:
                     self.angle_deg, self._velocity(), self._status()))
             if command.request is R.STATUS:
                 return protocol.format_status(self._status())
+            if command.request is R.MOVE and self.refuse_moves:
+                return protocol.format_error(protocol.SETTINGS_CONFLICT,
+                                             'Settings conflict; drive interlock open')
             if command.request is R.MOVE and not self.motorised:
                 return protocol.format_error(protocol.SETTINGS_CONFLICT,
                                              'Settings conflict; manual table')
@@ -281,6 +285,22 @@ def test_move_is_refused_for_a_manual_table_and_counted(
     graph.target.publish(Float64(data=math.nan))
     wait_for(lambda: graph.diagnostics.get('targets_rejected') == '2', 5, what='the NaN')
     assert 'nan rad is not a finite angle' in graph.diagnostics['last_rejection']
+
+
+def test_a_move_the_device_refuses_is_counted_with_its_error(
+        processes, executable, wait_for, graph, port_link, emulators):
+    table = emulators(port_link, motorised=True, angle_deg=0.0)
+    table.refuse_moves = True
+    start_driver(processes, executable, port_link)
+    wait_for(lambda: graph.diagnostics.get('motorised') == 'true', 20, what='a motorised link')
+    wait_for(lambda: graph.node.count_subscribers('/bacal/turntable/target'), 5,
+             what='the target subscription')
+    graph.target.publish(Float64(data=0.25))
+    wait_for(lambda: graph.diagnostics.get('targets_rejected') == '1', 5, what='the rejection')
+    assert ('the table refused MOVE: device error -221: Settings conflict; drive interlock open'
+            in graph.diagnostics['last_rejection'])
+    assert graph.diagnostics['state'] == 'connected'
+    assert graph.diagnostics['targets_accepted'] == '0'
 
 
 def test_a_closed_port_is_reopened_with_backoff_and_counted(
