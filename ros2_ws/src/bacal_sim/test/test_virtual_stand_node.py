@@ -52,7 +52,7 @@ def test_clock_runs_at_speed_and_face_1_is_announced(processes, executable, tmp_
     assert clock[0, 1] > 1.7e9  # stamps on the epoch, never the 'unset' zero
     assert [r['face'] for r in seen['face']] == [1]
     truth = yaml.safe_load((tmp_path / 'truth.yaml').read_text())
-    assert truth['format'] == 'bacal-truth/1' and len(truth['parameters']) == 24
+    assert truth['format'] == 'bacal-truth/1' and len(truth['parameters']) == 24 + 3  # + d_*
     params = yaml.safe_load((tmp_path / 'stand.yaml').read_text())
     assert params['bacal_estimator']['ros__parameters']['delta_arcsec'] == 25.3
     assert processes.stop(proc) == 0
