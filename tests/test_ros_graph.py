@@ -1,7 +1,10 @@
 """Cross-process ROS 2 checks: installed executables talk over Fast DDS on localhost."""
 
 import pytest
+from sensor_msgs.msg import Imu
 import yaml
+
+from bacal_bringup.echo import to_plain
 
 pytestmark = pytest.mark.ros
 
@@ -30,3 +33,11 @@ def test_set_face_rejects_an_unknown_face(processes, executable):
     result = processes.run('set_face', [str(executable('bacal_bringup', 'set_face')), '3'])
     assert result.returncode == 2
     assert 'invalid choice: 3' in result.stderr
+
+
+def test_echo_prints_fixed_size_float_arrays_as_plain_yaml():
+    msg = Imu()
+    msg.linear_acceleration_covariance[0] = 2.5
+    plain = to_plain(msg)
+    assert type(plain['linear_acceleration_covariance'][0]) is float
+    assert yaml.safe_load(yaml.safe_dump(plain))['linear_acceleration_covariance'][:2] == [2.5, 0]

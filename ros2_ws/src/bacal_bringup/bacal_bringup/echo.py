@@ -25,6 +25,8 @@ def to_plain(value: Any) -> Any:
         return [to_plain(v) for v in value]
     if isinstance(value, bytes):
         return list(value)
+    if hasattr(value, 'item'):
+        return value.item()
     return value
 
 
