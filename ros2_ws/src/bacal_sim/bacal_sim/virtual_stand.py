@@ -12,7 +12,6 @@ simulated time, and plays the operator: it reads ``/bacal/run/next_angle`` and
 """
 
 import argparse
-import math
 import os
 from pathlib import Path
 import queue
@@ -145,9 +144,10 @@ class VirtualStandNode(Node):
             self._write(Path(self.truth_out),
                         yaml.safe_dump(self.stand.truth_document(), sort_keys=False))
 
-    def _stamp(self, seconds: float) -> Time:
-        sec = math.floor(seconds)
-        return Time(sec=int(sec), nanosec=int(round((seconds - sec) * 1e9)) % 1_000_000_000)
+    @staticmethod
+    def _stamp(seconds: float) -> Time:
+        sec, nanosec = divmod(int(round(seconds * 1e9)), 1_000_000_000)
+        return Time(sec=sec, nanosec=nanosec)
 
     def _run(self) -> None:
         try:
