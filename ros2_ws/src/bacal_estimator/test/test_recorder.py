@@ -43,17 +43,18 @@ def start_recorder(processes, executable, tmp_path: Path, out: Path, *extra: str
     return proc
 
 
-def assert_decodes_everywhere(directory: Path) -> int:
+def assert_decodes_everywhere(directory: Path) -> dict[str, int]:
     """Check every message with the rosbags reader and the CRC-validating MCAP reader."""
+    counts: dict[str, int] = {}
     with RosbagsReader(directory) as reader:
-        n = 0
         for connection, _, raw in reader.messages():
             TYPESTORE.deserialize_cdr(raw, connection.msgtype)
-            n += 1
+            counts[connection.topic] = counts.get(connection.topic, 0) + 1
     for path in directory.glob('*.mcap'):
         with open(path, 'rb') as f:
-            assert sum(1 for _ in make_reader(f, validate_crcs=True).iter_messages()) == n
-    return n
+            n = sum(1 for _ in make_reader(f, validate_crcs=True).iter_messages())
+        assert n == sum(counts.values())
+    return counts
 
 
 def test_recorder_subscribes_with_a_qos_every_publisher_can_serve():
@@ -115,7 +116,9 @@ def test_recorder_records_contract_topics_and_finishes_on_signal(
     assert info['custom_data']['scenario'] == 'unit-test'
     assert info['custom_data']['stand_parameters'] == STAND_YAML
     assert info['custom_data']['software_version']
-    assert assert_decodes_everywhere(out) == info['message_count']
+    counts = assert_decodes_everywhere(out)
+    assert counts == {name: e['message_count'] for name, e in topics.items()}
+    assert sum(counts.values()) == info['message_count'] == info['files'][0]['message_count']
     with bag.Bag(out) as b:
         face = [m.data for _, _, m in b.messages(['/bacal/run/face'])]
         positions = [m.position[0] for _, _, m in b.messages(['/bacal/turntable/angle'])]
