@@ -40,16 +40,24 @@ def demo_env(ros_env):
     return env
 
 
-def test_demo_calibrates_records_and_reports(tmp_path, demo_env):
+def test_demo_calibrates_records_and_reports(tmp_path, ros_env):
     out = tmp_path / 'demo'
-    proc = demo(out, demo_env, '--timeout', '400')
+    proc = demo(out, ros_env, '--timeout', '400')
     try:
+        # any run can be followed from its topics: the monitor sees this one's status
+        monitor = subprocess.run([str(REPO / 'bacal'), 'monitor', '--plain', '--count', '5',
+                                  '--timeout', '120'], env=ros_env, capture_output=True,
+                                 text=True, timeout=180)
+        assert monitor.returncode == 0, monitor.stderr
+        assert re.search(r'^(\[ *[0-9:]+\] )?block (not mounted|mounted on face [12])$',
+                         monitor.stdout, re.MULTILINE), monitor.stdout
         stdout, stderr = proc.communicate(timeout=480)
     finally:
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGINT)
             proc.wait(30)
     assert proc.returncode == 0, stderr + stdout[-3000:]
+    assert f'ROS_DOMAIN_ID={ros_env["ROS_DOMAIN_ID"]},' in stdout
     for line in ('recording', 'calibration', 'report'):
         assert re.search(rf'^  {line} +{re.escape(str(out))}', stdout, re.MULTILINE), stdout
 

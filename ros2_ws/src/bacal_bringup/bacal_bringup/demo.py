@@ -19,6 +19,8 @@ import shutil
 import sys
 import time
 
+from rclpy.executors import ExternalShutdownException
+
 from bacal_bringup.graph import NodeCommand, stand_graph, STOP_FIRST
 from bacal_bringup.progress import ProgressView
 from bacal_bringup.session import interrupt_on_sigterm, RunSession, SessionError
@@ -114,7 +116,7 @@ def main(argv: list[str] | None = None) -> int:
     except SessionError as exc:
         print(f'demo: {exc}', file=sys.stderr)
         return 1
-    except KeyboardInterrupt:
+    except (KeyboardInterrupt, ExternalShutdownException):
         print(f'demo: interrupted; every process stopped, the recording is kept in '
               f'{args.output.resolve() / "recording"}', file=sys.stderr)
         return 130

@@ -20,15 +20,20 @@ import yaml
 
 from bacal_bringup.progress import parse_status, ProgressView, StatusError
 
+
+def _byte(level: int | bytes) -> int:
+    return level[0] if isinstance(level, bytes) else int(level)
+
+
 LATCHED = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL,
                      reliability=ReliabilityPolicy.RELIABLE)
-LEVELS = {DiagnosticStatus.OK: 'OK', DiagnosticStatus.WARN: 'WARN',
-          DiagnosticStatus.ERROR: 'ERROR', DiagnosticStatus.STALE: 'STALE'}
+LEVELS = {_byte(DiagnosticStatus.OK): 'OK', _byte(DiagnosticStatus.WARN): 'WARN',
+          _byte(DiagnosticStatus.ERROR): 'ERROR', _byte(DiagnosticStatus.STALE): 'STALE'}
 
 
 def level_name(level: int | bytes) -> str:
     """Return the name of a DiagnosticStatus level (a byte in rclpy)."""
-    value = level[0] if isinstance(level, bytes) else int(level)
+    value = _byte(level)
     return LEVELS.get(value, str(value))
 
 

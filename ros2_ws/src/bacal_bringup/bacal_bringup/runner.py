@@ -27,6 +27,7 @@ from typing import Callable
 
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
+from rclpy.executors import ExternalShutdownException
 from std_msgs.msg import UInt8
 import yaml
 
@@ -185,7 +186,7 @@ def main(argv: list[str] | None = None) -> int:
     except SessionError as exc:
         print(f'run: {exc}', file=sys.stderr)
         return 1
-    except (KeyboardInterrupt, EOFError):
+    except (KeyboardInterrupt, ExternalShutdownException, EOFError):
         print('run: interrupted; every process stopped, the recording is kept', file=sys.stderr)
         return 130
 
