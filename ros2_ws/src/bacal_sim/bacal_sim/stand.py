@@ -203,6 +203,8 @@ class VirtualStand:
             else:
                 if port is not None:
                     port.create()
+                if fault.device == 'turntable':
+                    self.turntable.splitter.clear()  # a half line from before is gone
                 self.links_down.discard(fault.device)
         elif fault.kind == 'bump':
             self.table.bump(t, fault.amplitude_arcsec, fault.residual_arcsec, fault.duration_s)

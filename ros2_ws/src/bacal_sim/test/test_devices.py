@@ -227,3 +227,26 @@ def test_turntable_corrupt_replies_and_bump(short_data, make_quiet, tmp_path):
     finally:
         drv.port.close()
         stand.close()
+
+
+def test_turntable_link_drop_forgets_a_half_line(short_data, make_quiet, tmp_path):
+    data = make_quiet(short_data)
+    data['faults'] = [{'kind': 'link_drop', 'at_s': 2.0, 'device': 'turntable',
+                       'duration_s': 1.0}]
+    stand = _stand(data, tmp_path)
+    drv = Driver(stand, tmp_path / 'turntable')
+    try:
+        assert drv.ask(b'*IDN?\n', 1.0).startswith(b'BACAL-SIM')
+        drv.port.write(b'MEAS')  # cut off by the hang-up
+        stand.advance(1.5)
+        stand.service_turntable(1.5)
+        stand.advance(2.5)
+        assert not (tmp_path / 'turntable').exists() and not stand.link_up('turntable')
+        drv.port.close()
+        stand.advance(3.5)
+        assert stand.link_up('turntable')
+        drv = Driver(stand, tmp_path / 'turntable')
+        assert drv.ask(b'STAT?\n', 3.5) == b'0\n'
+    finally:
+        drv.port.close()
+        stand.close()
