@@ -11,7 +11,7 @@ bacal_estimator:
     g_local_mps2: 9.8192            # local gravity from the gravimetric survey, m/s^2 (St Petersburg)
     level_arcsec: [0.0, 0.0]        # [lambda_1, lambda_2] face-3 level readings per set-up, arcsec; settable during the run
     chi_mode: estimate              # axis elevation chi: 'estimate' (biases continuous) or 'fixed' (per-face biases)
-    chi_arcsec: 0.0                 # attested chi, arcsec; used only when chi_mode is 'fixed'
+    chi_arcsec: 0.0                 # attested chi, arcsec; required when chi_mode is 'fixed', unused otherwise
     # --- dwell detection ---
     settle_s: 60.0                  # table still this long before averaging starts, s
     dwell_s: 200.0                  # averaging interval per position, s

@@ -43,7 +43,7 @@ class ParameterSpec:
     kind : str
         One of ``TYPES``.
     default : Any
-        Value when the file does not give one; None makes the parameter required.
+        Value when the file does not give one; None: no default (see ``required``).
     description : str
         Meaning, with the unit.
     unit : str
@@ -56,6 +56,8 @@ class ParameterSpec:
         False only for what may change during a run.
     length : int or None
         Required length of a ``double_array``.
+    required : bool
+        With no default: True when always required, False when only some settings need it.
     """
 
     name: str
@@ -68,6 +70,7 @@ class ParameterSpec:
     choices: tuple[str, ...] = ()
     read_only: bool = True
     length: Optional[int] = None
+    required: bool = True
 
     def check(self, value: Any) -> Any:
         """Return ``value`` if it is valid for this parameter, else raise `StandConfigError`."""
@@ -134,9 +137,9 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
     _spec('chi_mode', 'string', 'estimate', "axis elevation chi: 'estimate' (biases continuous "
           "across the set-ups) or 'fixed' at chi_arcsec with per-face biases",
           choices=('estimate', 'fixed')),
-    _spec('chi_arcsec', 'double', 0.0, ('attested axis elevation chi, arcsec; used only when '
-                                        "chi_mode is 'fixed'"),
-          unit='arcsec', low=-3600.0, high=3600.0),
+    _spec('chi_arcsec', 'double', None, ('attested axis elevation chi, arcsec; required when '
+                                         "chi_mode is 'fixed', unused otherwise"),
+          unit='arcsec', low=-3600.0, high=3600.0, required=False),
     # dwell detection (run logic)
     _spec('settle_s', 'double', 60.0, 'time the table must be still before averaging starts, s',
           unit='s', low=0.0, high=3600.0),
@@ -306,7 +309,10 @@ class StandConfig:
         unknown = sorted(k for k in given if k not in SPECS)
         if unknown:
             raise StandConfigError(f'unknown parameter(s) {", ".join(unknown)}')
-        missing = [p.name for p in PARAMETERS if p.default is None and given.get(p.name) is None]
+        missing = [p.name for p in PARAMETERS
+                   if p.default is None and p.required and given.get(p.name) is None]
+        if given.get('chi_mode') == 'fixed' and given.get('chi_arcsec') is None:
+            missing.append("chi_arcsec (chi_mode is 'fixed')")
         if missing:
             raise StandConfigError(f'required stand parameter(s) not set: {", ".join(missing)} '
                                    '(see bacal_bringup/config/stand.yaml)')

@@ -74,6 +74,7 @@ def test_to_yaml_round_trips():
     ({**REQUIRED, 'level_arcsec': [0, 0]}, r'level_arcsec must be a list of floats'),
     ({**REQUIRED, 'plan_step_deg': 20.0}, r'plan parameters: half_range_deg=45 is not a whole'),
     ({**REQUIRED, 'dwel_s': 20.0}, r'unknown parameter\(s\) dwel_s'),
+    ({**REQUIRED, 'chi_mode': 'fixed'}, r"not set: chi_arcsec \(chi_mode is 'fixed'\)"),
 ])
 def test_bad_values_are_refused_naming_the_parameter(params, match):
     with pytest.raises(StandConfigError, match=match):
