@@ -226,6 +226,7 @@ class Bag:
         self.info: Optional[dict] = None
         self.warnings: list[str] = []
         self._scans: Optional[list[_FileScan]] = None
+        self._light: Optional[list[_FileScan]] = None
         self._decoders: dict[tuple[str, bytes], Callable[[bytes], Any]] = {}
         if not self.path.exists():
             raise BagNotFoundError(self.path, 'no such file or directory')
@@ -264,6 +265,7 @@ class Bag:
     # -- metadata ---------------------------------------------------------------------------
 
     def _scan(self) -> list[_FileScan]:
+        """Scan every file once, chunks decompressed (channels, per-channel counts)."""
         if self._scans is None:
             self._scans = []
             for f in self.files:
@@ -274,6 +276,20 @@ class Bag:
                 self._add_warnings(scan)
         return self._scans
 
+    def _top_level(self) -> list[_FileScan]:
+        """Scan the top-level records only (metadata, damage): no chunk is decompressed."""
+        if self._scans is not None:
+            return self._scans
+        if self._light is None:
+            self._light = []
+            for f in self.files:
+                scan = _FileScan(f)
+                for _ in _records(scan):
+                    pass
+                self._light.append(scan)
+                self._add_warnings(scan)
+        return self._light
+
     def _add_warnings(self, scan: _FileScan) -> None:
         for w in scan.warnings:
             if w not in self.warnings:
@@ -282,14 +298,14 @@ class Bag:
 
     @property
     def lost_bytes(self) -> int:
-        """Bytes of incomplete or corrupt records skipped, over all files."""
-        return sum(s.lost_bytes for s in self._scan())
+        """Bytes of incomplete records skipped at the ends of the files."""
+        return sum(s.lost_bytes for s in self._top_level())
 
     @property
     def mcap_metadata(self) -> dict[str, dict[str, str]]:
         """Every MCAP metadata record, by name (later files override earlier ones)."""
         out: dict[str, dict[str, str]] = {}
-        for s in self._scan():
+        for s in self._top_level():
             for name, values in s.metadata.items():
                 out.setdefault(name, {}).update(values)
         return out

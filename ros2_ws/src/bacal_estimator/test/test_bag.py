@@ -322,15 +322,18 @@ def test_truncated_file_reads_every_complete_chunk(recording, tmp_path):
     cut_file = tmp_path / 'cut.mcap'
     offsets = sorted(set(list(range(0, 64)) + list(range(64, len(data), 97))
                          + [e - 1 for e, _ in layout] + [e for e, _ in layout]))
+    boundaries = {e for e, _ in layout}
     for cut in offsets:
         cut_file.write_bytes(data[:cut])
         with bag.Bag(cut_file) as b:
-            got = list(b.messages())
+            got = [(r.topic, r.log_time_ns, r.data) for r in b.raw_messages()]
+            if cut in boundaries:
+                assert len(list(b.messages())) == len(got)
             warnings = list(b.warnings)
             lost = b.lost_bytes
         expected = sum(n for end, n in layout if end <= cut)
         assert len(got) == expected, f'cut at byte {cut}'
-        assert [(t, ts) for t, ts, _ in got] == [w[:2] for w in written[:expected]]
+        assert got == [(t, ts, d) for t, ts, _, d in written[:expected]]
         assert len(warnings) == 1, f'cut at byte {cut}: {warnings}'
         assert f'of {cut} ' in warnings[0] or 'inside the MCAP magic' in warnings[0]
         assert 0 <= lost <= cut
