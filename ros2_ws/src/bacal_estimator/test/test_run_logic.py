@@ -4,6 +4,7 @@ import math
 from pathlib import Path
 import re
 import sys
+from types import SimpleNamespace
 
 import numpy as np
 import numpy.testing as npt
@@ -320,3 +321,32 @@ def test_reset_forgets_dwells_and_progress():
     assert logic.progress.complete
     logic.reset()
     assert logic.accepted == [] and not logic.progress.complete
+
+
+def ns_msg(**fields):
+    return SimpleNamespace(**fields)
+
+
+def stamp_of(t_ns):
+    return ns_msg(stamp=ns_msg(sec=t_ns // NS, nanosec=t_ns % NS))
+
+
+def test_message_adapters_read_the_contract_fields_and_name_what_is_wrong():
+    logic = RunLogic(SETTINGS, SMALL_PLAN)
+    joint = ns_msg(header=stamp_of(3 * NS + 5), name=['other', 'turntable'],
+                   position=[9.0, 0.25], velocity=[])
+    assert logic.add_joint_state(joint) == []
+    logic.add_accel(5 * NS, [0.0, 0.0, 9.8], np.eye(3) * 1e-10)
+    logic.add_angle(6 * NS, 0.5)
+    assert logic.last_phi == 0.25 and logic.processed_ns == 3 * NS + 5
+    missing = logic.add_joint_state(ns_msg(header=stamp_of(0), name=['x'], position=[1.0],
+                                           velocity=[]))
+    assert missing[0].reason == "JointState has no 'turntable' joint (names ['x'])"
+    empty = logic.add_joint_state(ns_msg(header=stamp_of(0), name=['turntable'], position=[],
+                                         velocity=[]))
+    assert empty[0].reason == "JointState 'turntable' has no position"
+    imu = ns_msg(header=stamp_of(4 * NS), linear_acceleration=ns_msg(x=0.1, y=0.2, z=9.8),
+                 linear_acceleration_covariance=[-1.0] + [0.0] * 8)
+    rejected = logic.add_imu(imu)
+    assert 'diagonal [-1.0, 0.0, 0.0] is not > 0 (no covariance reported?)' in \
+        rejected[0].reason
