@@ -30,8 +30,9 @@ DEFAULT_SPEED = 40.0
 
 def parse_args(argv: list[str]) -> argparse.Namespace:
     parser = argparse.ArgumentParser(prog='demo', description=__doc__.splitlines()[0])
-    parser.add_argument('--output', type=Path, default=Path('demo-output'), metavar='DIR',
-                        help='run directory (default ./demo-output); must not hold a recording')
+    parser.add_argument('--output', type=Path, default=None, metavar='DIR',
+                        help='run directory, must not hold a recording (default '
+                             './demo-output/<UTC date-time>)')
     parser.add_argument('--scenario', default=None, metavar='FILE',
                         help='virtual-stand scenario (bacal-scenario/1): a YAML file or the name '
                              'of a shipped one (default, short); default: default')
@@ -67,7 +68,9 @@ def sim_command(scenario: Path, speed: float, out: Path) -> NodeCommand:
 
 
 def run_demo(args: argparse.Namespace) -> int:
-    out = args.output.resolve()
+    out = (args.output or Path('demo-output') / time.strftime('%Y%m%dT%H%M%SZ', time.gmtime()))
+    out = out.resolve()
+    args.output = out
     scenario = scenario_file(args.scenario)
     if not scenario.is_file():
         raise SessionError(f'scenario {scenario} does not exist')
@@ -117,8 +120,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f'demo: {exc}', file=sys.stderr)
         return 1
     except (KeyboardInterrupt, ExternalShutdownException):
-        print(f'demo: interrupted; every process stopped, the recording is kept in '
-              f'{args.output.resolve() / "recording"}', file=sys.stderr)
+        where = '' if args.output is None else f' in {args.output / "recording"}'
+        print(f'demo: interrupted; every process stopped, the recording is kept{where}',
+              file=sys.stderr)
         return 130
 
 
