@@ -21,7 +21,8 @@ import numpy as np
 from bacal_estimator.calibration import calibrate
 from bacal_estimator.data import RunData
 from bacal_estimator.plan import Plan
-from bacal_estimator.replay import effective_config, read_recording, run_logic_on
+from bacal_estimator.replay import (data_messages, effective_config, read_recording,
+                                    run_logic_on)
 from bacal_estimator.run_logic import RunLogic, RunSettings
 
 NS = 1_000_000_000
@@ -71,12 +72,15 @@ def bench_replay(path: Path) -> list[tuple[str, float, str]]:
     rows = []
     t0 = time.perf_counter()
     rec = read_recording(path)
-    rows.append(('read + decode the recording', time.perf_counter() - t0,
-                 f'{len(rec.data)} data messages'))
+    rows.append(('read face and run-input topics (pass 1)', time.perf_counter() - t0, ''))
     config = effective_config(rec, None, {})
     t0 = time.perf_counter()
+    n = sum(1 for _ in data_messages(path))
+    rows.append(('read + decode the data topics', time.perf_counter() - t0, f'{n} messages'))
+    t0 = time.perf_counter()
     run = run_logic_on(rec, config)
-    rows.append(('run logic', time.perf_counter() - t0, f'{len(run.selected)} dwells'))
+    rows.append(('read + decode again and run logic (pass 2)', time.perf_counter() - t0,
+                 f'{len(run.selected)} dwells'))
     data = RunData(dwells=[r.to_dwell() for r in run.selected], stand=config.stand())
     t0 = time.perf_counter()
     calibrate(data, config.options(), config.priors(), {})

@@ -25,7 +25,7 @@ import argparse
 from dataclasses import dataclass, field
 from pathlib import Path
 import sys
-from typing import Any, Iterable, Optional
+from typing import Any, Iterable, Iterator, Optional
 
 import yaml
 
@@ -54,9 +54,9 @@ class ReplayError(Exception):
 
 @dataclass
 class Recording:
-    """What a recording holds for the estimator, in log-time order."""
+    """What a recording holds for the estimator besides the data streams (log-time order)."""
 
-    data: list[tuple[str, int, Any]] = field(default_factory=list)
+    path: Path
     face_messages: list[tuple[int, int]] = field(default_factory=list)
     run_inputs: list[dict[str, Any]] = field(default_factory=list)
     stored_parameters: dict[str, Any] = field(default_factory=dict)
@@ -72,8 +72,8 @@ def read_recording(path: Path) -> Recording:
     ReplayError
         (exit code 3) naming the path and the problem.
     """
-    rec = Recording()
-    topics = (ANGLE_TOPIC, ACCEL_TOPIC, FACE_TOPIC, RUN_INPUTS_TOPIC)
+    rec = Recording(path)
+    topics = (FACE_TOPIC, RUN_INPUTS_TOPIC)
     try:
         with Bag(path) as bag:
             stored = bag.metadata.get('stand_parameters')
@@ -86,17 +86,21 @@ def read_recording(path: Path) -> Recording:
             for topic, log_time, msg in bag.messages(topics):
                 if topic == FACE_TOPIC:
                     rec.face_messages.append((log_time, int(msg.data)))
-                elif topic == RUN_INPUTS_TOPIC:
-                    rec.run_inputs.append(_run_input(path, log_time, msg.data))
                 else:
-                    rec.data.append((topic, log_time, msg))
+                    rec.run_inputs.append(_run_input(path, log_time, msg.data))
             rec.warnings += list(bag.warnings)
     except BagError as exc:
         raise ReplayError(str(exc), 3) from None
-    if not rec.data:
-        raise ReplayError(f'{path}: no {ANGLE_TOPIC} or {ACCEL_TOPIC} messages in the recording',
-                          4)
     return rec
+
+
+def data_messages(path: Path) -> Iterator[tuple[str, int, Any]]:
+    """Stream the table and accelerometer messages of a recording (second pass, no copy)."""
+    try:
+        with Bag(path) as bag:
+            yield from bag.messages((ANGLE_TOPIC, ACCEL_TOPIC))
+    except BagError as exc:
+        raise ReplayError(str(exc), 3) from None
 
 
 RUN_INPUT_KEYS = {'parameters': ('stamp_ns', 'parameters'), 'face': ('stamp_ns', 'face'),
@@ -194,10 +198,15 @@ def run_logic_on(rec: Recording, config: StandConfig, all_dwells: bool = False) 
             elif isinstance(event, InputRejected):
                 rejected += 1
 
-    for topic, _, msg in rec.data:
+    count = 0
+    for topic, _, msg in data_messages(rec.path):
+        count += 1
         if topic in first and stamp_to_ns(msg.header.stamp) < first[topic]:
             continue
         consume(logic.add_joint_state(msg) if topic == ANGLE_TOPIC else logic.add_imu(msg))
+    if count == 0:
+        raise ReplayError(f'{rec.path}: no {ANGLE_TOPIC} or {ACCEL_TOPIC} messages in the '
+                          'recording', 4)
     consume(logic.flush())
     records = list(logic.records)
     if all_dwells:
