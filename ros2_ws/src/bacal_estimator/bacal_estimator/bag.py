@@ -12,10 +12,15 @@ Reading API (stable; the replay tool and ``play`` build on it)::
         bag.files                           # [Path] of the .mcap files, in recording order
         bag.info                            # dict: rosbag2_bagfile_information of metadata.yaml,
                                             #   None when there is none (writer died)
-        bag.topics                          # {name: TopicInfo} (type, qos, counts, hash)
+        bag.topics                          # {name: TopicInfo}: name, type_name,
+                                            #   serialization_format, offered_qos_profiles
+                                            #   (tuple of v9 dicts), type_description_hash,
+                                            #   message_count; .transient_local
         bag.metadata                        # {key: str}: metadata.yaml custom_data merged with
-                                            #   the MCAP metadata record 'bacal' (stand
-                                            #   parameters, software version, scenario)
+                                            #   the MCAP metadata record 'bacal'; the recorder
+                                            #   stores software_version, recorder, started_utc,
+                                            #   stand_parameters (the YAML text),
+                                            #   stand_params_file and scenario (when given)
         bag.mcap_metadata                   # {record name: {key: str}} of every MCAP metadata
         for topic, log_time_ns, msg in bag.messages(topics=None):
             ...                             # decoded messages in log-time order
@@ -36,8 +41,8 @@ decoded with its schema).
 Writing API (used by the recorder node)::
 
     writer = BagWriter(directory, chunk_size=..., custom_data={...})
-    channel = writer.add_topic(name, type_name, offered_qos_profiles=[qos_dict, ...])
-    writer.write(channel, log_time_ns, cdr_bytes)
+    writer.add_topic(name, type_name, offered_qos_profiles=[qos_dict, ...])
+    writer.write(name, log_time_ns, cdr_bytes)
     writer.flush()                          # close the open chunk, push it to the OS
     writer.close()                          # summary, footer, metadata.yaml
 
