@@ -163,6 +163,17 @@ def test_recorder_refuses_an_existing_output(processes, executable, tmp_path):
     assert 'Traceback' not in result.stderr
 
 
+def test_recorder_refuses_an_unreadable_stand_file(processes, executable, tmp_path):
+    missing = tmp_path / 'no_stand.yaml'
+    result = processes.run('recorder', [str(executable('bacal_estimator', 'recorder')),
+                                        '--ros-args', '-p', f'output_dir:={tmp_path / "rec"}',
+                                        '-p', f'stand_params_file:={missing}'], timeout=30)
+    assert result.returncode == 1
+    assert f"recorder: stand_params_file '{missing}' cannot be read" in result.stderr
+    assert 'Traceback' not in result.stderr
+    assert not (tmp_path / 'rec').exists()
+
+
 def write_playable(directory: Path, n: int = 100, step_ns: int = 20_000_000) -> int:
     latched = {'history': 'keep_last', 'depth': 1, 'reliability': 'reliable',
                'durability': 'transient_local', 'deadline': bag.INFINITE_DURATION,
