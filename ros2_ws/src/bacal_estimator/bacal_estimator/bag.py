@@ -922,7 +922,9 @@ class BagWriter:
         info = self.info()
         text = yaml.dump({'rosbag2_bagfile_information': info}, Dumper=_RosbagDumper,
                          sort_keys=False, default_flow_style=False)
-        self._writer.add_metadata('rosbag2', {'serialized_metadata': text,
+        # As rosbag2's MCAP storage: the inner mapping, for readers of a bare .mcap.
+        inner = yaml.dump(info, Dumper=_RosbagDumper, sort_keys=False, default_flow_style=False)
+        self._writer.add_metadata('rosbag2', {'serialized_metadata': inner,
                                               'ROS_DISTRO': ROS_DISTRO})
         self._writer.finish()
         self._stream.close()

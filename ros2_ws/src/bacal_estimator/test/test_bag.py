@@ -180,7 +180,9 @@ def test_bag_exposes_topics_and_recorded_metadata(recording):
     with bag.Bag(directory) as b:
         assert b.metadata == {'software_version': 'test-1', 'scenario': 'unit'}
         assert b.mcap_metadata['bacal'] == b.metadata
-        assert 'serialized_metadata' in b.mcap_metadata['rosbag2']
+        embedded = yaml.safe_load(b.mcap_metadata['rosbag2']['serialized_metadata'])
+        assert embedded == b.info
+        assert b.mcap_metadata['rosbag2']['ROS_DISTRO'] == 'jazzy'
         assert b.topics['/bacal/run/face'].transient_local
         assert not b.topics['/bacal/turntable/angle'].transient_local
         assert b.topics['/bacal/accel/specific_force'].type_name == 'sensor_msgs/msg/Imu'
