@@ -26,28 +26,12 @@ import numpy as np
 import yaml
 
 from bacal_estimator.calfile import Calibration, CalibrationFileError, read_calibration
+from bacal_estimator.calibration import ENVELOPE_TARGETS_UG, REQUIREMENTS
 from bacal_estimator.geometry import log_so3
-from bacal_estimator.units import ARCSEC
+from bacal_estimator.units import ARCSEC, UG
 
-#: 1σ requirements of METHOD.md §5.4 in reporting units, with the row of the table they come from.
-REQUIREMENTS: dict[str, tuple[float, str]] = {
-    **{n: (2.0, 'bias b_x, b_y') for n in ('b_x', 'b_y')},
-    'b_z': (3.0, 'bias b_z'),
-    **{n: (5.0, 'scale factor m_i') for n in ('m_x', 'm_y', 'm_z')},
-    **{n: (1.0, 'non-orthogonality η_il') for n in ('eta_xy', 'eta_xz', 'eta_yz')},
-    **{n: (5.0, 'nonlinearity k_i') for n in ('k_x', 'k_y', 'k_z')},
-    **{n: (5.0, 'cross-coupling with vertical') for n in ('k_xz', 'k_yz', 'k_zx', 'k_zy')},
-    **{n: (10.0, 'horizontal cross-coupling') for n in ('k_xy', 'k_yx')},
-    **{n: (0.5, 'sensitive-axis tilt vs. stand frame') for n in ('e_x', 'e_y')},
-    'e_z': (1.5, 'C_k about vertical (azimuth)'),
-    **{n: (1.0, 'stand health β, χ') for n in ('beta_x', 'beta_y', 'chi')},
-}
-
-#: Design targets of METHOD.md §5.4 for the calibration-induced error per horizontal channel, μg.
-CAP_TARGETS_UG = {10: 4.85, 45: 9.7}
-
-#: Control-test limit of METHOD.md §4.8 item 5: 1″·g per horizontal channel, μg.
-CONTROL_LIMIT_UG = 4.85
+#: Control-test limit of METHOD.md §4.8 item 5 when the file does not state its own: 1″·g₀, μg.
+CONTROL_LIMIT_UG = ARCSEC / UG
 
 #: Truth comparison: |estimate − truth| / σ above this is flagged.
 TRUTH_FLAG_SIGMA = 3.0
@@ -72,8 +56,7 @@ class ParameterRow:
     @property
     def requirement(self) -> float | None:
         """1σ requirement of METHOD.md §5.4 in the same unit, or None where it sets none."""
-        entry = REQUIREMENTS.get(self.name)
-        return None if entry is None else entry[0]
+        return REQUIREMENTS.get(self.name)
 
     @property
     def passed(self) -> bool | None:
@@ -122,6 +105,9 @@ class ReportData:
     dof: float | None = None
     residuals: list[dict] = field(default_factory=list)
     consistency: dict[str, float] = field(default_factory=dict)
+    chi2_verdict: dict[str, Any] = field(default_factory=dict)
+    diagnostics: dict[str, Any] = field(default_factory=dict)
+    control_limit_ug: float = CONTROL_LIMIT_UG
     envelope: dict[int, dict[str, list[float]]] = field(default_factory=dict)
     control_test: list[dict] = field(default_factory=list)
     truth: dict[str, float] | None = None
@@ -205,6 +191,13 @@ def parse_truth_alignment(doc: Mapping) -> np.ndarray | None:
         raise ReportError(f'truth.alignment.C_stand_block: not orthonormal (max |CᵀC − I| = '
                           f'{err:.3g})')
     return C
+
+
+def _section_number(doc: Mapping, key: str, name: str) -> float | None:
+    section = doc.get(key)
+    if not isinstance(section, dict) or name not in section:
+        return None
+    return _number(section[name], f'diagnostics.{key}.{name}')
 
 
 def _parse_iterations(raw: Any) -> list[dict]:
@@ -296,6 +289,11 @@ def from_calibration(cal: Calibration, truth: Mapping | None = None) -> ReportDa
     if 'chi2' in diag and 'dof' in diag:
         data.chi2 = _number(diag['chi2'], 'diagnostics.chi2')
         data.dof = _number(diag['dof'], 'diagnostics.dof')
+        if all(k in diag for k in ('p_value', 'chi2_limit_99', 'chi2_ok')):
+            data.chi2_verdict = {'p': _number(diag['p_value'], 'diagnostics.p_value'),
+                                 'limit': _number(diag['chi2_limit_99'],
+                                                  'diagnostics.chi2_limit_99'),
+                                 'ok': bool(diag['chi2_ok'])}
     else:
         data.missing.append('χ² and degrees of freedom (diagnostics.chi2, diagnostics.dof)')
     consistency = diag.get('consistency')
@@ -312,6 +310,11 @@ def from_calibration(cal: Calibration, truth: Mapping | None = None) -> ReportDa
         data.envelope = _parse_envelope(doc['envelope'])
     else:
         data.missing.append('predicted working-range accuracy (envelope)')
+    data.diagnostics = {k: diag[k] for k in ('redundant_pairs', 'bias_jump', 'harmonics',
+                                             'notes', 'control_test') if k in diag}
+    limit = _section_number(diag, 'control_test', 'limit_ug')
+    if limit is not None:
+        data.control_limit_ug = limit
     if doc.get('control_test') is not None:
         data.control_test = _parse_residuals(doc['control_test'], 'control_test')
     else:
@@ -375,7 +378,7 @@ def figure_residuals(residuals: Sequence[dict], limit_ug: float = CONTROL_LIMIT_
     handles, labels = axes[0][0].get_legend_handles_labels()
     if handles:
         fig.legend(handles, labels, loc='upper right')
-    fig.suptitle(f'Residuals per dwell (dashed: ±{limit_ug:g} μg = 1″·g)')
+    fig.suptitle(f'Residuals per dwell (dashed: ±{limit_ug:.2f} μg = 1″·g)')
     return _png(fig)
 
 
@@ -436,7 +439,7 @@ def figure_control(control: Sequence[dict], limit_ug: float = CONTROL_LIMIT_UG) 
         ax.grid(alpha=0.3)
     axes[0].set_ylabel('residual, μg')
     axes[0].legend(fontsize=8)
-    fig.suptitle(f'Control test after calibration (dashed: ±{limit_ug:g} μg)')
+    fig.suptitle(f'Control test after calibration (dashed: ±{limit_ug:.2f} μg)')
     return _png(fig)
 
 
@@ -445,12 +448,32 @@ def figure_control(control: Sequence[dict], limit_ug: float = CONTROL_LIMIT_UG) 
 
 @dataclass
 class Section:
-    """One report section: a title, paragraphs, tables (header + rows) and figures."""
+    """One report section: a title and its blocks (paragraph, table, figure) in order."""
 
     title: str
-    paragraphs: list[str] = field(default_factory=list)
-    tables: list[tuple[list[str], list[list[str]]]] = field(default_factory=list)
-    figures: list[tuple[str, str]] = field(default_factory=list)  # (caption, data URI)
+    blocks: list[tuple[str, Any]] = field(default_factory=list)
+
+    def para(self, text: str) -> None:
+        """Append a paragraph."""
+        self.blocks.append(('p', text))
+
+    def table(self, header: list[str], rows: list[list[str]]) -> None:
+        """Append a table: header cells and rows of cells (plain text)."""
+        self.blocks.append(('table', (header, rows)))
+
+    def figure(self, caption: str, uri: str) -> None:
+        """Append a figure given as a data URI."""
+        self.blocks.append(('figure', (caption, uri)))
+
+    @property
+    def tables(self) -> list[tuple[list[str], list[list[str]]]]:
+        """Return the tables of the section in order."""
+        return [b for kind, b in self.blocks if kind == 'table']
+
+    @property
+    def figures(self) -> list[tuple[str, str]]:
+        """Return the section's figures in order, each as (caption, data URI)."""
+        return [b for kind, b in self.blocks if kind == 'figure']
 
 
 def _fmt(value: float, digits: int = 3) -> str:
@@ -490,6 +513,15 @@ def mounting_error_arcsec(C_est: np.ndarray, C_true: np.ndarray) -> np.ndarray:
     return log_so3(C_true.T @ C_est) / ARCSEC
 
 
+def chi2_verdict(data: ReportData) -> tuple[float, float, bool]:
+    """Return (p-value, 99% limit, passed): the file's own verdict, else :func:`chi2_test`."""
+    assert data.chi2 is not None and data.dof is not None
+    if data.chi2_verdict:
+        v = data.chi2_verdict
+        return v['p'], v['limit'], v['ok']
+    return chi2_test(data.chi2, data.dof)
+
+
 def truth_rows(data: ReportData) -> list[tuple[str, float, float, float, float]]:
     """Return (name, estimate, truth, sigma, z) for each parameter with a truth value.
 
@@ -522,43 +554,43 @@ def build_sections(data: ReportData) -> list[Section]:
 
     summary = Section('Summary')
     fails = [r.name for r in data.parameters if r.passed is False]
-    summary.paragraphs.append(
+    summary.para(
         f'{len(data.parameters)} parameters; '
         + (f'{len(fails)} do not meet the METHOD.md §5.4 requirement: {", ".join(fails)}.'
            if fails else 'every parameter with a requirement meets it (1σ).'))
     if data.chi2 is not None and data.dof is not None:
-        p, q, ok = chi2_test(data.chi2, data.dof)
-        summary.paragraphs.append(f'χ² = {data.chi2:.2f} for {data.dof:g} degrees of freedom '
-                                  f'(99% limit {q:.1f}, p = {p:.3f}): {_verdict(ok)}.')
+        p, q, ok = chi2_verdict(data)
+        summary.para(f'χ² = {data.chi2:.2f} for {data.dof:g} degrees of freedom '
+                     f'(99% limit {q:.1f}, p = {p:.3f}): {_verdict(ok)}.')
     z_rows = truth_rows(data)
     if z_rows:
         worst = max(z_rows, key=lambda r: abs(r[4]))
-        summary.paragraphs.append(f'Against the simulated truth the largest deviation is '
-                                  f'{worst[0]} at {worst[4]:+.2f}σ.')
+        summary.para(f'Against the simulated truth the largest deviation is '
+                     f'{worst[0]} at {worst[4]:+.2f}σ.')
     for key, value in data.info.items():
-        summary.tables.append((['key', 'value'],
-                               [[f'{key}.{k}', _plain(v)]
-                                for k, v in _flatten(value).items()]))
+        summary.table(['key', 'value'],
+                      [[f'{key}.{k}', _plain(v)]
+                       for k, v in _flatten(value).items()])
     sections.append(summary)
 
     params = Section('Calibrated parameters')
-    params.paragraphs.append('σ is the 1σ uncertainty of the calibration file (noise plus the '
-                             'consider terms of METHOD.md §6.2 where their priors are given); '
-                             'pass means σ ≤ the requirement of METHOD.md §5.4.')
-    params.tables.append((['parameter', 'value', '1σ', 'unit', 'requirement (1σ)', 'verdict'],
-                          [[r.name, _fmt(r.value), _fmt(r.sigma), r.unit,
-                            '—' if r.requirement is None else f'≤ {r.requirement:g}',
-                            _verdict(r.passed)] for r in data.parameters]))
+    params.para('σ is the 1σ uncertainty of the calibration file (noise plus the '
+                'consider terms of METHOD.md §6.2 where their priors are given); '
+                'pass means σ ≤ the requirement of METHOD.md §5.4.')
+    params.table(['parameter', 'value', '1σ', 'unit', 'requirement (1σ)', 'verdict'],
+                 [[r.name, _fmt(r.value), _fmt(r.sigma), r.unit,
+                   '—' if r.requirement is None else f'≤ {r.requirement:g}',
+                   _verdict(r.passed)] for r in data.parameters])
     sections.append(params)
 
     align = Section('Alignment matrix C_stand_block = C_{O←O_k}')
-    align.paragraphs.append('v_stand = C v_block (METHOD.md §3.3, §8). The INS applies '
-                            'f^G = C_{G←O} C A⁻¹ u (METHOD.md §8.2).')
-    align.tables.append((['', 'x_block', 'y_block', 'z_block'],
-                         [[f'{a}_stand'] + [f'{v:+.9f}' for v in data.C_stand_block[i]]
-                          for i, a in enumerate(CHANNELS)]))
+    align.para('v_stand = C v_block (METHOD.md §3.3, §8). The INS applies '
+               'f^G = C_{G←O} C A⁻¹ u (METHOD.md §8.2).')
+    align.table(['', 'x_block', 'y_block', 'z_block'],
+                [[f'{a}_stand'] + [f'{v:+.9f}' for v in data.C_stand_block[i]]
+                 for i, a in enumerate(CHANNELS)])
     angle = math.degrees(math.acos(max(-1.0, min(1.0, (np.trace(data.C_stand_block) - 1) / 2))))
-    align.paragraphs.append(f'Total rotation from the identity: {angle:.6f}°.')
+    align.para(f'Total rotation from the identity: {angle:.6f}°.')
     sections.append(align)
 
     res = Section('Residuals per dwell, channel and face')
@@ -572,73 +604,101 @@ def build_sections(data: ReportData) -> list[Section]:
                 peak = np.max(np.abs(arr[sel]), axis=0)
                 rows.append([str(face), str(int(sel.sum()))]
                             + [f'{v:.3f}' for v in rms] + [f'{v:.3f}' for v in peak])
-        res.tables.append((['face', 'dwells', 'RMS x', 'RMS y', 'RMS z', 'max x', 'max y',
-                            'max z'], rows))
-        res.figures.append(('Residuals y − h(p̂) per dwell, μg', figure_residuals(data.residuals)))
+        res.table(['face', 'dwells', 'RMS x', 'RMS y', 'RMS z', 'max x', 'max y',
+                   'max z'], rows)
+        res.figure('Residuals y − h(p̂) per dwell, μg',
+                   figure_residuals(data.residuals, data.control_limit_ug))
     sections.append(res)
 
     conv = Section('Convergence')
     if data.iterations:
-        conv.tables.append((['iteration', 'max |δp|/σ', 'χ²'],
-                            [[str(d['iteration']), _fmt(d['max_step_over_sigma']),
-                              f"{d['chi2']:.3f}"] for d in data.iterations]))
-        conv.figures.append(('Convergence per iteration', figure_convergence(data.iterations)))
+        conv.table(['iteration', 'max |δp|/σ', 'χ²'],
+                   [[str(d['iteration']), _fmt(d['max_step_over_sigma']),
+                     f"{d['chi2']:.3f}"] for d in data.iterations])
+        conv.figure('Convergence per iteration', figure_convergence(data.iterations))
     sections.append(conv)
 
     cons = Section('χ² and consistency tests')
     if data.chi2 is not None and data.dof is not None:
-        p, q, ok = chi2_test(data.chi2, data.dof)
-        cons.tables.append((['test', 'value', 'limit', 'verdict'],
-                            [['χ² / dof', f'{data.chi2:.2f} / {data.dof:g}', f'≤ {q:.2f} (99%)',
-                              _verdict(ok)]]))
+        p, q, ok = chi2_verdict(data)
+        cons.table(['test', 'value', 'limit', 'verdict'],
+                   [['χ² / dof', f'{data.chi2:.2f} / {data.dof:g}', f'≤ {q:.2f} (99%)',
+                     _verdict(ok)]])
     if data.consistency:
-        cons.paragraphs.append('Redundant pairs and bias jumps estimated separately per face must '
-                               'agree within 3σ (METHOD.md §4.8 items 3).')
-        cons.tables.append((['pair', 'z', 'limit', 'verdict'],
-                            [[k, f'{v:+.2f}', '|z| ≤ 3', _verdict(abs(v) <= 3.0)]
-                             for k, v in data.consistency.items()]))
+        cons.para('Redundant pairs and bias jumps estimated separately per face must '
+                  'agree within 3σ (METHOD.md §4.8 items 3).')
+        cons.table(['pair', 'z', 'limit', 'verdict'],
+                   [[k, f'{v:+.2f}', '|z| ≤ 3', _verdict(abs(v) <= 3.0)]
+                    for k, v in data.consistency.items()])
+    jumps = data.diagnostics.get('bias_jump')
+    if isinstance(jumps, dict) and jumps:
+        cons.para('Face-2 bias jumps (bias continuity between the set-ups, '
+                  'METHOD.md §3.2): a flagged jump means χ is not estimable from '
+                  'these data; fix χ at its attested value and re-estimate.')
+        cons.table(['channel', 'jump, μg', '1σ, μg', 'z', 'verdict'],
+                   [[str(ch), f"{j['value_ug']:+.3f}", f"{j['sigma_ug']:.3f}",
+                     f"{j['z']:+.2f}", _verdict(not j['flagged'])]
+                    for ch, j in jumps.items() if isinstance(j, dict)])
+    harmonics = data.diagnostics.get('harmonics')
+    if isinstance(harmonics, dict) and harmonics:
+        cons.para('3φ and 4φ content of the residuals (METHOD.md §4.8 item 2): '
+                  'significant amplitudes point to K₃, orientation-dependent '
+                  'effects or table encoder errors.')
+        cons.table(['face, channel, harmonic', 'amplitude, μg', 'p', 'verdict'],
+                   [[k, f"{h['amplitude_ug']:.3f}", f"{h['p_value']:.3f}",
+                     _verdict(not h['significant'])]
+                    for k, h in harmonics.items() if isinstance(h, dict)])
+    notes = data.diagnostics.get('notes')
+    if isinstance(notes, list) and notes:
+        cons.blocks.extend(('p', f'Note: {n}') for n in notes)
     sections.append(cons)
 
     env = Section('Predicted working-range accuracy')
     if data.envelope:
-        env.paragraphs.append('Calibration-induced specific-force error over tilt caps, 1σ, '
-                              'per axis (METHOD.md §6.3); design targets of §5.4 apply to the '
-                              'horizontal channels x, y.')
+        env.para('Calibration-induced specific-force error over tilt caps, 1σ, '
+                 'per axis (METHOD.md §6.3); design targets of §5.4 apply to the '
+                 'horizontal channels x, y.')
         rows = []
         for cap, entry in sorted(data.envelope.items()):
-            target = CAP_TARGETS_UG.get(cap)
+            target = ENVELOPE_TARGETS_UG.get(float(cap))
             cap_ok = None if target is None else all(v <= target for v in entry['max_ug'][:2])
             rows.append([f'±{cap}°'] + [f'{v:.3f}' for v in entry['max_ug']]
                         + [f'{v:.3f}' for v in entry['rms_ug']]
-                        + ['—' if target is None else f'≤ {target:g}', _verdict(cap_ok)])
-        env.tables.append((['cap', 'max x', 'max y', 'max z', 'RMS x', 'RMS y', 'RMS z',
-                            'target (x, y)', 'verdict'], rows))
+                        + ['—' if target is None else f'≤ {target:.2f}', _verdict(cap_ok)])
+        env.table(['cap', 'max x', 'max y', 'max z', 'RMS x', 'RMS y', 'RMS z',
+                   'target (x, y)', 'verdict'], rows)
     sections.append(env)
 
     ctl = Section('Control test (table ±15° ⇔ block ±10°)')
+    source = data.diagnostics.get('control_test', {})
+    if isinstance(source, dict) and 'source' in source:
+        ctl.para(f"Data: {source['source']}; limit ±{data.control_limit_ug:.2f} μg "
+                 'per horizontal channel (METHOD.md §4.8 item 5).')
     if data.control_test:
-        ctl.tables.append((['face', 'φ, deg', 'x, μg', 'y, μg', 'z, μg', 'verdict (x, y)'],
-                           [[str(r['face']), f"{r['phi_deg']:.1f}"]
-                            + [f'{v:+.3f}' for v in r['ug']]
-                            + [_verdict(all(abs(v) <= CONTROL_LIMIT_UG for v in r['ug'][:2]))]
-                            for r in data.control_test]))
-        ctl.figures.append(('Control-test residuals', figure_control(data.control_test)))
+        ctl.table(['face', 'φ, deg', 'x, μg', 'y, μg', 'z, μg', 'verdict (x, y)'],
+                  [[str(r['face']), f"{r['phi_deg']:.1f}"]
+                   + [f'{v:+.3f}' for v in r['ug']]
+                   + [_verdict(all(abs(v) <= data.control_limit_ug
+                                   for v in r['ug'][:2]))]
+                   for r in data.control_test])
+        ctl.figure('Control-test residuals',
+                   figure_control(data.control_test, data.control_limit_ug))
     sections.append(ctl)
 
     if z_rows:
         tru = Section('Estimate against the simulated truth')
-        tru.tables.append((['parameter', 'estimate', 'truth', '1σ', '(est − truth)/σ',
-                            'verdict'],
-                           [[n, _fmt(v), _fmt(t), _fmt(s), f'{z:+.2f}',
-                             _verdict(abs(z) <= TRUTH_FLAG_SIGMA)] for n, v, t, s, z in z_rows]))
-        tru.figures.append(('Deviation from the truth in σ units',
-                            figure_truth([r[0] for r in z_rows], [r[4] for r in z_rows])))
+        tru.table(['parameter', 'estimate', 'truth', '1σ', '(est − truth)/σ',
+                   'verdict'],
+                  [[n, _fmt(v), _fmt(t), _fmt(s), f'{z:+.2f}',
+                    _verdict(abs(z) <= TRUTH_FLAG_SIGMA)] for n, v, t, s, z in z_rows])
+        tru.figure('Deviation from the truth in σ units',
+                   figure_truth([r[0] for r in z_rows], [r[4] for r in z_rows]))
         sections.append(tru)
 
     if data.missing:
         gone = Section('Not in this calibration file')
-        gone.paragraphs.append('These sections could not be checked because the calibration '
-                               'file does not carry them: ' + '; '.join(data.missing) + '.')
+        gone.para('These sections could not be checked because the calibration '
+                  'file does not carry them: ' + '; '.join(data.missing) + '.')
         sections.append(gone)
     return sections
 
@@ -682,19 +742,23 @@ def render_html(data: ReportData, title: str = 'bacal calibration report') -> st
            f'<h1>{html.escape(title)}</h1>']
     for sec in build_sections(data):
         out.append(f'<h2>{html.escape(sec.title)}</h2>')
-        out.extend(f'<p>{html.escape(p)}</p>' for p in sec.paragraphs)
-        for header, rows in sec.tables:
-            out.append('<table><tr>' + ''.join(f'<th>{html.escape(h)}</th>' for h in header)
-                       + '</tr>')
-            for row in rows:
-                out.append('<tr>' + ''.join(
-                    f'<td class="{c}">{c}</td>' if c in ('PASS', 'FAIL')
-                    else f'<td>{html.escape(c, quote=False)}</td>'
-                    for c in row) + '</tr>')
-            out.append('</table>')
-        for caption, uri in sec.figures:
-            out.append(f'<figure><img alt="{html.escape(caption)}" src="{uri}">'
-                       f'<figcaption>{html.escape(caption)}</figcaption></figure>')
+        for kind, block in sec.blocks:
+            if kind == 'p':
+                out.append(f'<p>{html.escape(block)}</p>')
+            elif kind == 'table':
+                header, rows = block
+                out.append('<table><tr>' + ''.join(f'<th>{html.escape(h)}</th>'
+                                                   for h in header) + '</tr>')
+                for row in rows:
+                    out.append('<tr>' + ''.join(
+                        f'<td class="{c}">{c}</td>' if c in ('PASS', 'FAIL')
+                        else f'<td>{html.escape(c, quote=False)}</td>'
+                        for c in row) + '</tr>')
+                out.append('</table>')
+            else:
+                caption, uri = block
+                out.append(f'<figure><img alt="{html.escape(caption)}" src="{uri}">'
+                           f'<figcaption>{html.escape(caption)}</figcaption></figure>')
     out.append('</body></html>')
     return '\n'.join(out) + '\n'
 
@@ -704,16 +768,19 @@ def render_markdown(data: ReportData, title: str = 'bacal calibration report') -
     out = [f'# {title}', '']
     for sec in build_sections(data):
         out += [f'## {sec.title}', '']
-        for p in sec.paragraphs:
-            out += [p, '']
-        for header, rows in sec.tables:
-            out.append('| ' + ' | '.join(header) + ' |')
-            out.append('|' + '---|' * len(header))
-            out += ['| ' + ' | '.join(c.replace('|', '\\|') for c in row) + ' |'
-                    for row in rows]
-            out.append('')
-        for caption, uri in sec.figures:
-            out += [f'![{caption}]({uri})', '']
+        for kind, block in sec.blocks:
+            if kind == 'p':
+                out += [block, '']
+            elif kind == 'table':
+                header, rows = block
+                out.append('| ' + ' | '.join(header) + ' |')
+                out.append('|' + '---|' * len(header))
+                out += ['| ' + ' | '.join(c.replace('|', '\\|') for c in row) + ' |'
+                        for row in rows]
+                out.append('')
+            else:
+                caption, uri = block
+                out += [f'![{caption}]({uri})', '']
     return '\n'.join(out)
 
 

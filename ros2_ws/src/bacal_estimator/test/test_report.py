@@ -220,3 +220,22 @@ def test_report_tool_fails_with_one_clear_line(tmp_path, capsys):
     assert err.startswith('report: calibration: checksum: mismatch') and err.count('\n') == 1
     assert report_cli.main([str(tmp_path / 'absent.yaml'), '-o', str(tmp_path / 'r.html')]) == 1
     assert 'does not exist' in capsys.readouterr().err
+
+
+def test_the_files_own_verdicts_are_shown():
+    doc = synthetic_document()
+    doc['diagnostics'].update({
+        'p_value': 0.0001, 'chi2_limit_99': 88.38, 'chi2_ok': False,
+        'bias_jump': {'z': {'value_ug': 2.03, 'sigma_ug': 0.30, 'z': 6.87, 'flagged': True}},
+        'harmonics': {'face1_z_3phi': {'amplitude_ug': 1.1, 'p_value': 0.02,
+                                       'significant': False}},
+        'notes': ['chi is not estimable: a bias jump was detected'],
+        'control_test': {'limit_ug': 4.9, 'source': 'calibration dwells (in-sample)'}})
+    text = report.render_html(report.from_calibration(calibration(doc)))
+    # χ² 60.9 would pass on its own; the file's verdict says it failed and is what is shown
+    assert re.search(r'<td>60.90 / 60</td><td>≤ 88.38 \(99%\)</td><td class="FAIL">', text)
+    assert re.search(r'<td>z</td><td>\+2.030</td><td>0.300</td><td>\+6.87</td>'
+                     r'<td class="FAIL">FAIL</td>', text)
+    assert '<td>face1_z_3phi</td><td>1.100</td><td>0.020</td><td class="PASS">' in text
+    assert 'Note: chi is not estimable: a bias jump was detected' in text
+    assert 'Data: calibration dwells (in-sample); limit ±4.90 μg' in text
