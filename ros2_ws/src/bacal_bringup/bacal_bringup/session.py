@@ -24,7 +24,8 @@ from std_msgs.msg import String
 from bacal_bringup.graph import NodeCommand
 from bacal_bringup.progress import parse_status, ProgressView, StatusError
 from bacal_bringup.supervisor import choose_domain_id, Supervisor, SupervisorError
-from bacal_estimator.report import ReportError, write_report
+from bacal_estimator.report import (from_calibration, load_calibration, load_yaml, ReportError,
+                                    summary_line, write_report)
 
 STATUS_TOPIC = '/bacal/run/status'
 RESULT_TOPIC = '/bacal/estimator/result'
@@ -226,7 +227,11 @@ class RunSession:
     def write_report(self, truth: Path | None = None) -> list[Path]:
         """Write ``report.html`` and ``report.md`` from ``calibration.yaml`` (and the truth)."""
         try:
-            return write_report(self.out / 'calibration.yaml', self.out / 'report.html',
-                                truth=truth)
+            written = write_report(self.out / 'calibration.yaml', self.out / 'report.html',
+                                   truth=truth)
+            truth_doc = None if truth is None else load_yaml(truth, 'truth')
+            data = from_calibration(load_calibration(self.out / 'calibration.yaml'), truth_doc)
         except ReportError as exc:
             raise SessionError(f'report: {exc}') from None
+        self.view.message(f'calibration {summary_line(data)}')
+        return written

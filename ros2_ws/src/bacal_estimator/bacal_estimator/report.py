@@ -96,6 +96,8 @@ class ReportData:
         Provenance and run description shown in the header (plain strings and numbers).
     missing : list of str
         Sections the source did not carry.
+    overall : bool or None
+        The pipeline's overall verdict (``accuracy.passed``), None when the file has none.
     """
 
     parameters: list[ParameterRow]
@@ -108,6 +110,7 @@ class ReportData:
     chi2_verdict: dict[str, Any] = field(default_factory=dict)
     diagnostics: dict[str, Any] = field(default_factory=dict)
     control_limit_ug: float = CONTROL_LIMIT_UG
+    overall: bool | None = None
     envelope: dict[int, dict[str, list[float]]] = field(default_factory=dict)
     control_test: list[dict] = field(default_factory=list)
     truth: dict[str, float] | None = None
@@ -319,6 +322,9 @@ def from_calibration(cal: Calibration, truth: Mapping | None = None) -> ReportDa
         data.control_test = _parse_residuals(doc['control_test'], 'control_test')
     else:
         data.missing.append('control-test tilts (control_test)')
+    accuracy = doc.get('accuracy')
+    if isinstance(accuracy, dict) and isinstance(accuracy.get('passed'), bool):
+        data.overall = accuracy['passed']
     for key in ('provenance', 'stand', 'run'):
         if isinstance(doc.get(key), dict):
             data.info[key] = doc[key]
@@ -548,11 +554,50 @@ def truth_rows(data: ReportData) -> list[tuple[str, float, float, float, float]]
     return rows
 
 
+def failed_checks(data: ReportData) -> list[str]:
+    """Return the names of every failed check: requirements, χ², consistency, envelope."""
+    failed = [f'{r.name} σ' for r in data.parameters if r.passed is False]
+    if data.chi2 is not None and data.dof is not None and not chi2_verdict(data)[2]:
+        failed.append('χ²')
+    failed += [k for k, z in data.consistency.items() if abs(z) > 3.0]
+    for cap, entry in sorted(data.envelope.items()):
+        target = ENVELOPE_TARGETS_UG.get(float(cap))
+        if target is not None and any(v > target for v in entry['max_ug'][:2]):
+            failed.append(f'±{cap}° cap')
+    if any(not all(abs(v) <= data.control_limit_ug for v in r['ug'][:2])
+           for r in data.control_test):
+        failed.append('control test')
+    return failed
+
+
+def summary_line(data: ReportData) -> str:
+    """Return the one-line verdict of the report (also printed by the demo and the run)."""
+    failed = failed_checks(data)
+    if data.overall is not None:
+        verdict = 'PASS' if data.overall else 'FAIL'
+    else:
+        verdict = 'FAIL' if failed else 'PASS'
+    if failed:
+        text = f'verdict {verdict}: failed {", ".join(failed)}'
+    elif data.overall is False:
+        text = f'verdict {verdict}: the calibration file says accuracy.passed = false'
+    else:
+        text = f'verdict {verdict}: every check passed'
+    z_rows = truth_rows(data)
+    if z_rows:
+        worst = max(z_rows, key=lambda r: abs(r[4]))
+        text += f'; largest deviation from the truth {worst[0]} {worst[4]:+.2f}σ'
+    if data.missing:
+        text += f'; {len(data.missing)} section(s) missing from the file'
+    return text
+
+
 def build_sections(data: ReportData) -> list[Section]:
     """Lay out the report: every section with its tables and figures."""
     sections = []
 
     summary = Section('Summary')
+    summary.para(summary_line(data))
     fails = [r.name for r in data.parameters if r.passed is False]
     summary.para(
         f'{len(data.parameters)} parameters; '

@@ -239,3 +239,21 @@ def test_the_files_own_verdicts_are_shown():
     assert '<td>face1_z_3phi</td><td>1.100</td><td>0.020</td><td class="PASS">' in text
     assert 'Note: chi is not estimable: a bias jump was detected' in text
     assert 'Data: calibration dwells (in-sample); limit ±4.90 μg' in text
+
+
+def test_summary_line_names_every_failed_check():
+    doc = synthetic_document()
+    doc['parameters']['m_y']['sigma'] = 5.5
+    doc['diagnostics']['consistency']['b_z'] = -3.5
+    doc['envelope']['cap_45deg']['max_ug'][1] = 10.0
+    doc['control_test'][2]['ug'][0] = 6.0
+    line = report.summary_line(report.from_calibration(calibration(doc)))
+    assert line == 'verdict FAIL: failed m_y σ, b_z, ±45° cap, control test'
+    clean = report.summary_line(report.from_calibration(calibration(synthetic_document()),
+                                                        {'parameters': {'chi': 8.0}}))
+    assert clean.startswith('verdict PASS: every check passed; largest deviation from the '
+                            'truth chi ')
+    doc = synthetic_document()
+    doc['accuracy'] = {'passed': False}
+    assert report.summary_line(report.from_calibration(calibration(doc))).startswith(
+        'verdict FAIL: the calibration file says accuracy.passed = false')
