@@ -29,10 +29,12 @@ OUTPUT_AXES = np.array([[0.0, 1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
 IN_HAND_DIRECTION = np.array([math.sin(math.radians(30.0)), 0.0, math.cos(math.radians(30.0))])
 #: Extra white noise of the block in the operator's hands [g0, per sample].
 IN_HAND_NOISE = 1e-3
-#: Spacing factor of the flicker components' time constants and how far they reach beyond the
-#: flat band on either side: with these the floor is flat to about 3 % inside the band.
+#: Spacing factor of the flicker components' time constants and how far they reach below and
+#: above the flat band: the floor is flat to -5 %/+2 % inside the band and rolls off above it
+#: (to 0.55 B² at 10x the band's top), so dwells far apart in time are nearly independent.
 FLICKER_SPACING = math.sqrt(10.0)
-FLICKER_REACH = 30.0
+FLICKER_REACH_LOW = 30.0
+FLICKER_REACH_HIGH = 3.0
 
 
 def truth_stand(scenario: Scenario) -> Stand:
@@ -197,8 +199,10 @@ class BlockNoise:
     """White noise plus a flicker floor, per channel, generated sample by sample.
 
     The flicker part is a sum of first-order Gauss-Markov processes with time constants spaced
-    by √10 from band[0]/30 to band[1]·30, of equal variance scaled so that the Allan variance of
-    the total is σ²(T) = N²/T + B² (METHOD §6.1) inside the band. State carries across calls,
+    by √10 from band[0]/30 (but at least two samples) to band[1]·3, of equal variance scaled so
+    that the Allan variance of the total is σ²(T) = N²/T + B² (METHOD §6.1) inside the band
+    (geometric mean over the band; within -5 %/+2 % across it); above the band it rolls off, so
+    the floor does not turn into a bias wander over the whole run. State carries across calls,
     so consecutive batches form one stream.
 
     Parameters
@@ -221,8 +225,8 @@ class BlockNoise:
         lo, hi = noise.flicker_band_s
         self.band = (lo, hi)
         dt = 1.0 / self.rate_hz
-        first = max(lo / FLICKER_REACH, 2.0 * dt)
-        count = int(math.ceil(math.log(hi * FLICKER_REACH / first, FLICKER_SPACING))) + 1
+        first = max(lo / FLICKER_REACH_LOW, 2.0 * dt)
+        count = int(math.ceil(math.log(hi * FLICKER_REACH_HIGH / first, FLICKER_SPACING))) + 1
         self.taus = first * FLICKER_SPACING ** np.arange(count)
         grid = np.geomspace(lo, hi, 41)
         unit = sum(ou_allan_variance(grid, t) for t in self.taus)
@@ -235,7 +239,7 @@ class BlockNoise:
         """Return the model Allan variance at averaging times ``T`` [s], shape (len(T), 3) [g0²].
 
         This is the exact value of the generated process (white part N²/T plus the sum of the
-        Gauss-Markov components), ≈ N²/T + B² inside the band.
+        Gauss-Markov components), N²/T + B² within -5 %/+2 % of B² inside the band.
         """
         t = np.atleast_1d(np.asarray(T, dtype=float))
         flicker = sum(ou_allan_variance(t, tau) for tau in self.taus)

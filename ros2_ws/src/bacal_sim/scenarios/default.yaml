@@ -1,5 +1,7 @@
 # Virtual-stand scenario: a thesis-like raw block (METHOD.md §7.2 base parameters) on a stand
-# with the errors of §1.6. Every key is required except torsion, faults and plan.
+# with the errors of §1.6. The unmodelled systematics (drift, settling, periodic table error)
+# are kept small enough for the thesis plan without a drift model (METHOD §4.1: drift << 0.5
+# ug/h); raise them to study their effect. Every key is required except torsion, faults, plan.
 format: bacal-scenario/1            # file format id
 name: default                       # scenario name, written into the truth file
 
@@ -45,12 +47,12 @@ known:                              # what attestation and the level tell the es
 noise:                              # block noise and bias stability, per channel x, y, z
   white_ug_rtsec: [10.0, 10.0, 10.0]  # white density N: sigma(T) = N / sqrt(T), ug*sqrt(s)
   flicker_ug: [0.5, 0.5, 0.5]       # flicker floor B of the Allan deviation, ug
-  flicker_band_s: [1.0, 2000.0]     # averaging times over which the floor is flat, s
-  drift_ug_per_h: [0.3, -0.2, 0.4]  # linear bias drift from the start, ug/h
+  flicker_band_s: [1.0, 100.0]      # averaging times over which the floor is flat, s
+  drift_ug_per_h: [0.1, -0.1, 0.1]  # linear bias drift from the start, ug/h
   turn_on_ug: [5.0, 5.0, 5.0]       # turn-on bias repeatability per power-on, ug (1 sigma)
 
 transient:                          # settling after each turn: db(t) = db_ss (1 - exp(-t/tau))
-  tau_s: 90.0                       # time constant, s
+  tau_s: 30.0                       # time constant, s (settled to e^-2 after settle_s)
   delta_b_ss_ug: [3.0, -2.0, 4.0]   # full settling step per channel, ug
   reference_turn_deg: 15.0          # turns this large or larger get the full step, deg
 
@@ -67,9 +69,9 @@ table:                              # the rotary table (angles are table reading
   max_rate_deg_s: 10.0              # motor rate limit, deg/s of simulated time
   accel_deg_s2: 5.0                 # motor acceleration, deg/s2
   initial_angle_deg: 0.0            # reading at the start, deg
-  e1_arcsec: 0.2                    # periodic error, first harmonic amplitude, arcsec
+  e1_arcsec: 0.1                    # periodic error, first harmonic amplitude, arcsec
   alpha1_deg: 30.0                  # periodic error, first harmonic phase, deg
-  e2_arcsec: 0.15                   # periodic error, second harmonic amplitude, arcsec
+  e2_arcsec: 0.05                   # periodic error, second harmonic amplitude, arcsec
   alpha2_deg: -60.0                 # periodic error, second harmonic phase, deg
   position_noise_arcsec: 0.2        # random reading error per position (1 sigma), arcsec
   reading_noise_arcsec: 0.05        # white noise of each reading (1 sigma), arcsec

@@ -45,7 +45,7 @@ known:                              # what attestation and the level tell the es
 noise:                              # block noise and bias stability, per channel x, y, z
   white_ug_rtsec: [10.0, 10.0, 10.0]  # white density N: sigma(T) = N / sqrt(T), ug*sqrt(s)
   flicker_ug: [0.5, 0.5, 0.5]       # flicker floor B of the Allan deviation, ug
-  flicker_band_s: [1.0, 2000.0]     # averaging times over which the floor is flat, s
+  flicker_band_s: [1.0, 100.0]      # averaging times over which the floor is flat, s
   drift_ug_per_h: [0.3, -0.2, 0.4]  # linear bias drift from the start, ug/h
   turn_on_ug: [5.0, 5.0, 5.0]       # turn-on bias repeatability per power-on, ug (1 sigma)
 

@@ -66,8 +66,10 @@ def test_flicker_floor_dominates_long_averages():
                       turn_on_ug=(0.0,) * 3)
     T = np.geomspace(1.0, 2000.0, 25)
     device = BlockNoise(cfg, 100.0, np.random.default_rng(5))
-    npt.assert_allclose(np.sqrt(device.allan_variance(T)) / UG,
-                        np.tile([0.5, 1.0, 2.0], (25, 1)), rtol=0.03)
+    floor = np.sqrt(device.allan_variance(T)) / UG / [0.5, 1.0, 2.0]
+    assert np.all((floor > 0.97) & (floor < 1.01)), floor  # AVAR within -5 %/+2 %
+    above = np.sqrt(device.allan_variance([200_000.0]))[0] / UG / [0.5, 1.0, 2.0]
+    assert np.all(above < 0.5), above  # rolls off above the band
     noise = BlockNoise(cfg, 10.0, np.random.default_rng(5))
     x = noise.sample(400_000) / UG
     avar, windows = _allan(x, 2000)
