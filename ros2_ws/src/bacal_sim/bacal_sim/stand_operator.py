@@ -13,6 +13,7 @@ import math
 import numpy as np
 
 from bacal_sim.scenario import OperatorConfig
+from bacal_sim.table import TARGET_LIMIT_DEG
 
 ARCSEC_DEG = 1.0 / 3600.0
 
@@ -58,6 +59,7 @@ class Operator:
         self.face_target = 0
         self.busy_until = 0.0
         self.last_target: float | None = None
+        self.rejected_targets: list[float] = []
 
     def start(self, t: float) -> None:
         """Mount the block on face 1 at the start and announce it after ``mount_s``."""
@@ -91,11 +93,16 @@ class Operator:
     def on_next_angle(self, t: float, angle_rad: float) -> bool:
         """React to a new next angle [rad] at ``t``; return whether a turn was scheduled.
 
-        NaN (no next angle), a motorised table and a repeat of the last target need nothing.
+        NaN (no next angle), a motorised table and a repeat of the last target need nothing; a
+        target the table cannot reach (beyond ±360° with the overshoot) is refused and kept in
+        :attr:`rejected_targets` [deg].
         """
         if not self.manual_table or not math.isfinite(angle_rad):
             return False
         target = math.degrees(angle_rad)
+        if abs(target) + self.config.overshoot_deg > TARGET_LIMIT_DEG:
+            self.rejected_targets.append(target)
+            return False
         if self.last_target is not None and abs(target - self.last_target) < 1e-9:
             return False
         self.last_target = target

@@ -12,6 +12,7 @@ simulated time, and plays the operator: it reads ``/bacal/run/next_angle`` and
 """
 
 import argparse
+import math
 import os
 from pathlib import Path
 import queue
@@ -171,7 +172,13 @@ class VirtualStandNode(Node):
                     while not self.inbox.empty():
                         kind, value = self.inbox.get_nowait()
                         if kind == 'next_angle':
-                            self.stand.on_next_angle(t, value)
+                            if not self.stand.on_next_angle(t, value) \
+                                    and self.stand.operator.rejected_targets[-1:] == \
+                                    [math.degrees(value)]:
+                                self.get_logger().warn(
+                                    f'operator: next angle {math.degrees(value):.3f} deg is '
+                                    'beyond the table range of +-360 deg; not turning',
+                                    throttle_duration_sec=10.0)
                         else:
                             self.stand.on_face_request(t, int(value))
                     faces = self.stand.advance(t)

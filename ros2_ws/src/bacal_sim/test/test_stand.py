@@ -75,6 +75,8 @@ def test_operator_mounts_face_1_then_turns_with_overshoot_and_correction(short_d
     final = readings[-1]
     assert abs(final - 45.0) * 3600 < 4 * 2.0 and final != 45.0
     assert not stand.on_next_angle(stand.t, math.nan)
+    assert not stand.on_next_angle(stand.t, math.radians(359.8))  # + 0.4 overshoot: too far
+    assert stand.operator.rejected_targets == [pytest.approx(359.8)]
 
 
 def test_operator_remounts_and_leaves_a_motorised_table_alone(short_data, make_quiet):
