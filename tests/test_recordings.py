@@ -135,7 +135,8 @@ def test_play_then_record_gives_the_same_messages_on_the_same_timeline(
     rec = recorder(processes, executable, 'recorder', copy, '-p', 'use_sim_time:=true')
     wait_for(lambda: 'recording /bacal' in processes.log('recorder'), 30, what='the recorder')
     play = processes.run('play', [str(executable('bacal_estimator', 'play')), str(original),
-                                  '--speed', '2', '--delay', '1.5', '--linger', '1.5'],
+                                  '--speed', '2', '--delay', '0.5', '--linger', '1.5',
+                                  '--wait-for-subscribers', '30'],
                          timeout=60)
     assert play.returncode == 0, play.stderr
     time.sleep(0.5)

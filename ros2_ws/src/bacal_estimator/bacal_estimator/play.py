@@ -1,6 +1,7 @@
 """Play a recording back onto its topics, with ``/clock``, at a chosen speed.
 
-``play BAG [--speed N] [--topics T ...] [--clock-hz F] [--delay S] [--linger S]``
+``play BAG [--speed N] [--topics T ...] [--clock-hz F] [--delay S] [--wait-for-subscribers S]
+[--linger S]``
 
 Each message is republished as the CDR bytes recorded, at wall time
 ``start + (log_time - first_log_time) / speed``, on a publisher with the recorded QoS
@@ -54,6 +55,9 @@ def parse_args(argv: Optional[list[str]]) -> argparse.Namespace:
     parser.add_argument('--delay', type=float, default=1.0,
                         help='wall seconds to wait after creating publishers, for discovery '
                              '(default 1)')
+    parser.add_argument('--wait-for-subscribers', type=float, default=0.0, metavar='S',
+                        help='after --delay, wait up to S wall seconds until every topic has a '
+                             'subscriber (default 0: do not wait)')
     parser.add_argument('--linger', type=float, default=1.0,
                         help='wall seconds to keep publishers alive after the last message '
                              '(default 1)')
@@ -62,8 +66,8 @@ def parse_args(argv: Optional[list[str]]) -> argparse.Namespace:
         parser.error(f'--speed must be > 0, got {args.speed}')
     if args.clock_hz < 0:
         parser.error(f'--clock-hz must be >= 0, got {args.clock_hz}')
-    if args.delay < 0 or args.linger < 0:
-        parser.error('--delay and --linger must be >= 0')
+    if args.delay < 0 or args.linger < 0 or args.wait_for_subscribers < 0:
+        parser.error('--delay, --wait-for-subscribers and --linger must be >= 0')
     return args
 
 
@@ -94,6 +98,16 @@ class Player(Node):
                                                                    playback_qos(info))
         self.clock_pub = self.create_publisher(Clock, '/clock', 10)
         self.last_clock = -1
+
+    def wait_for_subscribers(self, timeout: float) -> list[str]:
+        """Wait until every topic has a subscriber; return the topics still without one."""
+        deadline = time.monotonic() + timeout
+        while True:
+            lonely = [t for t, p in self.publishers_by_topic.items()
+                      if p.get_subscription_count() == 0]
+            if not lonely or time.monotonic() >= deadline or not rclpy.ok():
+                return lonely
+            time.sleep(0.05)
 
     def publish_clock(self, t_ns: int) -> None:
         if t_ns <= self.last_clock:
@@ -149,6 +163,11 @@ def main(argv: Optional[list[str]] = None) -> int:
         recording = bag.Bag(args.bag)
         node = Player(recording, args.topics)
         time.sleep(args.delay)
+        if args.wait_for_subscribers > 0:
+            lonely = node.wait_for_subscribers(args.wait_for_subscribers)
+            if lonely:
+                node.get_logger().warning(f'no subscriber after {args.wait_for_subscribers:g} '
+                                          f's on: {", ".join(lonely)}; playing anyway')
         node.get_logger().info(f'playing {args.bag} at speed {args.speed:g}: '
                                + ', '.join(node.publishers_by_topic))
         sent = node.play(args.speed, args.clock_hz)

@@ -201,12 +201,15 @@ def test_play_republishes_with_clock_and_recorded_qos(processes, executable, wai
                                                       tmp_path):
     rec = tmp_path / 'rec'
     t0 = write_playable(rec)
-    processes.start('early', [sys.executable, PEER, 'listen', '--duration', '8',
-                              '--latched', '/bacal/run/face', '/bacal/turntable/angle',
-                              '/bacal/run/face', '/clock'])
+    early = processes.start('early', [sys.executable, PEER, 'listen', '--duration', '12',
+                                      '--latched', '/bacal/run/face',
+                                      '--latched', '/bacal/estimator/result',
+                                      '/bacal/turntable/angle', '/bacal/run/face',
+                                      '/bacal/estimator/result', '/clock'])
     wait_for(lambda: 'listening' in processes.log('early'), 30, what='the listener')
     play = processes.start('play', [str(executable('bacal_estimator', 'play')), str(rec),
-                                    '--speed', '4', '--delay', '1.5', '--linger', '6'])
+                                    '--speed', '4', '--delay', '0.5', '--linger', '6',
+                                    '--wait-for-subscribers', '20'])
     wait_for(lambda: 'played 102 messages' in processes.log('play'), 30, what='playback')
     late = processes.start('late', [sys.executable, PEER, 'listen', '--duration', '2.5',
                                     '--latched', '/bacal/estimator/result',
@@ -215,6 +218,7 @@ def test_play_republishes_with_clock_and_recorded_qos(processes, executable, wai
     late.wait(30)
     play.wait(30)
     assert play.returncode == 0, processes.log('play')
+    early.wait(30)
     got = json.loads(processes.log('early').splitlines()[-1])
     assert got['/bacal/turntable/angle'] == [i * 1e-3 for i in range(100)]
     assert got['/bacal/run/face'] == [1]
