@@ -28,8 +28,9 @@ def test_default_plan_is_the_thesis_plan():
     assert (plan.settle_s, plan.dwell_s) == (60.0, 200.0)
 
 
-def test_every_key_of_the_short_scenario_is_commented():
-    for line in (SCENARIOS / 'short.yaml').read_text().splitlines():
+@pytest.mark.parametrize('name', ['default', 'short'])
+def test_every_key_of_the_shipped_scenarios_is_commented(name):
+    for line in (SCENARIOS / f'{name}.yaml').read_text().splitlines():
         if line.strip() and not line.lstrip().startswith('#') and ':' in line \
                 and not line.rstrip().endswith(':'):
             assert '#' in line, f'uncommented key: {line}'
