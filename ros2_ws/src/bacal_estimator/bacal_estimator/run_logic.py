@@ -22,9 +22,9 @@ of family). Accepted dwells carry mean(C_k)/n scaled per channel by max(1, r), s
 never claims more than either the device or the scatter supports.
 
 Data recorded while the face is 0 or unknown are never used; a face change aborts a dwell.
-After a dwell, the next one at the same still position starts at once if the plan still needs
-that angle on this face (the time-symmetric schedule repeats its turning points); otherwise the
-table must move first.
+After a dwell, the next one at the same still position starts at once if the plan's next
+position on this face is that angle (the time-symmetric schedule repeats its turning points; a
+rejected dwell is retried); otherwise the table must move first.
 """
 
 from dataclasses import dataclass, field
@@ -540,7 +540,9 @@ class RunLogic:
         self.records.append(record)
         if record.accepted and record.plan_index is not None:
             self.progress.mark(record.plan_index)
-        if self.progress.match(seg.face, seg.anchor) is not None:
+        nxt = self.progress.next_position(seg.face)
+        if nxt is not None and \
+                abs(angle_difference(nxt.phi, seg.anchor)) <= self.progress.tolerance_rad:
             self._segment = _Segment(anchor=seg.anchor, t_a=seg.t_b, t_b=seg.t_b + self._dwell,
                                      face=seg.face, last_angle_ns=seg.last_angle_ns)
         else:

@@ -305,13 +305,18 @@ def test_time_symmetric_turning_point_is_averaged_twice_without_moving():
     plan = Plan.build('time_symmetric', step_deg=45.0, half_range_deg=45.0)
     s = Streams(seed=10)
     s.set_face(1)
-    s.move_to(225.0 - 360.0)
+    for deg in (-45.0, 0.0, 45.0, 135.0, 180.0):
+        s.move_to(deg, rate_dps=60.0)
+        s.hold(26.0)
+    s.move_to(225.0, rate_dps=60.0)
     s.hold(50.0)
     logic = RunLogic(SETTINGS, plan)
     records = closed(feed(logic, s.events()))
-    assert [r.accepted for r in records] == [True, True]
-    assert records[1].t_start >= records[0].t_end
-    assert logic.progress.done_count(1) == 2
+    assert [r.accepted for r in records] == [True] * 7
+    assert records[6].t_start >= records[5].t_end
+    assert [round(math.degrees(r.phi)) for r in records[5:]] == [225, 225]
+    assert logic.progress.done_count(1) == 7
+    assert logic.status()['next_angle_deg'] == pytest.approx(180.0)
 
 
 def test_reset_forgets_dwells_and_progress():
@@ -350,3 +355,16 @@ def test_message_adapters_read_the_contract_fields_and_name_what_is_wrong():
     rejected = logic.add_imu(imu)
     assert 'diagonal [-1.0, 0.0, 0.0] is not > 0 (no covariance reported?)' in \
         rejected[0].reason
+
+
+def test_a_later_repeat_of_the_same_angle_waits_for_the_table_to_move_first():
+    plan = Plan.build('time_symmetric', step_deg=45.0, half_range_deg=45.0)
+    s = Streams(seed=12)
+    s.set_face(1)
+    s.move_to(-45.0)          # first position; -45 comes again only at the end of the face
+    s.hold(50.0)
+    logic = RunLogic(SETTINGS, plan)
+    records = closed(feed(logic, s.events()))
+    assert [r.accepted for r in records] == [True]
+    assert logic.state() == 'waiting_for_move'
+    assert logic.status()['next_angle_deg'] == pytest.approx(0.0)
