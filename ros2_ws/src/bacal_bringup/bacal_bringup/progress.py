@@ -248,29 +248,45 @@ class ProgressView:
         self.speed = speed
         self.last: Status | None = None
         self.t0: float | None = None
+        self.closed_stream = False
         self._drawn = 0
+
+    def _write(self, text: str) -> None:
+        # A closed terminal (SIGHUP, a broken pipe) must not stop the run from shutting down.
+        if not self.closed_stream:
+            try:
+                self.stream.write(text)
+            except (OSError, ValueError):
+                self.closed_stream = True
+
+    def _flush(self) -> None:
+        if not self.closed_stream:
+            try:
+                self.stream.flush()
+            except (OSError, ValueError):
+                self.closed_stream = True
 
     def _erase(self) -> None:
         if self._drawn:
-            self.stream.write(f'\x1b[{self._drawn}F' + '\x1b[2K\n' * self._drawn
-                              + f'\x1b[{self._drawn}F')
+            self._write(f'\x1b[{self._drawn}F' + '\x1b[2K\n' * self._drawn
+                        + f'\x1b[{self._drawn}F')
             self._drawn = 0
 
     def _draw(self) -> None:
         if self.tty and self.last is not None:
             lines = render_lines(self.last, self.width, self.speed)
-            self.stream.write(''.join(f'\x1b[2K{line}\n' for line in lines))
+            self._write(''.join(f'\x1b[2K{line}\n' for line in lines))
             self._drawn = len(lines)
 
     def message(self, text: str) -> None:
         """Print a line above the progress block (or just the line when not a TTY)."""
         if self.tty:
             self._erase()
-            self.stream.write(text + '\n')
+            self._write(text + '\n')
             self._draw()
         else:
-            self.stream.write(text + '\n')
-        self.stream.flush()
+            self._write(text + '\n')
+        self._flush()
 
     def update(self, status: Status) -> None:
         """Show a new status."""
@@ -281,14 +297,14 @@ class ProgressView:
         if self.tty:
             self._erase()
             for line in events:
-                self.stream.write(line + '\n')
+                self._write(line + '\n')
             self._draw()
         else:
             for line in events:
-                self.stream.write(line + '\n')
-        self.stream.flush()
+                self._write(line + '\n')
+        self._flush()
 
     def close(self) -> None:
         """Leave the last block on screen and stop redrawing."""
         self._drawn = 0
-        self.stream.flush()
+        self._flush()

@@ -38,10 +38,11 @@ class SessionError(RuntimeError):
 
 
 def interrupt_on_sigterm() -> None:
-    """Treat SIGTERM (``kill``, a CI time-out) like Ctrl-C: stop the graph in order."""
+    """Treat SIGTERM (``kill``, a CI time-out) and SIGHUP (terminal closed) like Ctrl-C."""
     def handler(signum: int, frame: object) -> None:
         raise KeyboardInterrupt
     signal.signal(signal.SIGTERM, handler)
+    signal.signal(signal.SIGHUP, handler)
 
 
 def installed_executable(package: str, executable: str) -> Path:

@@ -103,3 +103,13 @@ def test_rejects_a_non_numeric_eta():
 def test_rejects_text_that_is_not_a_mapping():
     with pytest.raises(StatusError, match=r'status: expected a mapping, got str'):
         progress.parse_status('just text')
+
+
+def test_a_closed_stream_does_not_raise():
+    out = io.StringIO()
+    view = progress.ProgressView(out, tty=True)
+    out.close()
+    view.update(progress.parse_status(status_text()))
+    view.message('still here')
+    view.close()
+    assert view.closed_stream
