@@ -1,7 +1,8 @@
 """Test peer process for the recorder and play tests: publish contract topics, or listen.
 
-``recording_peer.py publish --count N --rate HZ [--face F] [--hold S]`` publishes the latched
-``/bacal/run/face`` and ``/bacal/run/status`` first, then N angle readings (``position[0]`` =
+``recording_peer.py publish --count N --rate HZ [--face F] [--wait S] [--hold S]`` publishes
+the latched ``/bacal/run/face`` and ``/bacal/run/status`` first, waits up to S seconds for a
+subscriber on the angle and Imu topics, then N angle readings (``position[0]`` =
 index * 1e-3, ``header.stamp`` = wall time; velocity and effort cycle through empty and
 one-element shapes), an Imu window every 10th, and a message on a topic the recorder must
 ignore; it prints ``published N`` and holds its publishers for S seconds.
@@ -39,7 +40,10 @@ def publish(args: argparse.Namespace) -> None:
     other = node.create_publisher(String, '/not_bacal/chatter', 10)
     face.publish(UInt8(data=args.face))
     status.publish(String(data='state: test'))
-    time.sleep(args.wait)
+    deadline = time.monotonic() + args.wait
+    while time.monotonic() < deadline and not (angle.get_subscription_count()
+                                               and imu.get_subscription_count()):
+        time.sleep(0.05)
     period = 1.0 / args.rate
     start = time.monotonic()
     for i in range(args.count):

@@ -97,7 +97,7 @@ def test_recorder_records_contract_topics_and_finishes_on_signal(
         processes, executable, wait_for, tmp_path, stop_signal):
     out = tmp_path / 'rec'
     pub = processes.start('pub', [sys.executable, PEER, 'publish', '--count', '150',
-                                  '--rate', '50', '--face', '2', '--wait', '1.5',
+                                  '--rate', '50', '--face', '2', '--wait', '30',
                                   '--hold', '1'])
     recorder = start_recorder(processes, executable, tmp_path, out)
     wait_for(lambda: 'published 150' in processes.log('pub'), 30, what='the publisher')
