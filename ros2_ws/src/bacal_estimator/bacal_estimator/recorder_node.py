@@ -127,6 +127,10 @@ class RecorderNode(Node):
         self.prefixes = self._param(
             'topics', DEFAULT_TOPICS, ParameterType.PARAMETER_STRING_ARRAY,
             'topic names recorded, with every topic under them')
+        bad = [t for t in self.prefixes if not t.startswith('/')]
+        if not self.prefixes or bad:
+            raise ValueError(f'topics must be absolute topic names (at least one), got '
+                             f'{list(self.prefixes)!r}')
         period = self._param(
             'discovery_period_s', 0.5, ParameterType.PARAMETER_DOUBLE,
             'how often the graph is searched for new topics, s',

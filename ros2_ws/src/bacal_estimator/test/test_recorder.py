@@ -163,6 +163,16 @@ def test_recorder_refuses_an_existing_output(processes, executable, tmp_path):
     assert 'Traceback' not in result.stderr
 
 
+def test_recorder_refuses_relative_topic_names(processes, executable, tmp_path):
+    result = processes.run('recorder', [str(executable('bacal_estimator', 'recorder')),
+                                        '--ros-args', '-p', f'output_dir:={tmp_path / "rec"}',
+                                        '-p', 'topics:=[bacal]'], timeout=30)
+    assert result.returncode == 1
+    assert "recorder: topics must be absolute topic names (at least one), got ['bacal']" in \
+        result.stderr
+    assert not (tmp_path / 'rec').exists()
+
+
 def test_recorder_refuses_an_unreadable_stand_file(processes, executable, tmp_path):
     missing = tmp_path / 'no_stand.yaml'
     result = processes.run('recorder', [str(executable('bacal_estimator', 'recorder')),
