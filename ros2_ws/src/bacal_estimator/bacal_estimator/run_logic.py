@@ -402,6 +402,9 @@ class RunLogic:
             'eta_s': eta,
             'dwells_accepted': len(self.accepted),
             'dwells_rejected': len(self.records) - len(self.accepted),
+            'last_dwell': None if not self.records else {
+                'index': self.records[-1].index, 'face': self.records[-1].face,
+                'accepted': self.records[-1].accepted, 'reason': self.records[-1].reason},
             'warnings': dict(self.counters),
         }
 

@@ -90,12 +90,16 @@ def test_a_table_moving_during_averaging_rejects_the_dwell_with_the_reason():
     s.hold(12.0)
     s.phi += 20 * ARCSEC
     s.hold(30.0)
-    records = closed(feed(RunLogic(SETTINGS, SMALL_PLAN), s.events()))
+    logic = RunLogic(SETTINGS, SMALL_PLAN)
+    records = closed(feed(logic, s.events()))
     assert not records[0].accepted
     assert records[0].reason.startswith('table moved at t=')
     assert re.search(r'is \+(19|20)\.\d arcsec from the dwell angle', records[0].reason)
     # after the move the table settles again and a good dwell follows
     assert records[1].accepted
+    assert logic.status()['dwells_rejected'] == 1
+    assert logic.status()['last_dwell'] == {'index': 1, 'face': 1, 'accepted': True,
+                                            'reason': ''}
 
 
 def test_motion_during_settling_only_restarts_the_settling():
