@@ -81,8 +81,10 @@ def test_demo_calibrates_records_and_reports(tmp_path, ros_env):
     assert msg.orientation_covariance[0] == -1.0
 
     html = (out / 'report.html').read_text()
-    assert len(re.findall(r'<img alt="[^"]+" src="data:image/png;base64,', html)) == 4
+    assert len(re.findall(r'<img alt="[^"]+" src="data:image/png;base64,', html)) == 5
     assert 'Estimate against the simulated truth' in html
+    assert 'Control test against the simulated truth (noise-free)' in html
+    assert 'Not in this calibration file' not in html
     assert (out / 'report.md').is_file()
     for name in ('virtual_stand', 'turntable', 'accel', 'estimator', 'recorder'):
         assert (out / 'logs' / f'{name}.log').stat().st_size > 0, name

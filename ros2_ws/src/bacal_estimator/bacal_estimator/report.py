@@ -27,8 +27,10 @@ import yaml
 
 from bacal_estimator.calfile import Calibration, CalibrationFileError, read_calibration
 from bacal_estimator.calibration import ENVELOPE_TARGETS_UG, REQUIREMENTS
+from bacal_estimator.diagnostics import CONTROL_ANGLES_DEG
 from bacal_estimator.geometry import log_so3
-from bacal_estimator.units import ARCSEC, UG
+from bacal_estimator.model import Parameters, predict, Stand
+from bacal_estimator.units import ARCSEC, PARAMETER_NAMES, UG
 
 #: Control-test limit of METHOD.md §4.8 item 5 when the file does not state its own: 1″·g₀, μg.
 CONTROL_LIMIT_UG = ARCSEC / UG
@@ -98,6 +100,8 @@ class ReportData:
         Sections the source did not carry.
     overall : bool or None
         The pipeline's overall verdict (``accuracy.passed``), None when the file has none.
+    truth_control : list of dict
+        Noise-free control test against the truth (:func:`control_test_from_truth`).
     """
 
     parameters: list[ParameterRow]
@@ -111,6 +115,7 @@ class ReportData:
     diagnostics: dict[str, Any] = field(default_factory=dict)
     control_limit_ug: float = CONTROL_LIMIT_UG
     overall: bool | None = None
+    truth_control: list[dict] = field(default_factory=list)
     envelope: dict[int, dict[str, list[float]]] = field(default_factory=dict)
     control_test: list[dict] = field(default_factory=list)
     truth: dict[str, float] | None = None
@@ -261,6 +266,70 @@ def load_calibration(source: str | Path) -> Calibration:
         raise ReportError(f'calibration: cannot read {source}: {exc.strerror}') from None
 
 
+def _stand(section: Any, where: str, chi_arcsec: float | None = None) -> Stand:
+    if not isinstance(section, dict):
+        raise ReportError(f'{where}: expected a mapping of the stand quantities, got {section!r}')
+    try:
+        return Stand.from_report(gamma_deg=section['gamma_deg'],
+                                 delta_arcsec=section['delta_arcsec'],
+                                 level_arcsec=tuple(section['level_arcsec']),
+                                 g_local_mps2=section['g_local_mps2'], chi_arcsec=chi_arcsec)
+    except KeyError as exc:
+        raise ReportError(f'{where}: missing {exc.args[0]}') from None
+    except (TypeError, ValueError) as exc:
+        raise ReportError(f'{where}: {exc}') from None
+
+
+def control_test_from_truth(cal: Calibration, truth: Mapping,
+                            angles_deg: Sequence[float] = CONTROL_ANGLES_DEG) -> list[dict]:
+    """Return the noise-free control test of a calibration against the simulated truth.
+
+    The true block on the true stand (truth ``parameters``, ``alignment.R_n``, ``stand``) gives
+    the output at the control tilts of METHOD.md §4.8 item 5 on both faces; the calibration's
+    model on the stand it was told (``stand`` section of the file) predicts it. Their difference
+    is what a perfect control test would show after this calibration: estimation error plus
+    the error of the known stand quantities, without noise.
+
+    Parameters
+    ----------
+    cal : Calibration
+        The calibration file (needs its ``stand`` section).
+    truth : mapping
+        The virtual stand's truth document.
+    angles_deg : sequence of float
+        Control tilts (table readings) [deg].
+
+    Returns
+    -------
+    list of dict
+        Per face and angle: ``face``, ``phi_deg``, ``ug`` (3 residuals, μg).
+    """
+    values = parse_truth(truth)
+    missing = [n for n in PARAMETER_NAMES if n not in values]
+    if missing:
+        raise ReportError(f'truth.parameters: missing {", ".join(missing)}')
+    alignment = truth.get('alignment')
+    if not isinstance(alignment, dict) or 'R_n' not in alignment:
+        raise ReportError('truth.alignment.R_n: missing (the nominal mounting of the truth)')
+    R_n = np.array([_vector3(r, f'truth.alignment.R_n[{i}]')
+                    for i, r in enumerate(alignment['R_n'])])
+    true_params = Parameters.from_report({n: values[n] for n in PARAMETER_NAMES}, R_n=R_n)
+    true_stand = _stand(truth.get('stand'), 'truth.stand')
+    told = cal.sections.get('stand')
+    chi = told.get('chi') if isinstance(told, dict) else None
+    known_chi = chi.get('known_arcsec') if isinstance(chi, dict) else None
+    est_stand = _stand(told, 'stand', None if known_chi is None else float(known_chi))
+    est_params = cal.to_parameters()
+    phi = np.radians(np.asarray(angles_deg, dtype=float))
+    rows = []
+    for face in (1, 2):
+        diff = (predict(phi, face, true_params, true_stand)
+                - predict(phi, face, est_params, est_stand)) / UG
+        rows += [{'face': face, 'phi_deg': float(a), 'ug': [float(v) for v in d]}
+                 for a, d in zip(angles_deg, diff)]
+    return rows
+
+
 def from_calibration(cal: Calibration, truth: Mapping | None = None) -> ReportData:
     """Collect the report contents from a calibration file and an optional truth.
 
@@ -331,6 +400,10 @@ def from_calibration(cal: Calibration, truth: Mapping | None = None) -> ReportDa
     if truth is not None:
         data.truth = parse_truth(truth)
         data.truth_C = parse_truth_alignment(truth)
+        try:
+            data.truth_control = control_test_from_truth(cal, truth)
+        except ReportError as exc:
+            data.missing.append(f'control test against the truth ({exc})')
     return data
 
 
@@ -588,7 +661,7 @@ def summary_line(data: ReportData) -> str:
         worst = max(z_rows, key=lambda r: abs(r[4]))
         text += f'; largest deviation from the truth {worst[0]} {worst[4]:+.2f}σ'
     if data.missing:
-        text += f'; {len(data.missing)} section(s) missing from the file'
+        text += f'; {len(data.missing)} section(s) not available'
     return text
 
 
@@ -728,6 +801,16 @@ def build_sections(data: ReportData) -> list[Section]:
                    for r in data.control_test])
         ctl.figure('Control-test residuals',
                    figure_control(data.control_test, data.control_limit_ug))
+    if data.truth_control:
+        ctl.para('Against the simulated truth (virtual stand): the true block on the true stand '
+                 'at the control tilts, minus the calibrated model on the stand it was told — '
+                 'what a noise-free control test would show after this calibration.')
+        ctl.table(['face', 'φ, deg', 'x, μg', 'y, μg', 'z, μg', 'verdict (x, y)'],
+                  [[str(r['face']), f"{r['phi_deg']:.1f}"] + [f'{v:+.3f}' for v in r['ug']]
+                   + [_verdict(all(abs(v) <= data.control_limit_ug for v in r['ug'][:2]))]
+                   for r in data.truth_control])
+        ctl.figure('Control test against the simulated truth (noise-free)',
+                   figure_control(data.truth_control, data.control_limit_ug))
     sections.append(ctl)
 
     if z_rows:
@@ -742,8 +825,8 @@ def build_sections(data: ReportData) -> list[Section]:
 
     if data.missing:
         gone = Section('Not in this calibration file')
-        gone.para('These sections could not be checked because the calibration '
-                  'file does not carry them: ' + '; '.join(data.missing) + '.')
+        gone.para('These sections could not be checked because the calibration file (or the '
+                  'truth) does not carry what they need: ' + '; '.join(data.missing) + '.')
         sections.append(gone)
     return sections
 

@@ -44,6 +44,8 @@ def synthetic_document(seed: int = 7) -> dict:
     return {
         'format': 'bacal-calibration/1',
         'parameters': params,
+        'stand': {'gamma_deg': 45.0, 'delta_arcsec': 25.0, 'level_arcsec': [0.0, 0.0],
+                  'g_local_mps2': 9.8192, 'chi': {'estimated': True, 'known_arcsec': None}},
         'alignment': {'C_stand_block': [[float(v) for v in row] for row in C]},
         'diagnostics': {
             'iterations': [{'iteration': 1, 'max_step_over_sigma': 427.0, 'chi2': 9e6},
@@ -68,17 +70,25 @@ def calibration(doc: dict):
                                                sections))
 
 
+def full_truth() -> dict:
+    """Return a truth document as the virtual stand writes it (parameters, R_n, stand)."""
+    return {'parameters': {n: {'value': float(v), 'unit': unit(n)} for n, v in TRUTH.items()},
+            'alignment': {'R_n': np.eye(3).tolist()},
+            'stand': {'gamma_deg': 45.0, 'delta_arcsec': 25.0, 'level_arcsec': [0.0, 0.0],
+                      'g_local_mps2': 9.8192}}
+
+
 def figures(text: str) -> list[bytes]:
     return [base64.b64decode(m) for m in re.findall(r'data:image/png;base64,([A-Za-z0-9+/=]+)',
                                                     text)]
 
 
 def test_html_is_self_contained_with_every_figure():
-    data = report.from_calibration(calibration(synthetic_document()), {'parameters': TRUTH})
+    data = report.from_calibration(calibration(synthetic_document()), full_truth())
     text = report.render_html(data)
     pngs = figures(text)
-    # residuals, convergence, control test, truth
-    assert len(pngs) == 4
+    # residuals, convergence, control test, control test against the truth, truth
+    assert len(pngs) == 5
     assert all(p.startswith(b'\x89PNG\r\n\x1a\n') and len(p) > 5000 for p in pngs)
     assert not re.search(r'(src|href)="(?!data:)', text), 'the page links an external resource'
     assert 'Not in this calibration file' not in text
@@ -148,9 +158,9 @@ def test_residual_statistics_per_face():
 
 
 def test_markdown_twin_has_the_same_tables():
-    data = report.from_calibration(calibration(synthetic_document()), {'parameters': TRUTH})
+    data = report.from_calibration(calibration(synthetic_document()), full_truth())
     text = report.render_markdown(data)
-    assert text.count('![') == 4
+    assert text.count('![') == 5
     assert '| parameter | value | 1σ | unit | requirement (1σ) | verdict |' in text
     assert len(re.findall(r'^\| (b_x|chi) \|', text, re.MULTILINE)) == 4
 
@@ -202,10 +212,10 @@ def test_report_tool_writes_html_and_markdown(tmp_path, capsys):
     cal = tmp_path / 'calibration.yaml'
     write_file(cal, synthetic_document())
     truth = tmp_path / 'truth.yaml'
-    truth.write_text(yaml.safe_dump({'parameters': TRUTH}))
+    truth.write_text(yaml.safe_dump(full_truth()))
     out = tmp_path / 'out' / 'report.html'
     assert report_cli.main([str(cal), '--truth', str(truth), '-o', str(out)]) == 0
-    assert len(figures(out.read_text())) == 4
+    assert len(figures(out.read_text())) == 5
     assert out.with_suffix('.md').is_file()
     assert f'report written: {out}' in capsys.readouterr().out
 
@@ -257,3 +267,36 @@ def test_summary_line_names_every_failed_check():
     doc['accuracy'] = {'passed': False}
     assert report.summary_line(report.from_calibration(calibration(doc))).startswith(
         'verdict FAIL: the calibration file says accuracy.passed = false')
+
+
+def control_case(level_told: list[float]):
+    stand = {'gamma_deg': 45.0, 'delta_arcsec': 25.0, 'level_arcsec': [0.3, -0.4],
+             'g_local_mps2': 9.8192}
+    R_n = exp_so3(np.radians([0.5, -0.8, 2.0]))
+    e = np.array([TRUTH['e_x'], TRUTH['e_y'], TRUTH['e_z']]) * ARCSEC
+    truth = {'parameters': {n: {'value': float(v)} for n, v in TRUTH.items()},
+             'alignment': {'R_n': R_n.tolist()}, 'stand': stand}
+    params = {n: (float(v), 0.4) for n, v in TRUTH.items()}
+    told = dict(stand, level_arcsec=level_told, chi={'estimated': True, 'known_arcsec': None})
+    cal = read_calibration(format_calibration(params, R_n @ exp_so3(e), {'stand': told}))
+    rows = report.control_test_from_truth(cal, truth)
+    return {(r['face'], r['phi_deg']): np.array(r['ug']) for r in rows}
+
+
+def test_control_test_against_the_truth_vanishes_for_a_perfect_calibration():
+    rows = control_case([0.3, -0.4])
+    assert len(rows) == 28
+    np.testing.assert_allclose(np.array(list(rows.values())), 0.0, atol=1e-6)
+
+
+def test_control_test_against_the_truth_shows_a_level_error_on_its_face_only():
+    rows = control_case([1.3, -0.4])  # λ₁ told 1″ wrong
+    face1 = np.array([v for (face, _), v in rows.items() if face == 1])
+    face2 = np.array([v for (face, _), v in rows.items() if face == 2])
+    np.testing.assert_allclose(face2, 0.0, atol=1e-6)
+    # a 1″ roll about the table axis at φ = 0 moves block X by g·1″·sin(γ + the block's ≈ 2°
+    # azimuth on the face, R_n and e_z)
+    azimuth = np.radians(45.0 + 2.0) + TRUTH['e_z'] * ARCSEC
+    g_ug = 9.8192 / 9.80665 * ARCSEC / 1e-6
+    assert abs(rows[(1, 0.0)][0]) == pytest.approx(g_ug * np.sin(azimuth), rel=2e-3)
+    assert np.max(np.abs(face1[:, :2])) > 3.0
