@@ -102,13 +102,15 @@ def test_ctrl_c_stops_every_process_and_keeps_the_recording(tmp_path, demo_env):
             assert proc.poll() is None, proc.stderr.read()
             assert time.monotonic() < deadline, 'the demo did not get going'
             time.sleep(0.2)
-        time.sleep(3)
+        time.sleep(2)
+        before = printed.read_text()
+        assert 'calibration done' not in before, 'the run ended before Ctrl-C'
         os.kill(proc.pid, signal.SIGINT)
         _, stderr = proc.communicate(timeout=60)
     finally:
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
-    assert proc.returncode == 130, stderr
+    assert proc.returncode == 130, stderr + printed.read_text()[-2000:]
     assert 'interrupted; every process stopped, the recording is kept' in stderr
     assert 'Traceback' not in stderr
     assert (out / 'recording' / 'metadata.yaml').is_file(), 'the recorder did not finish'

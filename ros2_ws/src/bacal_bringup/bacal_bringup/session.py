@@ -143,9 +143,11 @@ class RunSession:
         dead = self.supervisor.exited()
         if dead:
             child = dead[0]
-            tail = self.supervisor.log_tail(child.name, 12)
-            raise SessionError(f'{child.name} exited with status {child.returncode}; its log '
-                               f'{child.log_path} ends:\n{tail}')
+            lines = [ln.strip() for ln in self.supervisor.log_tail(child.name, 40).splitlines()
+                     if ln.strip()]
+            last = f': {lines[-1]}' if lines else ''
+            raise SessionError(f'{child.name} exited with status {child.returncode}{last} '
+                               f'(see {child.log_path}); every other process was stopped')
 
     def wait_for_paths(self, paths: dict[str, Path], timeout: float) -> dict[str, Path]:
         """Wait until every path exists (ptys, files written by a child); return them."""

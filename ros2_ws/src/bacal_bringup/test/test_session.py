@@ -1,0 +1,46 @@
+"""Tests of the run session: a child that dies stops the run with one clear line."""
+
+import io
+import sys
+
+import pytest
+
+from bacal_bringup.graph import NodeCommand
+from bacal_bringup.progress import ProgressView
+from bacal_bringup.session import RunSession, SessionError
+
+pytestmark = pytest.mark.ros
+
+
+def test_a_dying_child_ends_the_run_with_its_last_log_line(tmp_path, monkeypatch, ros_env):
+    monkeypatch.setenv('ROS_DOMAIN_ID', ros_env['ROS_DOMAIN_ID'])
+    script = tmp_path / 'crash.py'
+    script.write_text('import sys, time\nprint("starting", flush=True)\ntime.sleep(0.5)\n'
+                      'print("Traceback (most recent call last):")\n'
+                      'print("KeyError: \'windows_dropped_gap\'", flush=True)\nsys.exit(3)\n')
+    survivor = tmp_path / 'survivor.py'
+    survivor.write_text('import time\ntime.sleep(60)\n')
+    scripts = {'crash': script, 'survivor': survivor}
+    out = tmp_path / 'run'
+    view = ProgressView(io.StringIO(), tty=False)
+    with pytest.raises(SessionError) as caught:
+        with RunSession(out, view, lookup=lambda package, exe: scripts[exe]) as session:
+            session.start(NodeCommand('survivor', 'pkg', 'survivor'))
+            session.start(NodeCommand('accel', 'pkg', 'crash'))
+            session.spin(20.0)
+    message = str(caught.value)
+    assert message == (f"accel exited with status 3: KeyError: 'windows_dropped_gap' "
+                       f"(see {out / 'logs' / 'accel.log'}); every other process was stopped")
+    assert '\n' not in message
+    survivor_child = session.supervisor.get('survivor')
+    assert survivor_child.returncode is not None, 'the other child was left running'
+
+
+@pytest.fixture(autouse=True)
+def python_scripts(monkeypatch):
+    """Run the stand-in scripts with this interpreter (they are not executable files)."""
+    import bacal_bringup.graph as graph
+
+    def argv(self, lookup):
+        return [sys.executable, str(lookup(self.package, self.executable)), *self.extra_args]
+    monkeypatch.setattr(graph.NodeCommand, 'argv', argv)
