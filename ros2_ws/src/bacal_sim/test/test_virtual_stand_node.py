@@ -113,17 +113,17 @@ def test_turntable_driver_moves_a_motorised_table(processes, executable, tmp_pat
                          position_noise_arcsec=0.0, reading_noise_arcsec=0.0)
     scenario_file = tmp_path / 'scenario.yaml'
     scenario_file.write_text(yaml.safe_dump(data))
-    proc = _start_stand(processes, executable, tmp_path, scenario_file, 5.0)
+    proc = _start_stand(processes, executable, tmp_path, scenario_file, 2.0)
     tty = tmp_path / 'tty'
     wait_for(lambda: (tty / 'turntable').is_symlink() or proc.poll() is not None, timeout=30,
              what='the turntable pty')
     processes.start('turntable_driver', [
         str(executable('bacal_turntable', 'turntable_driver')), '--ros-args',
         '-p', 'use_sim_time:=true', '-p', 'autostart:=true', '-p', f'port:={tty / "turntable"}'])
-    target = math.radians(-30.0)
-    seen = _probe(processes, 10.0, 'angle', f'target={target!r}')
+    target = math.radians(-90.0)  # 10 s of simulated motion, 5 s of wall time at speed 2
+    seen = _probe(processes, 12.0, 'angle', f'target={target!r}')
     deg = np.degrees([r['position'][0] for r in seen['angle']])
     rate = np.degrees([r['velocity'][0] for r in seen['angle']])
     assert deg.size > 20 and np.max(np.abs(rate)) <= data['table']['max_rate_deg_s'] + 1e-6
     assert np.any(np.abs(rate) > 0.5 * data['table']['max_rate_deg_s'])  # it did move
-    assert abs(deg[-1] - (-30.0)) <= 1e-8  # the reading at the protocol's resolution
+    assert abs(deg[-1] - (-90.0)) <= 1e-8  # the reading at the protocol's resolution
