@@ -11,6 +11,7 @@ virtual stand first, the recorder last, so the recording keeps every message.
 import os
 from pathlib import Path
 import signal
+import threading
 import time
 from typing import Callable
 
@@ -37,12 +38,18 @@ class SessionError(RuntimeError):
     """The run cannot go on; the message says what failed and where its log is."""
 
 
+#: Set by the signal handler: the run was asked to stop (checked by every spin, because a
+#: KeyboardInterrupt raised while Python runs a finaliser is printed and dropped).
+INTERRUPTED = threading.Event()
+
+
 def interrupt_on_sigterm() -> None:
-    """Treat SIGTERM (``kill``, a CI time-out) and SIGHUP (terminal closed) like Ctrl-C."""
+    """Treat SIGINT, SIGTERM (``kill``, a CI time-out) and SIGHUP (terminal closed) as Ctrl-C."""
     def handler(signum: int, frame: object) -> None:
+        INTERRUPTED.set()
         raise KeyboardInterrupt
-    signal.signal(signal.SIGTERM, handler)
-    signal.signal(signal.SIGHUP, handler)
+    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+        signal.signal(sig, handler)
 
 
 def installed_executable(package: str, executable: str) -> Path:
@@ -133,6 +140,8 @@ class RunSession:
         """Process callbacks for ``seconds`` and fail if a child died meanwhile."""
         deadline = time.monotonic() + seconds
         while True:
+            if INTERRUPTED.is_set():
+                raise KeyboardInterrupt
             rclpy.spin_once(self.node, timeout_sec=min(0.1, max(0.0, deadline - time.monotonic())))
             self.check_children()
             if time.monotonic() >= deadline:
