@@ -23,7 +23,8 @@ from rclpy.executors import ExternalShutdownException
 
 from bacal_bringup.graph import NodeCommand, stand_graph, STOP_FIRST
 from bacal_bringup.progress import ProgressView
-from bacal_bringup.session import interrupt_on_sigterm, RunSession, SessionError
+from bacal_bringup.session import (interrupt_on_sigterm, RunSession, SessionError,
+                                   shipped_driver_configs)
 
 DEFAULT_SPEED = 40.0
 
@@ -90,7 +91,7 @@ def run_demo(args: argparse.Namespace) -> int:
                                         'stand parameters': out / 'stand.yaml'}, timeout=60.0)
         for command in stand_graph(ports['stand parameters'], out,
                                    str(ports['turntable']), str(ports['accel']),
-                                   use_sim_time=True):
+                                   use_sim_time=True, driver_configs=shipped_driver_configs()):
             session.start(command)
         session.activate_drivers(('turntable_driver', 'accel_driver'), timeout=60.0)
         t0 = time.monotonic()

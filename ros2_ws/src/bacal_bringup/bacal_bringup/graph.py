@@ -55,22 +55,14 @@ def ros_value(value: Any) -> str:
     return text if text and all(c.isalnum() or c in '/._-' for c in text) else repr(text)
 
 
-def port_in_params(doc: Any, node_name: str) -> str | None:
-    """Return the ``port`` a ROS parameter file gives ``node_name`` (its key or ``/**``)."""
-    if not isinstance(doc, dict):
-        return None
-    for key in (node_name, f'/{node_name}', '/**'):
-        section = doc.get(key)
-        if isinstance(section, dict) and isinstance(section.get('ros__parameters'), dict):
-            port = section['ros__parameters'].get('port')
-            if isinstance(port, str) and port:
-                return port
-    return None
+def _with(first: Path | None, files: tuple[Path, ...]) -> tuple[Path, ...]:
+    return files if first is None else (Path(first), *files)
 
 
 def stand_graph(params_file: Path, output_dir: Path, turntable_port: str | None,
                 accel_port: str | None, use_sim_time: bool,
-                estimator_parameters: dict[str, Any] | None = None) -> list[NodeCommand]:
+                estimator_parameters: dict[str, Any] | None = None,
+                driver_configs: dict[str, Path] | None = None) -> list[NodeCommand]:
     """
     Return the four nodes of a run, recorder first so it sees every message from the start.
 
@@ -87,19 +79,25 @@ def stand_graph(params_file: Path, output_dir: Path, turntable_port: str | None,
         True on the virtual stand (``/clock``), False on the stand.
     estimator_parameters : dict, optional
         Further estimator parameters that override the file (e.g. ``drive_table``).
+    driver_configs : dict, optional
+        ``turntable``/``accel`` → the driver's shipped parameter file, read before
+        ``params_file`` (so the stand file and the ports given here override it).
     """
     common = {'use_sim_time': use_sim_time}
     files = (Path(params_file),)
+    configs = driver_configs or {}
     table = {} if turntable_port is None else {'port': turntable_port}
     accel = {} if accel_port is None else {'port': accel_port}
     return [
         NodeCommand('recorder', 'bacal_estimator', 'recorder', params_files=files,
                     parameters={**common, 'output_dir': str(Path(output_dir) / 'recording')},
                     stop_rank=STOP_LAST, node_name='bacal_recorder'),
-        NodeCommand('turntable', 'bacal_turntable', 'turntable_driver', params_files=files,
+        NodeCommand('turntable', 'bacal_turntable', 'turntable_driver',
+                    params_files=_with(configs.get('turntable'), files),
                     parameters={**common, **table, 'autostart': False},
                     node_name='turntable_driver'),
-        NodeCommand('accel', 'bacal_accel', 'accel_driver', params_files=files,
+        NodeCommand('accel', 'bacal_accel', 'accel_driver',
+                    params_files=_with(configs.get('accel'), files),
                     parameters={**common, **accel, 'autostart': False},
                     node_name='accel_driver'),
         NodeCommand('estimator', 'bacal_estimator', 'estimator', params_files=files,

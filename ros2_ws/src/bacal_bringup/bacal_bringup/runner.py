@@ -31,9 +31,10 @@ from rclpy.executors import ExternalShutdownException
 from std_msgs.msg import UInt8
 import yaml
 
-from bacal_bringup.graph import port_in_params, stand_graph
+from bacal_bringup.graph import stand_graph
 from bacal_bringup.progress import ProgressView, Status
-from bacal_bringup.session import interrupt_on_sigterm, RunSession, SessionError
+from bacal_bringup.session import (interrupt_on_sigterm, RunSession, SessionError,
+                                   shipped_driver_configs)
 from bacal_bringup.set_face import FACE_QOS, FACE_TOPIC
 
 ESTIMATOR_NODE = '/bacal_estimator'
@@ -138,14 +139,10 @@ def run(args: argparse.Namespace) -> int:
     if not args.config.is_file():
         raise SessionError(f'stand configuration {args.config} does not exist')
     try:
-        params = yaml.safe_load(args.config.read_text())
+        yaml.safe_load(args.config.read_text())
     except yaml.YAMLError as exc:
         raise SessionError(f'{args.config} is not valid YAML: {exc}') from None
-    for flag, given, node in (('--turntable-port', args.turntable_port, 'turntable_driver'),
-                              ('--accel-port', args.accel_port, 'accel_driver')):
-        if given is None and port_in_params(params, node) is None:
-            raise SessionError(f'no serial port for {node}: give {flag} PORT or set '
-                               f'{node}.ros__parameters.port in {args.config}')
+    shipped = shipped_driver_configs()
     out = (args.output or Path('runs') / time.strftime('%Y%m%dT%H%M%SZ', time.gmtime()))
     out = out.resolve()
     if (out / 'recording').exists():
@@ -157,7 +154,8 @@ def run(args: argparse.Namespace) -> int:
         view.message(f'bacal run: ROS_DOMAIN_ID={session.domain_id}, output {out}')
         for command in stand_graph(args.config.resolve(), out, args.turntable_port,
                                    args.accel_port, use_sim_time=False,
-                                   estimator_parameters={'drive_table': bool(args.drive)}):
+                                   estimator_parameters={'drive_table': bool(args.drive)},
+                                   driver_configs=shipped):
             session.start(command)
         session.activate_drivers(('turntable_driver', 'accel_driver'), timeout=60.0)
         operator = Operator(session)

@@ -66,6 +66,19 @@ def installed_executable(package: str, executable: str) -> Path:
     return path
 
 
+def shipped_driver_configs() -> dict[str, Path]:
+    """Return the drivers' installed parameter files (``turntable``, ``accel``)."""
+    from ament_index_python.packages import get_package_share_directory
+    configs = {}
+    for key, package, name in (('turntable', 'bacal_turntable', 'turntable.yaml'),
+                               ('accel', 'bacal_accel', 'accel.yaml')):
+        path = Path(get_package_share_directory(package)) / 'config' / name
+        if not path.is_file():
+            raise SessionError(f'{path} is not installed; run ./bacal build')
+        configs[key] = path
+    return configs
+
+
 class RunSession:
     """Start, follow and stop one run; use as a context manager.
 
@@ -91,6 +104,7 @@ class RunSession:
         env['PYTHONUNBUFFERED'] = '1'
         self.supervisor = Supervisor(self.out / 'logs', env)
         self.result_text: str | None = None
+        self._child_of_node: dict[str, str] = {}
         self.rejected_status = 0
         self._stopped = False
         rclpy.init(domain_id=self.domain_id,
@@ -135,6 +149,8 @@ class RunSession:
             self.supervisor.start(command.name, command.argv(self.lookup), command.stop_rank)
         except SupervisorError as exc:
             raise SessionError(str(exc)) from None
+        if command.node_name:
+            self._child_of_node[command.node_name] = command.name
 
     def spin(self, seconds: float) -> None:
         """Process callbacks for ``seconds`` and fail if a child died meanwhile."""
@@ -191,8 +207,15 @@ class RunSession:
                 request = ChangeState.Request()
                 request.transition.id = transition
                 if not self._call(change, request, deadline, name).success:
-                    raise SessionError(f'/{name} refused transition {transition} (state {state});'
-                                       f' see its log in {self.out / "logs"}')
+                    child = self._child_of_node.get(name, name)
+                    time.sleep(0.2)  # let the node's error line reach its log
+                    lines = [ln.strip() for ln in self.supervisor.log_tail(child, 5).splitlines()
+                             if ln.strip()]
+                    last = f': {lines[-1]}' if lines else ''
+                    what = 'configure' if transition == Transition.TRANSITION_CONFIGURE \
+                        else 'activate'
+                    raise SessionError(f'/{name} failed to {what}{last} (see '
+                                       f'{self.out / "logs" / (child + ".log")})')
             self.view.message(f'{name}: active')
             self.node.destroy_client(get)
             self.node.destroy_client(change)

@@ -26,20 +26,25 @@ def _nodes(context, *args, **kwargs):
     use_sim_time = LaunchConfiguration('use_sim_time').perform(context).lower() == 'true'
     common = {'use_sim_time': use_sim_time}
     drivers = []
-    for name, package, executable in (('turntable_port', 'bacal_turntable', 'turntable_driver'),
-                                      ('accel_port', 'bacal_accel', 'accel_driver')):
+    for name, package, executable, shipped in (
+            ('turntable_port', 'bacal_turntable', 'turntable_driver', 'turntable.yaml'),
+            ('accel_port', 'bacal_accel', 'accel_driver', 'accel.yaml')):
         port = LaunchConfiguration(name).perform(context)
         overrides = {**common, 'autostart': True, **({'port': port} if port else {})}
+        # the driver's shipped configuration first, the stand file and the arguments over it
+        defaults = os.path.join(get_package_share_directory(package), 'config', shipped)
         drivers.append(Node(package=package, executable=executable, name=executable,
-                            output='screen', parameters=[params_file, overrides]))
+                            output='screen', parameters=[defaults, params_file, overrides]))
     return [
-        Node(package='bacal_estimator', executable='recorder', name='recorder', output='screen',
+        Node(package='bacal_estimator', executable='recorder', name='bacal_recorder',
+             output='screen',
              parameters=[params_file, {**common,
                                        'output_dir': os.path.join(output_dir, 'recording')}],
              # the recorder must outlive the others on shutdown so it keeps every message
              sigterm_timeout='20', sigkill_timeout='30'),
         *drivers,
-        Node(package='bacal_estimator', executable='estimator', name='estimator',
+        # node names as the nodes declare them: stand.yaml's section key is 'bacal_estimator'
+        Node(package='bacal_estimator', executable='estimator', name='bacal_estimator',
              output='screen', parameters=[params_file, {**common, 'output_dir': output_dir}]),
     ]
 

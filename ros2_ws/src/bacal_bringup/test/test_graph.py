@@ -2,7 +2,7 @@
 
 from pathlib import Path
 
-from bacal_bringup.graph import port_in_params, ros_value, stand_graph, STOP_LAST
+from bacal_bringup.graph import ros_value, stand_graph, STOP_LAST
 
 
 def lookup(package: str, executable: str) -> Path:
@@ -17,9 +17,11 @@ def test_recorder_is_started_first_and_stopped_last():
 
 def test_command_lines_are_those_ros2_run_would_get():
     nodes = {n.name: n for n in stand_graph(Path('/s.yaml'), Path('/run'), '/dev/ttyA', None,
-                                            False, {'drive_table': True})}
+                                            False, {'drive_table': True},
+                                            {'turntable': Path('/share/turntable.yaml')})}
     assert nodes['turntable'].argv(lookup) == [
-        '/opt/bacal_turntable/turntable_driver', '--ros-args', '--params-file', '/s.yaml',
+        '/opt/bacal_turntable/turntable_driver', '--ros-args',
+        '--params-file', '/share/turntable.yaml', '--params-file', '/s.yaml',
         '-p', 'use_sim_time:=false', '-p', 'port:=/dev/ttyA', '-p', 'autostart:=false']
     assert 'port:=' not in ' '.join(nodes['accel'].argv(lookup))
     estimator = nodes['estimator'].argv(lookup)
@@ -31,11 +33,3 @@ def test_parameter_values_use_yaml_syntax():
     assert ros_value([0.1, -0.2]) == '[0.1, -0.2]'
     assert ros_value('socket://host:5000') == "'socket://host:5000'"
     assert ros_value(3) == '3'
-
-
-def test_ports_are_found_under_the_node_key_or_wildcard():
-    doc = {'turntable_driver': {'ros__parameters': {'port': '/dev/ttyUSB0'}},
-           '/**': {'ros__parameters': {'port': '/dev/ttyS9'}}}
-    assert port_in_params(doc, 'turntable_driver') == '/dev/ttyUSB0'
-    assert port_in_params(doc, 'accel_driver') == '/dev/ttyS9'
-    assert port_in_params({'bacal_estimator': {'ros__parameters': {}}}, 'accel_driver') is None

@@ -1,6 +1,7 @@
 """Tests of the hardware runner: level prompts (pure) and a run against the virtual stand."""
 
 import os
+import re
 import signal
 import subprocess
 import time
@@ -39,15 +40,21 @@ def test_ask_level_repeats_until_valid(capsys):
     assert capsys.readouterr().out.count('try again') == 2
 
 
-def test_a_port_missing_everywhere_is_a_clear_error(tmp_path, executable, ros_env):
+@pytest.mark.ros
+def test_a_port_that_cannot_be_opened_ends_the_run_with_one_line(tmp_path, executable, ros_env):
     config = tmp_path / 'stand.yaml'
-    config.write_text(yaml.safe_dump({'bacal_estimator': {'ros__parameters': {}}}))
+    config.write_text(yaml.safe_dump({'bacal_estimator': {'ros__parameters': {
+        'delta_arcsec': 25.0, 'g_local_mps2': 9.8192, 'level_arcsec': [0.0, 0.0]}}}))
     result = subprocess.run([str(executable('bacal_bringup', 'run')), '--config', str(config),
-                             '--accel-port', '/dev/null', '--output', str(tmp_path / 'run')],
-                            env=ros_env, capture_output=True, text=True, timeout=60)
-    assert result.returncode == 1
-    assert result.stderr == (f'run: no serial port for turntable_driver: give --turntable-port '
-                             f'PORT or set turntable_driver.ros__parameters.port in {config}\n')
+                             '--turntable-port', str(tmp_path / 'no_such_tty'), '--accel-port',
+                             str(tmp_path / 'no_such_tty_either'), '--output',
+                             str(tmp_path / 'run')],
+                            env=ros_env, capture_output=True, text=True, timeout=120)
+    assert result.returncode == 1, result.stderr
+    # the table driver may keep retrying its port in the background; the block driver cannot
+    assert re.match(r'run: /(turntable|accel)_driver failed to configure: .*no_such_tty',
+                    result.stderr), result.stderr
+    assert result.stderr.count('\n') == 1 and 'Traceback' not in result.stderr
 
 
 @pytest.mark.ros
