@@ -22,6 +22,7 @@ from typing import Any, Mapping, Sequence
 
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
+from matplotlib.ticker import MaxNLocator
 import numpy as np
 import yaml
 
@@ -475,10 +476,13 @@ def figure_convergence(iterations: Sequence[dict]) -> str:
     ax1.set_xlabel('iteration')
     ax1.set_ylabel('max |δp| / σ')
     ax1.grid(alpha=0.3)
-    ax2.semilogy(it, [max(d['chi2'], 1e-16) for d in iterations], 's-', color='C1')
+    ax2.plot(it, [d['chi2'] for d in iterations], 's-', color='C1')
+    ax2.ticklabel_format(axis='y', style='plain', useOffset=False)
     ax2.set_xlabel('iteration')
     ax2.set_ylabel('χ²')
     ax2.grid(alpha=0.3)
+    for ax in (ax1, ax2):
+        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
     fig.suptitle('Convergence (dashed: stopping threshold 10⁻³)')
     return _png(fig)
 
@@ -518,7 +522,7 @@ def figure_control(control: Sequence[dict], limit_ug: float = CONTROL_LIMIT_UG) 
         ax.grid(alpha=0.3)
     axes[0].set_ylabel('residual, μg')
     axes[0].legend(fontsize=8)
-    fig.suptitle(f'Control test after calibration (dashed: ±{limit_ug:.2f} μg)')
+    fig.suptitle(f'Control test after calibration (dashed: ±{limit_ug:.2f} μg)', y=1.04)
     return _png(fig)
 
 
