@@ -89,6 +89,22 @@ def test_demo_calibrates_records_and_reports(tmp_path, ros_env):
     for name in ('virtual_stand', 'turntable', 'accel', 'estimator', 'recorder'):
         assert (out / 'logs' / f'{name}.log').stat().st_size > 0, name
 
+    # a replayed calibration gets the same report, from the report tool
+    replayed = tmp_path / 'replayed.yaml'
+    replay = subprocess.run([str(REPO / 'bacal'), 'replay', str(out / 'recording'), '--output',
+                             str(replayed)], env=ros_env, capture_output=True, text=True,
+                            timeout=120)
+    assert replay.returncode == 0, replay.stderr
+    tool = subprocess.run([str(REPO / 'bacal'), 'report', str(replayed), '--truth',
+                           str(out / 'truth.yaml'), '-o', str(tmp_path / 'replayed.html')],
+                          env=ros_env, capture_output=True, text=True, timeout=120)
+    assert tool.returncode == 0, tool.stderr
+    again = (tmp_path / 'replayed.html').read_text()
+    assert len(re.findall(r'src="data:image/png;base64,', again)) == 5
+    live_rows = re.findall(r'<tr><td>b_x</td><td>([^<]+)</td><td>([^<]+)</td>', html)
+    assert live_rows and live_rows[0] in re.findall(
+        r'<tr><td>b_x</td><td>([^<]+)</td><td>([^<]+)</td>', again)
+
 
 def test_ctrl_c_stops_every_process_and_keeps_the_recording(tmp_path, demo_env):
     out = tmp_path / 'demo'

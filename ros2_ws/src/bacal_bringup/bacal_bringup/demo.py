@@ -23,8 +23,8 @@ from rclpy.executors import ExternalShutdownException
 
 from bacal_bringup.graph import NodeCommand, stand_graph, STOP_FIRST
 from bacal_bringup.progress import ProgressView
-from bacal_bringup.session import (interrupt_on_sigterm, RunSession, SessionError,
-                                   shipped_driver_configs)
+from bacal_bringup.session import (DATA_LISTENERS, interrupt_on_sigterm, RunSession,
+                                   SessionError, shipped_driver_configs)
 
 DEFAULT_SPEED = 40.0
 
@@ -93,7 +93,8 @@ def run_demo(args: argparse.Namespace) -> int:
                                    str(ports['turntable']), str(ports['accel']),
                                    use_sim_time=True, driver_configs=shipped_driver_configs()):
             session.start(command)
-        session.activate_drivers(('turntable_driver', 'accel_driver'), timeout=60.0)
+        session.activate_drivers(('turntable_driver', 'accel_driver'), timeout=60.0,
+                                 listeners=DATA_LISTENERS)
         t0 = time.monotonic()
         session.wait_for_calibration(timeout=args.timeout)
         wall = time.monotonic() - t0

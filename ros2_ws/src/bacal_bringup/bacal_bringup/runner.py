@@ -33,8 +33,8 @@ import yaml
 
 from bacal_bringup.graph import stand_graph
 from bacal_bringup.progress import ProgressView, Status
-from bacal_bringup.session import (interrupt_on_sigterm, RunSession, SessionError,
-                                   shipped_driver_configs)
+from bacal_bringup.session import (DATA_LISTENERS, interrupt_on_sigterm, RunSession,
+                                   SessionError, shipped_driver_configs)
 from bacal_bringup.set_face import FACE_QOS, FACE_TOPIC
 
 ESTIMATOR_NODE = '/bacal_estimator'
@@ -157,7 +157,8 @@ def run(args: argparse.Namespace) -> int:
                                    estimator_parameters={'drive_table': bool(args.drive)},
                                    driver_configs=shipped):
             session.start(command)
-        session.activate_drivers(('turntable_driver', 'accel_driver'), timeout=60.0)
+        session.activate_drivers(('turntable_driver', 'accel_driver'), timeout=60.0,
+                                 listeners=DATA_LISTENERS)
         operator = Operator(session)
         operator.mount(1)
         deadline = time.monotonic() + args.timeout

@@ -30,6 +30,9 @@ from bacal_estimator.report import (from_calibration, load_calibration, load_yam
 
 STATUS_TOPIC = '/bacal/run/status'
 RESULT_TOPIC = '/bacal/estimator/result'
+#: The data topics the estimator decides on; the recorder must hear them from the first message.
+DATA_LISTENERS = {'/bacal/turntable/angle': ('bacal_recorder', 'bacal_estimator'),
+                  '/bacal/accel/specific_force': ('bacal_recorder', 'bacal_estimator')}
 LATCHED = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL,
                      reliability=ReliabilityPolicy.RELIABLE)
 
@@ -186,39 +189,73 @@ class RunSession:
                                    f'({", ".join(str(paths[k]) for k in missing)})')
             self.spin(0.1)
 
-    def activate_drivers(self, names: tuple[str, ...], timeout: float) -> None:
-        """Bring lifecycle nodes to active: configure (opens the port), then activate."""
+    def activate_drivers(self, names: tuple[str, ...], timeout: float,
+                         listeners: dict[str, tuple[str, ...]] | None = None) -> None:
+        """Bring lifecycle nodes to active: configure all (opens the ports), then activate.
+
+        Parameters
+        ----------
+        names : tuple of str
+            Lifecycle node names.
+        timeout : float
+            Wall seconds for each step.
+        listeners : dict, optional
+            Topic → node names that must have subscribed to it before the drivers go active,
+            so that the recorder holds every message the estimator decides on (a replay of
+            the recording then reproduces the live run).
+        """
+        clients = {}
+        deadline = time.monotonic() + timeout
         for name in names:
             get = self.node.create_client(GetState, f'/{name}/get_state')
             change = self.node.create_client(ChangeState, f'/{name}/change_state')
-            deadline = time.monotonic() + timeout
             while not (get.service_is_ready() and change.service_is_ready()):
                 if time.monotonic() > deadline:
                     raise SessionError(f'lifecycle node /{name} did not come up within '
                                        f'{timeout:g} s; see {self.out / "logs"}')
                 self.spin(0.1)
-            steps = ((Transition.TRANSITION_CONFIGURE, State.PRIMARY_STATE_INACTIVE),
-                     (Transition.TRANSITION_ACTIVATE, State.PRIMARY_STATE_ACTIVE))
-            for transition, goal in steps:
-                state = self._call(get, GetState.Request(), deadline, name).current_state.id
-                if state == goal or (goal == State.PRIMARY_STATE_INACTIVE
-                                     and state == State.PRIMARY_STATE_ACTIVE):
-                    continue
-                request = ChangeState.Request()
-                request.transition.id = transition
-                if not self._call(change, request, deadline, name).success:
-                    child = self._child_of_node.get(name, name)
-                    time.sleep(0.2)  # let the node's error line reach its log
-                    lines = [ln.strip() for ln in self.supervisor.log_tail(child, 5).splitlines()
-                             if ln.strip()]
-                    last = f': {lines[-1]}' if lines else ''
-                    what = 'configure' if transition == Transition.TRANSITION_CONFIGURE \
-                        else 'activate'
-                    raise SessionError(f'/{name} failed to {what}{last} (see '
-                                       f'{self.out / "logs" / (child + ".log")})')
+            clients[name] = (get, change)
+        for name in names:
+            self._transition(name, *clients[name], Transition.TRANSITION_CONFIGURE,
+                             State.PRIMARY_STATE_INACTIVE, deadline)
+        deadline = time.monotonic() + timeout
+        for topic, nodes in (listeners or {}).items():
+            while True:
+                infos = self.node.get_subscriptions_info_by_topic(topic)
+                subscribed = {i.node_name for i in infos}
+                missing = [n for n in nodes if n not in subscribed]
+                if not missing:
+                    break
+                if time.monotonic() > deadline:
+                    raise SessionError(f'{", ".join(missing)} did not subscribe to {topic} '
+                                       f'within {timeout:g} s; see {self.out / "logs"}')
+                self.spin(0.1)
+        deadline = time.monotonic() + timeout
+        for name in names:
+            self._transition(name, *clients[name], Transition.TRANSITION_ACTIVATE,
+                             State.PRIMARY_STATE_ACTIVE, deadline)
             self.view.message(f'{name}: active')
+        for get, change in clients.values():
             self.node.destroy_client(get)
             self.node.destroy_client(change)
+
+    def _transition(self, name: str, get, change, transition: int, goal: int,
+                    deadline: float) -> None:
+        state = self._call(get, GetState.Request(), deadline, name).current_state.id
+        if state == goal or (goal == State.PRIMARY_STATE_INACTIVE
+                             and state == State.PRIMARY_STATE_ACTIVE):
+            return
+        request = ChangeState.Request()
+        request.transition.id = transition
+        if not self._call(change, request, deadline, name).success:
+            child = self._child_of_node.get(name, name)
+            time.sleep(0.2)  # let the node's error line reach its log
+            lines = [ln.strip() for ln in self.supervisor.log_tail(child, 5).splitlines()
+                     if ln.strip()]
+            last = f': {lines[-1]}' if lines else ''
+            what = 'configure' if transition == Transition.TRANSITION_CONFIGURE else 'activate'
+            raise SessionError(f'/{name} failed to {what}{last} (see '
+                               f'{self.out / "logs" / (child + ".log")})')
 
     def _call(self, client, request, deadline: float, name: str):
         future = client.call_async(request)
