@@ -17,8 +17,11 @@ bit.
 
 import array
 import math
+import os
 from pathlib import Path
+import signal
 import sys
+import tempfile
 from typing import Any, Optional
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -26,10 +29,11 @@ from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescr
                                 ParameterType, SetParametersResult)
 import rclpy
 from rclpy.exceptions import ParameterException, ParameterUninitializedException
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import Float64, String, UInt8
 from std_srvs.srv import Trigger
@@ -47,6 +51,7 @@ NEXT_ANGLE_TOPIC = '/bacal/run/next_angle'
 FACE_REQUEST_TOPIC = '/bacal/run/face_request'
 DWELLS_TOPIC = '/bacal/estimator/dwells'
 TARGET_TOPIC = '/bacal/turntable/target'
+SPIN_TIMEOUT_S = 0.1
 
 LATCHED = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL,
                      reliability=ReliabilityPolicy.RELIABLE)
@@ -104,6 +109,22 @@ def plain(value: Any) -> Any:
     if hasattr(value, 'item'):
         return value.item()
     return value
+
+
+def write_atomically(path: Path, text: str) -> None:
+    """Write ``text`` to ``path`` through a temporary file, so no reader sees half a file."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f'.{path.name}.', dir=path.parent)
+    try:
+        os.fchmod(fd, 0o644)
+        with os.fdopen(fd, 'w') as handle:
+            handle.write(text)
+            handle.flush()
+            os.fsync(handle.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
 
 
 class EstimatorNode(Node):
@@ -264,8 +285,7 @@ class EstimatorNode(Node):
         if self.config['output_dir']:
             path = Path(self.config['output_dir']) / 'calibration.yaml'
             try:
-                path.parent.mkdir(parents=True, exist_ok=True)
-                path.write_text(text)
+                write_atomically(path, text)
             except OSError as exc:
                 self.last_error = f'cannot write {path}: {exc}'
                 self.get_logger().error(self.last_error)
@@ -348,12 +368,42 @@ class EstimatorNode(Node):
         self.diag_pub.publish(diag)
 
 
+class StopRequest:
+    """
+    SIGINT and SIGTERM handler that only records the request; the spin loop then ends.
+
+    ``rclpy.init`` would install handlers that raise KeyboardInterrupt in whatever Python code
+    runs at that moment -- inside rclpy's message conversion it surfaces from ``take_message`` as
+    ``RuntimeError: Unable to convert call argument '0'`` -- and shut the context down from
+    another thread while the executor still uses it. Here a callback in progress (an estimate
+    writing calibration.yaml) always finishes, and the node is destroyed before the context.
+    """
+
+    def __init__(self) -> None:
+        self.signum = 0
+
+    def install(self) -> None:
+        """Handle SIGINT and SIGTERM from now on."""
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, self._handler)
+
+    def _handler(self, signum: int, frame: Any) -> None:
+        self.signum = signum
+
+
 def main(args: Optional[list[str]] = None) -> int:
-    rclpy.init(args=args)
+    stop = StopRequest()
+    stop.install()
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     node: Optional[EstimatorNode] = None
     try:
         node = EstimatorNode()
-        rclpy.spin(node)
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        # The handler runs between Python bytecodes, so the wait must return now and then.
+        while not stop.signum:
+            executor.spin_once(timeout_sec=SPIN_TIMEOUT_S)
+        node.get_logger().info(f'{signal.Signals(stop.signum).name} received: stopping')
         return 0
     except (StandConfigError, ParameterException) as exc:
         print(f'estimator: {exc}', file=sys.stderr)

@@ -1,7 +1,9 @@
 """Estimator node as a process: synthetic topics on simulated time, status, services, result."""
 
 import math
+import os
 from pathlib import Path
+import signal
 import sys
 import time
 
@@ -156,6 +158,7 @@ def test_full_run_publishes_progress_dwells_and_the_calibration(processes, execu
         value, sigma = doc['parameters'][name]['value'], doc['parameters'][name]['sigma']
         assert abs(value - truth) < 6 * sigma + 1e-6, (name, value, truth, sigma)
     assert (tmp_path / 'run' / 'calibration.yaml').read_text() == result
+    assert [p.name for p in (tmp_path / 'run').iterdir()] == ['calibration.yaml']
     dwells = feeder.received['dwells']
     assert len(dwells) == 12 and all(d['accepted'] for d in dwells)
     assert [round(d['phi_deg']) for d in dwells[:6]] == [-45, 0, 45, 135, 180, 225]
@@ -237,3 +240,42 @@ def test_level_set_during_the_run_is_used_and_read_only_parameters_are_refused(
     assert math.degrees(targets[0]) == pytest.approx(-45.0)
     feeder.wait(lambda: any(d.name == 'bacal_estimator: run' for d in diagnostics), 10.0,
                 'estimator diagnostics')
+
+
+def flood(feeder: Feeder, seconds: float, on_the_way=None, at: float = 0.0) -> None:
+    """Publish table readings and windows as fast as possible; call ``on_the_way`` at ``at`` s."""
+    cov = [4e-10, 0.0, 0.0, 0.0, 4e-10, 0.0, 0.0, 0.0, 4e-10]
+    start = time.monotonic()
+    k = 0
+    while time.monotonic() - start < seconds:
+        k += 1
+        stamp = feeder.stamp(k * NS // 100)
+        angle = JointState(name=['turntable'], position=[0.0], velocity=[0.0])
+        angle.header.stamp = stamp
+        feeder.angle.publish(angle)
+        imu = Imu()
+        imu.header.stamp = stamp
+        imu.linear_acceleration.z = 9.8
+        imu.linear_acceleration_covariance = cov
+        feeder.accel.publish(imu)
+        if on_the_way is not None and time.monotonic() - start >= at:
+            on_the_way()
+            on_the_way = None
+
+
+@pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM])
+def test_a_signal_while_messages_arrive_ends_the_node_cleanly(processes, executable, feeder,
+                                                              tmp_path, sig):
+    # A KeyboardInterrupt raised inside rclpy's message conversion used to surface as
+    # "RuntimeError: Unable to convert call argument '0'" from take_message (status 1); the
+    # race is likely while the node takes messages as fast as they come, so try a few times.
+    path = params_file(tmp_path)
+    for attempt in range(4):
+        feeder.received['status'].clear()
+        proc = start_estimator(processes, executable, path)
+        feeder.wait(lambda: feeder.received['status'], 30.0, 'the first status')
+        flood(feeder, 1.5, lambda: os.killpg(proc.pid, sig), at=0.5 + 0.1 * attempt)
+        code = proc.wait(timeout=20.0)
+        log = processes.log('estimator')
+        assert code == 0, f'attempt {attempt}: status {code}\n{log[-3000:]}'
+        assert 'Traceback' not in log, f'attempt {attempt}:\n{log[-3000:]}'
