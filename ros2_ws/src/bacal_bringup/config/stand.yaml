@@ -21,6 +21,7 @@ bacal_estimator:
     min_windows: 10                 # fewest accelerometer windows per dwell
     min_coverage: 0.9               # fraction of dwell_s the averaged windows must span
     variance_alpha: 0.0001          # false-rejection probability of the window-variance test per channel
+    noise_floor_ug: 0.5             # flicker floor B of the block's Allan deviation, added as B^2 to each dwell's variance, ug
     reorder_horizon_s: 1.0          # both streams must be this far past a message before it is used, s
     # --- plan ---
     plan: thesis                    # 'thesis' (0 +-45 and 180 +-45, each once) or 'time_symmetric'

@@ -268,7 +268,8 @@ class EstimatorNode(Node):
                       'dwells_rejected': len(self.logic.records) - len(used),
                       'level_arcsec': list(self.config['level_arcsec']),
                       'level_history': self.level_history,
-                      'plan': self.config['plan']}
+                      'plan': self.config['plan'],
+                      'noise_floor_ug': self.config['noise_floor_ug']}
         try:
             run = self.logic.run_data(self.config.stand(), {'plan': self.config['plan']})
             result = calibrate(run, self.config.options(), self.config.priors(), provenance)

@@ -300,6 +300,7 @@ def replay(args: argparse.Namespace) -> tuple[str, str]:
                   'dwell_selection': run.selection, 'dwells_used': len(run.selected),
                   'dwells_rejected': sum(1 for r in run.records if not r.accepted),
                   'level_arcsec': list(config['level_arcsec']), 'plan': config['plan'],
+                  'noise_floor_ug': config['noise_floor_ug'],
                   'recording_warnings': rec.warnings}
     try:
         result = calibrate(data_run, config.options(), config.priors(), provenance)

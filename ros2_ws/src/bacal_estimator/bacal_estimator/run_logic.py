@@ -19,7 +19,9 @@ the reported covariance of the mean is mean(C_k)/n, the observed one cov(y_k)/n.
 ratio r = var(y_k)/mean(C_k)_ii follows χ²(n−1)/(n−1) when the windows are what they claim; a
 ratio outside the two-sided ``variance_alpha`` quantiles rejects the dwell (window variance out
 of family). Accepted dwells carry mean(C_k)/n scaled per channel by max(1, r), so the weight
-never claims more than either the device or the scatter supports.
+never claims more than either the device or the scatter supports, plus B² I for the flicker
+floor B (``noise_floor_ug``, METHOD §6.1: σ²(T) = N²/T + B²), which the scatter of windows
+within one dwell cannot see: it moves the whole dwell mean.
 
 Data recorded while the face is 0 or unknown are never used; a face change aborts a dwell.
 After a dwell, the next one at the same still position starts at once if the plan's next
@@ -38,7 +40,7 @@ from scipy.stats import chi2
 from bacal_estimator.data import Dwell, RunData
 from bacal_estimator.model import Stand
 from bacal_estimator.plan import angle_difference, FACES, Plan, PlanProgress
-from bacal_estimator.units import ARCSEC as ARCSEC_RAD
+from bacal_estimator.units import ARCSEC as ARCSEC_RAD, G0, UG
 
 NS = 1_000_000_000
 
@@ -91,6 +93,9 @@ class RunSettings:
         How far both data streams must be past an event before it is processed [s].
     plan_tolerance_deg : float
         Largest distance of a dwell's angle from a planned angle to count for it [deg].
+    noise_floor_ug : float
+        Flicker floor B of the block's Allan deviation, added as B² to every channel's variance
+        of a dwell mean [μg]; 0 adds nothing.
     """
 
     settle_s: float = 60.0
@@ -103,6 +108,7 @@ class RunSettings:
     variance_alpha: float = 1e-4
     reorder_horizon_s: float = 1.0
     plan_tolerance_deg: float = 1.0
+    noise_floor_ug: float = 0.0
 
     def __post_init__(self) -> None:
         positive = ('dwell_s', 'still_tolerance_arcsec', 'still_velocity_arcsec_s',
@@ -111,7 +117,7 @@ class RunSettings:
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise RunSettingsError(f'{name} must be a finite number > 0, got {value!r}')
-        for name in ('settle_s', 'reorder_horizon_s'):
+        for name in ('settle_s', 'reorder_horizon_s', 'noise_floor_ug'):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
                 raise RunSettingsError(f'{name} must be a finite number >= 0, got {value!r}')
@@ -266,6 +272,7 @@ class RunLogic:
         self._dwell = seconds_to_ns(settings.dwell_s)
         self._horizon = seconds_to_ns(settings.reorder_horizon_s)
         self._max_gap = seconds_to_ns(settings.max_angle_gap_s)
+        self._floor_var = (settings.noise_floor_ug * UG * G0) ** 2
         self._lo_hi_cache: dict[int, tuple[float, float]] = {}
         self._queue: list[tuple[int, int, int, Any]] = []
         self._seq = 0
@@ -615,7 +622,7 @@ class RunLogic:
                                       f'scatter/reported = {r:.3f} outside [{lo:.3f}, {hi:.3f}] '
                                       f'(n={n} windows)', **span)
         scale = np.sqrt(np.maximum(1.0, ratio))
-        cov = reported / n * np.outer(scale, scale)
+        cov = reported / n * np.outer(scale, scale) + self._floor_var * np.eye(3)
         plan_index = self.progress.match(seg.face, phi)
         return DwellRecord(index=len(self.records), face=seg.face, accepted=True, reason='',
                            y=y, cov=cov, n_windows=n, plan_index=plan_index, **span)

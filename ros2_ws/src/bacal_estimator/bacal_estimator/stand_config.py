@@ -157,6 +157,9 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
           'must span', low=0.01, high=1.0),
     _spec('variance_alpha', 'double', 1e-4, 'two-sided false-rejection probability of the '
           'window-variance test per channel', low=1e-12, high=0.5),
+    _spec('noise_floor_ug', 'double', 0.5, 'flicker floor B of the Allan deviation of the '
+          'block (METHOD 6.1: sigma^2(T) = N^2/T + B^2), added as B^2 to each channel variance '
+          'of a dwell mean, ug', unit='ug', low=0.0, high=1000.0),
     _spec('reorder_horizon_s', 'double', 1.0, 'how far both data streams must be past a '
           'message before it is processed, s', unit='s', low=0.0, high=60.0),
     # plan
@@ -349,7 +352,7 @@ class StandConfig:
         """Return the dwell detection settings."""
         names = ('settle_s', 'dwell_s', 'still_tolerance_arcsec', 'still_velocity_arcsec_s',
                  'max_angle_gap_s', 'min_windows', 'min_coverage', 'variance_alpha',
-                 'reorder_horizon_s', 'plan_tolerance_deg')
+                 'reorder_horizon_s', 'plan_tolerance_deg', 'noise_floor_ug')
         return RunSettings(**{n: self.values[n] for n in names})
 
     def plan(self) -> Plan:

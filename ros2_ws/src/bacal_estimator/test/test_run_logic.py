@@ -372,3 +372,42 @@ def test_a_later_repeat_of_the_same_angle_waits_for_the_table_to_move_first():
     assert [r.accepted for r in records] == [True]
     assert logic.state() == 'waiting_for_move'
     assert logic.status()['next_angle_deg'] == pytest.approx(0.0)
+
+
+def floored(seed: int, floor_ug: float, offset: float):
+    """Return the one-dwell record of a run whose dwell mean is off by ``offset`` (m/s^2)."""
+    base = Streams().y_of
+    s2 = one_dwell_run(seed=seed, truth_y=lambda phi: base(phi) + offset)
+    settings = RunSettings(**{**SETTINGS.__dict__, 'noise_floor_ug': floor_ug})
+    return s2, closed(feed(RunLogic(settings, SMALL_PLAN), s2.events()))[0], base
+
+
+def test_the_noise_floor_adds_b_squared_to_every_channel_of_the_dwell_covariance():
+    _, plain, _ = floored(3, 0.0, 0.0)
+    _, with_floor, _ = floored(3, 0.5, 0.0)
+    b = 0.5e-6 * 9.80665
+    npt.assert_allclose(with_floor.cov - plain.cov, b ** 2 * np.eye(3), rtol=1e-12, atol=0.0)
+    npt.assert_array_equal(with_floor.y, plain.y)
+    assert with_floor.variance_ratio == plain.variance_ratio
+
+
+def test_with_a_flicker_floor_dwell_errors_follow_their_covariance_only_with_the_floor():
+    # Each seed's dwell mean is off by a draw of the floor B = 0.5 ug: invisible to the window
+    # scatter (about 1e-11 (m/s^2)^2 per channel here, B^2 is 2.4e-11).
+    b = 0.5e-6 * 9.80665
+    rng = np.random.default_rng(7)
+    chi2_with, chi2_without = [], []
+    for seed in range(40):
+        offset = rng.normal(0.0, b, 3)
+        for floor_ug, out in ((0.5, chi2_with), (0.0, chi2_without)):
+            _, rec, truth = floored(seed, floor_ug, offset)
+            err = rec.y - truth(math.radians(45.0))
+            out.append(float(err @ np.linalg.solve(rec.cov, err)))
+    assert 2.0 < np.mean(chi2_with) < 4.0
+    assert np.mean(chi2_without) > 6.0
+
+
+def test_a_negative_noise_floor_is_refused_by_name():
+    with pytest.raises(RunSettingsError, match=r'noise_floor_ug must be a finite number >= 0, '
+                       r'got -0.1'):
+        RunSettings(noise_floor_ug=-0.1)

@@ -42,6 +42,12 @@ def test_values_build_the_stand_options_and_priors():
     assert free.stand().chi_known is None and free.priors_kwargs()['chi_sigma_arcsec'] is None
 
 
+def test_the_noise_floor_reaches_the_run_logic_default_method_value():
+    assert StandConfig.from_values(REQUIRED).run_settings().noise_floor_ug == 0.5
+    config = StandConfig.from_values({**REQUIRED, 'noise_floor_ug': 0.0})
+    assert config.run_settings().noise_floor_ug == 0.0
+
+
 def test_the_node_section_overrides_the_wildcard_and_other_nodes_keys_are_ignored():
     data = {'/**': {'ros__parameters': {**REQUIRED, 'dwell_s': 100.0, 'port': '/dev/ttyS0'}},
             'bacal_estimator': {'ros__parameters': {'dwell_s': 50.0, 'use_sim_time': True}}}
@@ -75,6 +81,7 @@ def test_to_yaml_round_trips():
     ({**REQUIRED, 'plan_step_deg': 20.0}, r'plan parameters: half_range_deg=45 is not a whole'),
     ({**REQUIRED, 'dwel_s': 20.0}, r'unknown parameter\(s\) dwel_s'),
     ({**REQUIRED, 'chi_mode': 'fixed'}, r"not set: chi_arcsec \(chi_mode is 'fixed'\)"),
+    ({**REQUIRED, 'noise_floor_ug': -0.5}, r'noise_floor_ug=-0.5 is outside \[0, 1000\] ug'),
 ])
 def test_bad_values_are_refused_naming_the_parameter(params, match):
     with pytest.raises(StandConfigError, match=match):
