@@ -101,9 +101,13 @@ def test_demo_calibrates_records_and_reports(tmp_path, ros_env):
     assert tool.returncode == 0, tool.stderr
     again = (tmp_path / 'replayed.html').read_text()
     assert len(re.findall(r'src="data:image/png;base64,', again)) == 5
-    live_rows = re.findall(r'<tr><td>b_x</td><td>([^<]+)</td><td>([^<]+)</td>', html)
-    assert live_rows and live_rows[0] in re.findall(
-        r'<tr><td>b_x</td><td>([^<]+)</td><td>([^<]+)</td>', again)
+    # bit-for-bit equality of replay and live is the replay tests' business; here the replayed
+    # calibration must tell the same story (every parameter within 0.5 sigma of the live one)
+    live = read_calibration(out / 'calibration.yaml')
+    other = read_calibration(replayed)
+    worst = max(cal.names[:24], key=lambda n: abs(other.values[n] - live.values[n])
+                / live.sigmas[n])
+    assert abs(other.values[worst] - live.values[worst]) < 0.5 * live.sigmas[worst], worst
 
 
 def test_ctrl_c_stops_every_process_and_keeps_the_recording(tmp_path, demo_env):
