@@ -17,7 +17,7 @@ bacal_estimator:
     dwell_s: 200.0                  # averaging interval per position, s
     still_tolerance_arcsec: 5.0     # half width of the band the reading must stay in to be still, arcsec
     still_velocity_arcsec_s: 10.0   # largest |table velocity| counted as still, arcsec/s
-    max_angle_gap_s: 5.0            # largest gap between table readings while averaging, s
+    max_angle_gap_s: 5.0            # largest gap between table readings while averaging, s (or (1 - min_coverage) * dwell_s if longer)
     min_windows: 10                 # fewest accelerometer windows per dwell
     min_coverage: 0.9               # fraction of dwell_s the averaged windows must span
     variance_alpha: 0.0001          # false-rejection probability of the window-variance test per channel

@@ -14,6 +14,13 @@ The dwell's y is the mean of the accelerometer windows lying wholly inside ``[t_
 mean of the table readings over exactly the span of those windows. It is closed when the first
 event after ``t_b`` is released, i.e. when both streams have passed its end.
 
+Table readings may pause for ``max_angle_gap_s`` or for the part of the dwell the windows may
+miss, ``(1 - min_coverage) dwell_s``, whichever is longer: the readings on both sides of a pause
+show the table at the dwell angle, and a turn during it would move the window means by far more
+than the window-variance test allows (a 5 arcsec turn is tens of ug on the tilted channels). A
+fixed few seconds would instead reject dwells whenever the polling stalls for a moment of wall
+time on a stand simulated many times faster than real time.
+
 Covariance of the dwell mean: with n windows, reported covariances C_k and window means y_k,
 the reported covariance of the mean is mean(C_k)/n, the observed one cov(y_k)/n. Their per-channel
 ratio r = var(y_k)/mean(C_k)_ii follows χ²(n−1)/(n−1) when the windows are what they claim; a
@@ -82,7 +89,8 @@ class RunSettings:
     still_velocity_arcsec_s : float
         Largest |φ̇| counted as still [arcsec/s]; readings without a velocity skip this test.
     max_angle_gap_s : float
-        Largest gap between table readings inside an averaging interval [s].
+        Largest gap between table readings inside an averaging interval [s], or the fraction
+        ``1 - min_coverage`` of ``dwell_s`` when that is longer (see `RunLogic`).
     min_windows : int
         Fewest accelerometer windows a dwell may average (≥ 2).
     min_coverage : float
@@ -271,7 +279,8 @@ class RunLogic:
         self._settle = seconds_to_ns(settings.settle_s)
         self._dwell = seconds_to_ns(settings.dwell_s)
         self._horizon = seconds_to_ns(settings.reorder_horizon_s)
-        self._max_gap = seconds_to_ns(settings.max_angle_gap_s)
+        self._max_gap = seconds_to_ns(max(settings.max_angle_gap_s,
+                                          (1.0 - settings.min_coverage) * settings.dwell_s))
         self._floor_var = (settings.noise_floor_ug * UG * G0) ** 2
         self._lo_hi_cache: dict[int, tuple[float, float]] = {}
         self._queue: list[tuple[int, int, int, Any]] = []
@@ -599,7 +608,8 @@ class RunLogic:
         gap = max(seg.max_gap_ns, seg.t_b - (seg.last_angle_ns or seg.t_a))
         if gap > self._max_gap:
             return self._rejected(seg, f'table readings missing for {gap / NS:.3f} s > '
-                                  f'max_angle_gap_s {s.max_angle_gap_s:g}')
+                                  f'{self._max_gap / NS:g} s (the longer of max_angle_gap_s '
+                                  f'{s.max_angle_gap_s:g} and (1 - min_coverage) * dwell_s)')
         phis = np.array([phi for t, phi in seg.angles if w0 <= t <= w1])
         if phis.size == 0:
             return self._rejected(seg, 'no table reading inside the averaged windows')

@@ -150,7 +150,8 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
     _spec('still_velocity_arcsec_s', 'double', 10.0, 'largest |table velocity| counted as '
           'still, arcsec/s', unit='arcsec/s', low=0.01, high=36000.0),
     _spec('max_angle_gap_s', 'double', 5.0, 'largest gap between table readings inside an '
-          'averaging interval, s', unit='s', low=0.001, high=600.0),
+          'averaging interval, s; (1 - min_coverage) * dwell_s when that is longer',
+          unit='s', low=0.001, high=600.0),
     _spec('min_windows', 'integer', 10, 'fewest accelerometer windows a dwell may average',
           low=2, high=1000000),
     _spec('min_coverage', 'double', 0.9, 'smallest fraction of dwell_s the averaged windows '

@@ -411,3 +411,24 @@ def test_a_negative_noise_floor_is_refused_by_name():
     with pytest.raises(RunSettingsError, match=r'noise_floor_ug must be a finite number >= 0, '
                        r'got -0.1'):
         RunSettings(noise_floor_ug=-0.1)
+
+
+def gap_run(gap_s: float):
+    """Return the one-dwell run with the table readings of ``gap_s`` s mid-dwell removed."""
+    s = one_dwell_run(seed=2)
+    still_from = next(t for t, phi, vel in s.angle
+                      if abs(phi - math.radians(45)) < 5 * ARCSEC and abs(vel) < 10 * ARCSEC)
+    lo = still_from + 12 * NS
+    s.angle = [a for a in s.angle if not lo < a[0] < lo + round(gap_s * NS)]
+    return closed(feed(RunLogic(SETTINGS, SMALL_PLAN), s.events()))
+
+
+def test_table_readings_may_pause_for_the_part_of_the_dwell_the_windows_may_miss():
+    # SETTINGS: max_angle_gap_s 1 s, but (1 - min_coverage 0.9) * dwell_s 20 s = 2 s is longer
+    accepted = gap_run(1.7)
+    assert len(accepted) == 1 and accepted[0].accepted, accepted[0].reason
+    rejected = gap_run(2.5)
+    assert len(rejected) == 1 and not rejected[0].accepted
+    assert re.fullmatch(r'table readings missing for 2\.[56]00 s > 2 s \(the longer of '
+                        r'max_angle_gap_s 1 and \(1 - min_coverage\) \* dwell_s\)',
+                        rejected[0].reason), rejected[0].reason
