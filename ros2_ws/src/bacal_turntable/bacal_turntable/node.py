@@ -15,7 +15,9 @@ cleanup / shutdown
 
 Readings are ``sensor_msgs/JointState`` with ``name: ["turntable"]`` (fixed by the contract, so
 not a parameter) and an empty ``header.frame_id`` (joint states carry no frame), published
-reliable with depth 10; ``header.stamp`` is the node clock at the middle of the MEAS?
+reliable with a deep history (``ANGLE_DEPTH``): a reliable writer keeps only that many samples for
+a reader that lags, and the estimator and the recorder must both receive every reading, or a
+replay would decide on other data than the live run; ``header.stamp`` is the node clock at the middle of the MEAS?
 transaction. Whether the table is motorised is not configured but read from the controller
 (STAT? bit 1) and reported; ``allow_move`` can forbid motion on a motorised table.
 
@@ -48,6 +50,8 @@ from bacal_turntable.codec import (
 from bacal_turntable.link import LinkMonitor
 
 ANGLE_TOPIC = '/bacal/turntable/angle'
+ANGLE_DEPTH = 1000
+"""History of the angle publisher: about a second of readings at the virtual stand's top speed."""
 TARGET_TOPIC = '/bacal/turntable/target'
 JOINT_NAME = 'turntable'
 TARGET_LIMIT_RAD = 2.0 * math.pi
@@ -146,7 +150,8 @@ class TurntableDriver(LifecycleNode):
             return TransitionCallbackReturn.FAILURE
         self._params = p
         self._angle_pub = self.create_lifecycle_publisher(
-            JointState, ANGLE_TOPIC, QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
+            JointState, ANGLE_TOPIC,
+            QoSProfile(depth=ANGLE_DEPTH, reliability=ReliabilityPolicy.RELIABLE))
         self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self._link_timer = self.create_timer(LINK_CHECK_S, self._check_link, clock=self._steady)
         self._diag_timer = self.create_timer(p['diagnostics_period_s'], self._publish_diagnostics,
