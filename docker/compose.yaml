@@ -1,4 +1,6 @@
-# The stand PC: the bacal graph on the real serial devices. Adjust the host device paths.
+# The stand PC: the bacal graph on the real serial devices. Adjust the host device paths and
+# point BACAL_STAND_CONFIG at the stand parameter file (start from
+# ros2_ws/src/bacal_bringup/config/stand.yaml and enter the stand's attested values).
 #   docker compose -f docker/compose.yaml build
 #   docker compose -f docker/compose.yaml run --rm stand            # interactive stand runner
 services:
@@ -16,10 +18,11 @@ services:
       - "${BACAL_TURNTABLE_DEVICE:-/dev/ttyUSB0}:/dev/bacal-turntable"
       - "${BACAL_ACCEL_DEVICE:-/dev/ttyUSB1}:/dev/bacal-accel"
     volumes:
-      - ./stand.yaml:/config/stand.yaml:ro
+      - "${BACAL_STAND_CONFIG:-../ros2_ws/src/bacal_bringup/config/stand.yaml}:/config/stand.yaml:ro"
       - "${BACAL_DATA:-./data}:/data"
     # The runner prompts the operator (next angle, re-mount, level readings).
     stdin_open: true
     tty: true
     command: ["ros2", "run", "bacal_bringup", "run", "--config", "/config/stand.yaml",
-              "--output", "/data"]
+              "--output", "/data/run", "--turntable-port", "/dev/bacal-turntable",
+              "--accel-port", "/dev/bacal-accel"]
