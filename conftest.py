@@ -1,17 +1,15 @@
 """Fixtures shared by the package tests and the system tests.
 
 ROS tests run installed executables as separate processes, each test on a ROS_DOMAIN_ID of its
-own (held by a file lock, so concurrent test runs on one machine never share a domain) with
-discovery restricted to localhost.
+own (held by a file lock, ``bacal_bringup.supervisor.DomainLease``, so concurrent test runs and
+demos on one machine never share a domain) with discovery restricted to localhost.
 """
 
-import fcntl
 import os
 from pathlib import Path
 import signal
 import subprocess
 import sys
-import tempfile
 import time
 from typing import Iterator
 
@@ -32,25 +30,12 @@ def installed_executable(package: str, executable: str) -> Path:
 
 @pytest.fixture
 def ros_domain_id() -> Iterator[int]:
-    """Hold a ROS_DOMAIN_ID that no other test on this machine uses meanwhile."""
-    lock_dir = Path(tempfile.gettempdir()) / 'bacal-ros-domains'
-    lock_dir.mkdir(exist_ok=True)
-    start = os.getpid() % len(DOMAIN_IDS)
-    for i in range(len(DOMAIN_IDS)):
-        domain = DOMAIN_IDS[(start + i) % len(DOMAIN_IDS)]
-        handle = open(lock_dir / f'{domain}.lock', 'w')
-        try:
-            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            handle.close()
-            continue
-        try:
-            yield domain
-        finally:
-            fcntl.flock(handle, fcntl.LOCK_UN)
-            handle.close()
-        return
-    raise RuntimeError('every ROS_DOMAIN_ID in 1..100 is held by another test')
+    """Hold a ROS_DOMAIN_ID that no other test (or run) on this machine uses meanwhile."""
+    # Imported when a ROS test asks, so this file loads even without a built workspace.
+    from bacal_bringup.supervisor import DomainLease
+    with DomainLease(DOMAIN_IDS, start=os.getpid()) as lease:
+        assert lease.domain_id is not None
+        yield lease.domain_id
 
 
 @pytest.fixture

@@ -20,7 +20,7 @@ import signal
 import subprocess
 import tempfile
 import time
-from typing import IO, Iterable, Mapping
+from typing import IO, Iterable, Mapping, Sequence
 
 
 PR_SET_PDEATHSIG = 1
@@ -140,19 +140,34 @@ class Supervisor:
         return '\n'.join(path.read_text(errors='replace').splitlines()[-lines:])
 
 
+#: Lock files of leased domain ids, ``<id>.lock``; shared by the test fixtures and the runs.
+DOMAIN_LOCK_DIR = Path(tempfile.gettempdir()) / 'bacal-ros-domains'
+#: Domain ids the runs (``bacal run``, ``bacal demo``) lease; the test fixtures lease 1..100.
+RUN_DOMAIN_IDS = range(101, 200)
+
+
 class DomainLease:
     """A ROS_DOMAIN_ID held by a lock file, so concurrent demos and tests never share one.
 
-    The lock files are those of the test fixtures (``$TMPDIR/bacal-ros-domains/<id>.lock``).
+    The lock files are ``DOMAIN_LOCK_DIR/<id>.lock``; the lease is also a context manager that
+    releases the id on exit.
+
+    Parameters
+    ----------
+    candidates : sequence of int
+        Domain ids to try, in order from ``start``, wrapping around.
+    start : int
+        Index (modulo the number of candidates) of the first candidate tried, so that
+        concurrent users spread over the candidates instead of racing for the first.
     """
 
-    def __init__(self, candidates: Iterable[int] = range(101, 200)) -> None:
+    def __init__(self, candidates: Sequence[int] = RUN_DOMAIN_IDS, start: int = 0) -> None:
         self.handle: IO[str] | None = None
         self.domain_id: int | None = None
-        lock_dir = Path(tempfile.gettempdir()) / 'bacal-ros-domains'
-        lock_dir.mkdir(exist_ok=True)
-        for domain in candidates:
-            handle = open(lock_dir / f'{domain}.lock', 'w')
+        DOMAIN_LOCK_DIR.mkdir(exist_ok=True)
+        for i in range(len(candidates)):
+            domain = candidates[(start + i) % len(candidates)]
+            handle = open(DOMAIN_LOCK_DIR / f'{domain}.lock', 'w')
             try:
                 fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
             except BlockingIOError:
@@ -160,8 +175,8 @@ class DomainLease:
                 continue
             self.handle, self.domain_id = handle, domain
             return
-        raise SupervisorError('every candidate ROS_DOMAIN_ID is held by another run; '
-                              'set ROS_DOMAIN_ID to choose one')
+        raise SupervisorError(f'every candidate ROS_DOMAIN_ID ({_describe(candidates)}) is '
+                              'held by another run or test')
 
     def release(self) -> None:
         """Give the domain id back."""
@@ -169,6 +184,19 @@ class DomainLease:
             fcntl.flock(self.handle, fcntl.LOCK_UN)
             self.handle.close()
             self.handle = None
+
+    def __enter__(self) -> 'DomainLease':
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.release()
+
+
+def _describe(candidates: Sequence[int]) -> str:
+    """Name the candidate ids compactly: ``1..100`` for a range of step 1, else the list."""
+    if isinstance(candidates, range) and candidates.step == 1 and len(candidates) > 1:
+        return f'{candidates[0]}..{candidates[-1]}'
+    return ', '.join(str(c) for c in candidates)
 
 
 def choose_domain_id(env: Mapping[str, str]) -> tuple[int, DomainLease | None]:
@@ -182,6 +210,9 @@ def choose_domain_id(env: Mapping[str, str]) -> tuple[int, DomainLease | None]:
         if not 0 <= value <= 232:
             raise SupervisorError(f'ROS_DOMAIN_ID={value} is outside 0..232')
         return value, None
-    lease = DomainLease()
+    try:
+        lease = DomainLease(RUN_DOMAIN_IDS)
+    except SupervisorError as exc:
+        raise SupervisorError(f'{exc}; set ROS_DOMAIN_ID to choose one') from None
     assert lease.domain_id is not None
     return lease.domain_id, lease
