@@ -13,6 +13,7 @@ and keeps the link statistics live); ``on_activate`` starts windowing and publis
 configures and activates itself, so it runs as a plain process.
 """
 
+import signal
 import threading
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -20,9 +21,10 @@ from geometry_msgs.msg import Vector3Stamped
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 import rclpy
 from rclpy.clock import Clock, ClockType
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.qos import qos_profile_sensor_data, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
 from rclpy.time import Time
 from sensor_msgs.msg import Imu
 import serial
@@ -37,6 +39,7 @@ RAW_TOPIC = '/bacal/accel/raw'
 DIAGNOSTICS_TOPIC = '/diagnostics'
 PROTOCOL_NAME = 'bacal-frame/1'
 READ_TIMEOUT_S = 0.05
+SPIN_TIMEOUT_S = 0.1
 
 SPECIFIC_FORCE_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
 
@@ -458,17 +461,47 @@ class AccelDriver(LifecycleNode):
         self._diag_pub.publish(msg)
 
 
+class StopRequest:
+    """
+    SIGINT and SIGTERM handler that only records the request; the spin loop then ends.
+
+    The handlers ``rclpy.init`` installs shut the context down from another thread while the
+    reader thread still publishes ('publisher's context is invalid') and raise KeyboardInterrupt
+    anywhere in the main thread. Here the reader thread is stopped before the node and the
+    context go.
+    """
+
+    def __init__(self) -> None:
+        self.signum = 0
+
+    def install(self) -> None:
+        """Handle SIGINT and SIGTERM from now on."""
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, self._handler)
+
+    def _handler(self, signum: int, frame: object) -> None:
+        self.signum = signum
+
+
 def main(args: list[str] | None = None) -> None:
-    """Run the accelerometer driver until interrupted."""
-    rclpy.init(args=args)
-    node = AccelDriver()
+    """Run the accelerometer driver until SIGINT or SIGTERM."""
+    stop = StopRequest()
+    stop.install()
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    node = None
     try:
-        rclpy.spin(node)
+        node = AccelDriver()
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        # The handler runs between Python bytecodes, so the wait must return now and then.
+        while not stop.signum:
+            executor.spin_once(timeout_sec=SPIN_TIMEOUT_S)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
-        node.close()
-        node.destroy_node()
+        if node is not None:
+            node.close()
+            node.destroy_node()
         rclpy.try_shutdown()
 
 

@@ -2,6 +2,7 @@
 
 import os
 from pathlib import Path
+import signal
 import threading
 import time
 import tty
@@ -355,3 +356,49 @@ def test_driver_publishes_raw_samples_when_asked(processes, executable, wait_for
             assert (msg.vector.x, msg.vector.y, msg.vector.z) in sent
     finally:
         pty.close()
+
+
+@pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM])
+def test_a_signal_while_windows_are_published_ends_the_driver_cleanly(
+        processes, executable, wait_for, listener, tmp_path, sig):
+    # rclpy.init's handlers shut the context down from another thread while the reader thread
+    # still published: 'handling N bytes failed: RCLError(... context is invalid)', counted as
+    # an internal error. The race needs a busy reader, so stream fast and try a few times.
+    rng = np.random.default_rng(5)
+    frames = noisy_frames(rng, 0, 65536)
+    data = b''.join(encode_frame(f) for f in frames)
+    chunk = 50 * len(encode_frame(frames[0]))
+    for attempt in range(3):
+        with listener.lock:
+            listener.imu.clear()
+            listener.diag = {}
+        pty = Pty(tmp_path / 'accel')
+        stop = threading.Event()
+
+        def stream():
+            k = 0
+            while not stop.is_set():
+                try:
+                    os.write(pty.master, data[k:k + chunk])
+                except OSError:
+                    return
+                k = (k + chunk) % len(data)
+                time.sleep(0.002)
+        try:
+            # windows of 4 frames: the reader thread publishes nearly all the time
+            proc = start_driver(processes, executable, pty.link, '-p', 'window_s:=0.02')
+            wait_for(lambda: listener.diagnostics().get('link_state') == 'connected', 30,
+                     what='the driver to open the port')
+            writer = threading.Thread(target=stream, daemon=True)
+            writer.start()
+            wait_for(lambda: len(listener.windows()) > 200, 20, what='windows on the topic')
+            time.sleep(0.05 * attempt)
+            os.killpg(proc.pid, sig)
+            code = proc.wait(timeout=20.0)
+        finally:
+            stop.set()
+            pty.close()
+        log = processes.log('driver')
+        assert code == 0, f'attempt {attempt}: status {code}\n{log[-3000:]}'
+        for bad in ('Traceback', 'failed', 'internal_errors'):
+            assert bad not in log, f'attempt {attempt}: {bad!r} in the log\n{log[-3000:]}'
