@@ -7,39 +7,25 @@ Both record with the installed ``recorder`` executable and check every message w
 import math
 from pathlib import Path
 import statistics
+import sys
 import time
 
-from mcap.reader import make_reader
 import pytest
 from rclpy.serialization import serialize_message
-from rosbags.rosbag2 import Reader as RosbagsReader
-from rosbags.typesys import get_typestore, Stores
 from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import String, UInt8
 
 from bacal_estimator import bag
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / 'ros2_ws' / 'src' / 'bacal_estimator'
+                       / 'test'))
+from bag_checks import check_with_outside_readers, LATCHED, VOLATILE  # noqa: E402, I100
+
 pytestmark = pytest.mark.ros
 
-TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
 CONTRACT = {'/bacal/turntable/angle': 'sensor_msgs/msg/JointState',
             '/bacal/accel/specific_force': 'sensor_msgs/msg/Imu',
             '/bacal/run/face': 'std_msgs/msg/UInt8'}
-
-
-def check_with_outside_readers(directory: Path) -> dict[str, int]:
-    """Decode every message with rosbags and read every one with MCAP CRC validation."""
-    counts: dict[str, int] = {}
-    with RosbagsReader(directory) as reader:
-        for connection, _, raw in reader.messages():
-            TYPESTORE.deserialize_cdr(raw, connection.msgtype)
-            counts[connection.topic] = counts.get(connection.topic, 0) + 1
-    n = 0
-    for path in directory.glob('*.mcap'):
-        with open(path, 'rb') as f:
-            n += sum(1 for _ in make_reader(f, validate_crcs=True).iter_messages())
-    assert n == sum(counts.values())
-    return counts
 
 
 def recorder(processes, executable, name: str, out: Path, *params: str):
@@ -90,16 +76,11 @@ def test_recording_of_the_virtual_stand_graph_opens_everywhere(processes, execut
 
 def synthetic_run(directory: Path) -> list[tuple[str, int, bytes]]:
     """Write 3 s of a run (angles 50 Hz, windows 5 Hz, latched face and result)."""
-    latched = {'history': 'keep_last', 'depth': 1, 'reliability': 'reliable',
-               'durability': 'transient_local', 'deadline': bag.INFINITE_DURATION,
-               'lifespan': bag.INFINITE_DURATION, 'liveliness': 'automatic',
-               'liveliness_lease_duration': bag.INFINITE_DURATION,
-               'avoid_ros_namespace_conventions': False}
-    volatile = dict(latched, depth=100, durability='volatile')
+    volatile = dict(VOLATILE, depth=100)
     writer = bag.BagWriter(directory, custom_data={'scenario': 'synthetic'})
     for topic, type_name in CONTRACT.items():
-        writer.add_topic(topic, type_name, [latched if topic == '/bacal/run/face' else volatile])
-    writer.add_topic('/bacal/estimator/result', 'std_msgs/msg/String', [latched])
+        writer.add_topic(topic, type_name, [LATCHED if topic == '/bacal/run/face' else volatile])
+    writer.add_topic('/bacal/estimator/result', 'std_msgs/msg/String', [LATCHED])
     t0 = 1_700_000_000 * 1_000_000_000
     items = [('/bacal/run/face', t0, UInt8(data=1))]
     for i in range(150):

@@ -3,6 +3,7 @@
 import math
 from pathlib import Path
 import shutil
+import sys
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from mcap.reader import make_reader
@@ -17,20 +18,14 @@ from rosbags.rosbag2 import Reader as RosbagsReader
 from rosbags.rosbag2 import StoragePlugin
 from rosbags.rosbag2 import Writer as RosbagsWriter
 from rosbags.serde import SerdeError
-from rosbags.typesys import get_typestore, Stores
 from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import UInt8
 import yaml
 
 from bacal_estimator import bag
 
-TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
-LATCHED = {'history': 'keep_last', 'depth': 1, 'reliability': 'reliable',
-           'durability': 'transient_local', 'deadline': bag.INFINITE_DURATION,
-           'lifespan': bag.INFINITE_DURATION, 'liveliness': 'automatic',
-           'liveliness_lease_duration': bag.INFINITE_DURATION,
-           'avoid_ros_namespace_conventions': False}
-VOLATILE = dict(LATCHED, depth=10, durability='volatile')
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from bag_checks import LATCHED, TYPESTORE, VOLATILE  # noqa: E402, I100
 
 
 def angle_msg(i: int) -> JointState:

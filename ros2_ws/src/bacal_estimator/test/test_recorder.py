@@ -9,13 +9,10 @@ import sys
 import time
 
 from ament_index_python.packages import get_package_share_directory
-from mcap.reader import make_reader
 import pytest
 from rclpy.duration import Duration, Infinite
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import serialize_message
-from rosbags.rosbag2 import Reader as RosbagsReader
-from rosbags.typesys import get_typestore, Stores
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String, UInt8
 import yaml
@@ -23,10 +20,12 @@ import yaml
 from bacal_estimator import bag, recorder_node
 from bacal_estimator.recorder_node import matching_qos, qos_to_dict
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from bag_checks import check_with_outside_readers, LATCHED, VOLATILE  # noqa: E402, I100
+
 pytestmark = pytest.mark.ros
 
 PEER = str(Path(__file__).resolve().parent / 'recording_peer.py')
-TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
 STAND_YAML = '/**:\n  ros__parameters:\n    gamma_deg: 45.0\n    delta_arcsec: 12.5\n'
 
 
@@ -41,20 +40,6 @@ def start_recorder(processes, executable, tmp_path: Path, out: Path, *extra: str
         '-p', f'output_dir:={out}', '-p', 'scenario:=unit-test',
         '-p', 'discovery_period_s:=0.2', *extra])
     return proc
-
-
-def assert_decodes_everywhere(directory: Path) -> dict[str, int]:
-    """Check every message with the rosbags reader and the CRC-validating MCAP reader."""
-    counts: dict[str, int] = {}
-    with RosbagsReader(directory) as reader:
-        for connection, _, raw in reader.messages():
-            TYPESTORE.deserialize_cdr(raw, connection.msgtype)
-            counts[connection.topic] = counts.get(connection.topic, 0) + 1
-    for path in directory.glob('*.mcap'):
-        with open(path, 'rb') as f:
-            n = sum(1 for _ in make_reader(f, validate_crcs=True).iter_messages())
-        assert n == sum(counts.values())
-    return counts
 
 
 def test_recorder_subscribes_with_a_qos_every_publisher_can_serve():
@@ -116,7 +101,7 @@ def test_recorder_records_contract_topics_and_finishes_on_signal(
     assert info['custom_data']['scenario'] == 'unit-test'
     assert info['custom_data']['stand_parameters'] == STAND_YAML
     assert info['custom_data']['software_version']
-    counts = assert_decodes_everywhere(out)
+    counts = check_with_outside_readers(out)
     assert counts == {name: e['message_count'] for name, e in topics.items()}
     assert sum(counts.values()) == info['message_count'] == info['files'][0]['message_count']
     with bag.Bag(out) as b:
@@ -185,16 +170,10 @@ def test_recorder_refuses_an_unreadable_stand_file(processes, executable, tmp_pa
 
 
 def write_playable(directory: Path, n: int = 100, step_ns: int = 20_000_000) -> int:
-    latched = {'history': 'keep_last', 'depth': 1, 'reliability': 'reliable',
-               'durability': 'transient_local', 'deadline': bag.INFINITE_DURATION,
-               'lifespan': bag.INFINITE_DURATION, 'liveliness': 'automatic',
-               'liveliness_lease_duration': bag.INFINITE_DURATION,
-               'avoid_ros_namespace_conventions': False}
-    volatile = dict(latched, depth=10, durability='volatile')
     writer = bag.BagWriter(directory)
-    writer.add_topic('/bacal/run/face', 'std_msgs/msg/UInt8', [latched])
-    writer.add_topic('/bacal/estimator/result', 'std_msgs/msg/String', [latched])
-    writer.add_topic('/bacal/turntable/angle', 'sensor_msgs/msg/JointState', [volatile])
+    writer.add_topic('/bacal/run/face', 'std_msgs/msg/UInt8', [LATCHED])
+    writer.add_topic('/bacal/estimator/result', 'std_msgs/msg/String', [LATCHED])
+    writer.add_topic('/bacal/turntable/angle', 'sensor_msgs/msg/JointState', [VOLATILE])
     t0 = 1_000_000_000_000
     writer.write('/bacal/run/face', t0, serialize_message(UInt8(data=1)))
     for i in range(n):
