@@ -105,11 +105,7 @@ def run_demo(args: argparse.Namespace) -> int:
                          'cannot compare the estimate with it')
         written = session.write_report(truth=truth if truth.is_file() else None)
         view.message(f'bacal demo: calibration done in {wall:.0f} s wall time')
-        for label, path in (('recording', out / 'recording'),
-                            ('calibration', out / 'calibration.yaml'),
-                            ('report', written[0]), ('truth', out / 'truth.yaml'),
-                            ('logs', out / 'logs')):
-            view.message(f'  {label:12s} {path}')
+        session.list_outputs(written[0], truth=truth)
     return 0
 
 

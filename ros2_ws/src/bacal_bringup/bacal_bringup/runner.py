@@ -170,10 +170,7 @@ def run(args: argparse.Namespace) -> int:
                 operator.follow(view.last)
         session.stop_graph()
         written = session.write_report()
-        for label, path in (('recording', out / 'recording'),
-                            ('calibration', out / 'calibration.yaml'),
-                            ('report', written[0]), ('logs', out / 'logs')):
-            view.message(f'  {label:12s} {path}')
+        session.list_outputs(written[0])
     return 0
 
 

@@ -307,3 +307,13 @@ class RunSession:
             raise SessionError(f'report: {exc}') from None
         self.view.message(f'calibration {summary_line(data)}')
         return written
+
+    def list_outputs(self, report: Path, truth: Path | None = None) -> None:
+        """Show where the recording, calibration, report, truth (if given) and logs are."""
+        rows = [('recording', self.out / 'recording'),
+                ('calibration', self.out / 'calibration.yaml'), ('report', report)]
+        if truth is not None:
+            rows.append(('truth', truth))
+        rows.append(('logs', self.out / 'logs'))
+        for label, path in rows:
+            self.view.message(f'  {label:12s} {path}')

@@ -36,6 +36,19 @@ def test_a_dying_child_ends_the_run_with_its_last_log_line(tmp_path, monkeypatch
     assert survivor_child.returncode is not None, 'the other child was left running'
 
 
+def test_outputs_are_listed_one_aligned_line_each(tmp_path, monkeypatch, ros_env):
+    monkeypatch.setenv('ROS_DOMAIN_ID', ros_env['ROS_DOMAIN_ID'])
+    out = tmp_path / 'run'
+    stream = io.StringIO()
+    with RunSession(out, ProgressView(stream, tty=False)) as session:
+        session.list_outputs(out / 'report.html', truth=out / 'truth.yaml')
+        session.list_outputs(out / 'report.html')
+    labels = ('recording', 'calibration', 'report', 'truth', 'logs')
+    paths = ('recording', 'calibration.yaml', 'report.html', 'truth.yaml', 'logs')
+    lines = [f'  {label:12s} {out / path}' for label, path in zip(labels, paths)]
+    assert stream.getvalue().splitlines() == lines + lines[:3] + lines[4:]
+
+
 @pytest.fixture(autouse=True)
 def python_scripts(monkeypatch):
     """Run the stand-in scripts with this interpreter (they are not executable files)."""
