@@ -104,6 +104,12 @@ def _check(H: Array, z: Array, R: Array) -> tuple[Array, Array, Array]:
     return H, z, R
 
 
+def _check_prior_variance(prior_variance: float) -> float:
+    if not (np.isfinite(prior_variance) and prior_variance > 0):
+        raise KalmanError(f'prior_variance must be positive, got {prior_variance!r}')
+    return prior_variance
+
+
 def information_fit(H: npt.ArrayLike, z: npt.ArrayLike, R: npt.ArrayLike,
                     prior_variance: Optional[float] = None) -> CoefficientFit:
     """
@@ -129,9 +135,7 @@ def information_fit(H: npt.ArrayLike, z: npt.ArrayLike, R: npt.ArrayLike,
     W = np.linalg.inv(Ra)
     info = np.einsum('kai,kab,kbj->ij', Ha, W, Ha)
     if prior_variance is not None:
-        if not (np.isfinite(prior_variance) and prior_variance > 0):
-            raise KalmanError(f'prior_variance must be positive, got {prior_variance!r}')
-        info = info + np.eye(info.shape[0]) / prior_variance
+        info = info + np.eye(info.shape[0]) / _check_prior_variance(prior_variance)
     xi = np.einsum('kai,kab,kb->i', Ha, W, za)
     info = 0.5 * (info + info.T)
     try:
@@ -170,8 +174,7 @@ def filterpy_fit(H: npt.ArrayLike, z: npt.ArrayLike, R: npt.ArrayLike,
 
     """
     Ha, za, Ra = _check(np.asarray(H), np.asarray(z), np.asarray(R))
-    if not (np.isfinite(prior_variance) and prior_variance > 0):
-        raise KalmanError(f'prior_variance must be positive, got {prior_variance!r}')
+    _check_prior_variance(prior_variance)
     n = Ha.shape[2]
     kf = KalmanFilter(dim_x=n, dim_z=3)
     kf.x = np.zeros((n, 1))

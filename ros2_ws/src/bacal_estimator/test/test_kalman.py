@@ -83,6 +83,14 @@ def test_fit_dispatch_and_errors():
         filterpy_fit(H, bad, R)
 
 
+@pytest.mark.parametrize('solve', [information_fit, filterpy_fit])
+@pytest.mark.parametrize('variance', [0.0, -1.0, float('nan'), float('inf')])
+def test_prior_variance_must_be_positive_and_finite(solve, variance):
+    H, z, R, _ = noisy_problem(3, plan())
+    with pytest.raises(KalmanError, match=rf'prior_variance must be positive, got {variance!r}'):
+        solve(H, z, R, prior_variance=variance)
+
+
 def test_too_few_angles_make_the_face_singular():
     phi = np.radians([-45.0, 0.0, 45.0, 180.0])
     H, z, R, _ = noisy_problem(4, phi)
