@@ -19,15 +19,6 @@ REPO = Path(__file__).resolve().parent
 DOMAIN_IDS = range(1, 101)
 
 
-def installed_executable(package: str, executable: str) -> Path:
-    """Return where ``ros2 run package executable`` finds the executable (ament index)."""
-    from ament_index_python.packages import get_package_prefix
-    path = Path(get_package_prefix(package)) / 'lib' / package / executable
-    if not (path.is_file() and os.access(path, os.X_OK)):
-        raise FileNotFoundError(f'{package}/{executable}: no executable at {path}')
-    return path
-
-
 @pytest.fixture
 def ros_domain_id() -> Iterator[int]:
     """Hold a ROS_DOMAIN_ID that no other test (or run) on this machine uses meanwhile."""
@@ -127,5 +118,6 @@ def wait_for():
 
 @pytest.fixture
 def executable():
-    """Give the test the ament-index lookup of installed executables."""
+    """Give the test the ament-index lookup of installed executables (as ``ros2 run``)."""
+    from bacal_bringup.supervisor import installed_executable
     return installed_executable

@@ -24,7 +24,8 @@ from std_msgs.msg import String
 
 from bacal_bringup.graph import NodeCommand
 from bacal_bringup.progress import parse_status, ProgressView, StatusError
-from bacal_bringup.supervisor import choose_domain_id, Supervisor, SupervisorError
+from bacal_bringup.supervisor import (choose_domain_id, installed_executable, Supervisor,
+                                      SupervisorError)
 from bacal_estimator.report import (from_calibration, load_calibration, load_yaml, ReportError,
                                     summary_line, write_report)
 
@@ -53,20 +54,6 @@ def interrupt_on_sigterm() -> None:
         raise KeyboardInterrupt
     for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
         signal.signal(sig, handler)
-
-
-def installed_executable(package: str, executable: str) -> Path:
-    """Return where ``ros2 run package executable`` finds the executable (ament index)."""
-    from ament_index_python.packages import get_package_prefix, PackageNotFoundError
-    try:
-        prefix = Path(get_package_prefix(package))
-    except PackageNotFoundError:
-        raise SessionError(f'package {package} is not installed; run ./bacal build') from None
-    path = prefix / 'lib' / package / executable
-    if not (path.is_file() and os.access(path, os.X_OK)):
-        raise SessionError(f'{package}/{executable} is not installed at {path}; '
-                           'run ./bacal build')
-    return path
 
 
 def shipped_driver_configs() -> dict[str, Path]:

@@ -38,6 +38,20 @@ class SupervisorError(RuntimeError):
     """A child cannot be started, or a domain id cannot be chosen; the message says which."""
 
 
+def installed_executable(package: str, executable: str) -> Path:
+    """Return where ``ros2 run package executable`` finds the executable (ament index)."""
+    from ament_index_python.packages import get_package_prefix, PackageNotFoundError
+    try:
+        prefix = Path(get_package_prefix(package))
+    except PackageNotFoundError:
+        raise SupervisorError(f'package {package} is not installed; run ./bacal build') from None
+    path = prefix / 'lib' / package / executable
+    if not (path.is_file() and os.access(path, os.X_OK)):
+        raise SupervisorError(f'{package}/{executable} is not installed at {path}; '
+                              'run ./bacal build')
+    return path
+
+
 @dataclass
 class Child:
     """One supervised process."""

@@ -6,7 +6,8 @@ import time
 
 import pytest
 
-from bacal_bringup.supervisor import choose_domain_id, DomainLease, Supervisor, SupervisorError
+from bacal_bringup.supervisor import (choose_domain_id, DomainLease, installed_executable,
+                                      Supervisor, SupervisorError)
 
 # A child that records when SIGINT reached it and exits ``delay`` seconds later.
 CHILD = r"""
@@ -129,6 +130,17 @@ def test_lease_fails_when_every_candidate_is_held():
         with pytest.raises(SupervisorError, match=r'every candidate ROS_DOMAIN_ID '
                            r'\(200\.\.201\) is held by another run or test'):
             DomainLease(range(200, 202))
+
+
+def test_installed_executable_is_where_ros2_run_looks():
+    path = installed_executable('bacal_bringup', 'demo')
+    assert path.parts[-3:] == ('lib', 'bacal_bringup', 'demo')
+    with pytest.raises(SupervisorError, match=r'package no_such_pkg is not installed; '
+                       r'run \./bacal build'):
+        installed_executable('no_such_pkg', 'demo')
+    with pytest.raises(SupervisorError, match=r'bacal_bringup/no_such_exe is not installed at '
+                       r'.*/lib/bacal_bringup/no_such_exe; run \./bacal build'):
+        installed_executable('bacal_bringup', 'no_such_exe')
 
 
 def test_children_are_interrupted_when_the_supervisor_is_killed(tmp_path):
