@@ -15,11 +15,12 @@ cleanup / shutdown
 
 Readings are ``sensor_msgs/JointState`` with ``name: ["turntable"]`` (fixed by the contract, so
 not a parameter) and an empty ``header.frame_id`` (joint states carry no frame), published
-reliable with a deep history (``ANGLE_DEPTH``): a reliable writer keeps only that many samples for
-a reader that lags, and the estimator and the recorder must both receive every reading, or a
-replay would decide on other data than the live run; ``header.stamp`` is the node clock at the middle of the MEAS?
-transaction. Whether the table is motorised is not configured but read from the controller
-(STAT? bit 1) and reported; ``allow_move`` can forbid motion on a motorised table.
+reliable with a deep history (``ANGLE_DEPTH``): a reliable writer keeps only that many samples
+for a reader that lags, and the estimator and the recorder must both receive every reading, or
+a replay would decide on other data than the live run. ``header.stamp`` is the node clock at the
+middle of the MEAS? transaction. Whether the table is motorised is not configured but read
+from the controller (STAT? bit 1) and reported; ``allow_move`` can forbid motion on a
+motorised table.
 
 ``/diagnostics`` is published from configure on, every ``diagnostics_period_s`` of wall time,
 with the link state, the counters and the device identity. Reconnect attempts run on wall time
