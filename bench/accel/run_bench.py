@@ -23,20 +23,18 @@ import signal
 import subprocess
 import sys
 import tempfile
-import threading
 import time
 import tty
 
 from ament_index_python.packages import get_package_prefix
-from diagnostic_msgs.msg import DiagnosticArray
 import numpy as np
-import rclpy
-from rclpy.executors import SingleThreadedExecutor
-from rclpy.qos import QoSProfile, ReliabilityPolicy
-from sensor_msgs.msg import Imu
 
 from bacal_accel.averaging import WindowAccumulator
 from bacal_accel.protocol import encode_frame, Frame, FrameDecoder
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[2] / 'ros2_ws' / 'src' / 'bacal_accel'
+                       / 'test'))
+from accel_listener import Listener  # noqa: E402, I100
 
 HERE = Path(__file__).resolve().parent
 SCALE = 1e-7
@@ -74,51 +72,6 @@ def stream(fd: int, chunks: list[bytes], rate_hz: float) -> np.ndarray:
 def cpu_seconds(pid: int) -> float:
     fields = Path(f'/proc/{pid}/stat').read_text().rsplit(')', 1)[1].split()
     return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
-
-
-class Listener:
-    """Record window messages (with receipt time) and the newest diagnostics."""
-
-    def __init__(self, domain_id: int) -> None:
-        self.context = rclpy.Context()
-        rclpy.init(context=self.context, domain_id=domain_id)
-        self.node = rclpy.create_node('accel_bench_listener', context=self.context)
-        self.lock = threading.Lock()
-        self.windows: list[tuple[float, float]] = []
-        self.diag: dict[str, str] = {}
-        qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
-        self.node.create_subscription(Imu, '/bacal/accel/specific_force', self._on_imu, qos)
-        self.node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag, 10)
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
-        self.stop = threading.Event()
-        self.thread = threading.Thread(target=self._spin, daemon=True)
-        self.thread.start()
-
-    def _spin(self) -> None:
-        while not self.stop.is_set():
-            self.executor.spin_once(timeout_sec=0.05)
-
-    def _on_imu(self, msg: Imu) -> None:
-        now = time.time()
-        stamp = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
-        with self.lock:
-            self.windows.append((stamp, now))
-
-    def _on_diag(self, msg: DiagnosticArray) -> None:
-        with self.lock:
-            self.diag = {kv.key: kv.value for kv in msg.status[0].values}
-
-    def snapshot(self) -> tuple[list[tuple[float, float]], dict[str, str]]:
-        with self.lock:
-            return list(self.windows), dict(self.diag)
-
-    def close(self) -> None:
-        self.stop.set()
-        self.thread.join(5)
-        self.executor.shutdown()
-        self.node.destroy_node()
-        self.context.try_shutdown()
 
 
 def wait(predicate, timeout: float, what: str):
@@ -234,7 +187,7 @@ def main() -> int:
                ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
     os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
     window = int(args.rate)  # window_s = 1 s at the phase-1 rate
-    listener = Listener(args.domain_id)
+    listener = Listener(args.domain_id, 'accel_bench_listener')
     log = open(Path(tempfile.gettempdir()) / 'bacal-accel-bench-driver.log', 'wb')
     driver = subprocess.Popen(
         [str(exe), '--ros-args', '-p', f'port:={port}', '-p', 'autostart:=true',
