@@ -85,8 +85,8 @@ def achieved_rate(exe: str, rate_hz: float, seconds: float, domain: int) -> floa
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--seconds', type=float, default=3.0)
-    parser.add_argument('--domain', type=int, default=150,
-                        help='ROS_DOMAIN_ID, outside the 1..100 of the tests')
+    parser.add_argument('--domain', type=int, default=201,
+                        help='ROS_DOMAIN_ID, outside the tests (1..100) and runs (101..199)')
     args = parser.parse_args()
     from ament_index_python.packages import get_package_prefix
     exe = os.path.join(get_package_prefix('bacal_turntable'), 'lib', 'bacal_turntable',

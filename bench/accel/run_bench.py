@@ -175,7 +175,8 @@ def main() -> int:
                         help='frames/s of phase 2 (accelerated virtual stand); 0 skips it')
     parser.add_argument('--burst-duration', type=float, default=10.0, help='s of phase 2')
     parser.add_argument('--domain-id', type=int,
-                        default=int(os.environ.get('ROS_DOMAIN_ID') or 87))
+                        default=int(os.environ.get('ROS_DOMAIN_ID') or 200),
+                        help='ROS_DOMAIN_ID, outside the tests (1..100) and runs (101..199)')
     parser.add_argument('--write', action='store_true', help='store bench/accel/RESULTS.md')
     args = parser.parse_args()
 
