@@ -19,7 +19,6 @@ import array
 import math
 import os
 from pathlib import Path
-import signal
 import sys
 import tempfile
 from typing import Any, Optional
@@ -29,16 +28,16 @@ from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescr
                                 ParameterType, SetParametersResult)
 import rclpy
 from rclpy.exceptions import ParameterException, ParameterUninitializedException
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import Float64, String, UInt8
 from std_srvs.srv import Trigger
 import yaml
 
+from bacal_estimator import ros_main
 from bacal_estimator.calibration import calibrate
 from bacal_estimator.run_logic import (ACCEL_TOPIC, ANGLE_TOPIC, DwellClosed, FACE_TOPIC,
                                        FaceChanged, InputRejected, PlanComplete, RUN_INPUTS_TOPIC,
@@ -51,7 +50,6 @@ NEXT_ANGLE_TOPIC = '/bacal/run/next_angle'
 FACE_REQUEST_TOPIC = '/bacal/run/face_request'
 DWELLS_TOPIC = '/bacal/estimator/dwells'
 TARGET_TOPIC = '/bacal/turntable/target'
-SPIN_TIMEOUT_S = 0.1
 
 LATCHED = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL,
                      reliability=ReliabilityPolicy.RELIABLE)
@@ -369,42 +367,13 @@ class EstimatorNode(Node):
         self.diag_pub.publish(diag)
 
 
-class StopRequest:
-    """
-    SIGINT and SIGTERM handler that only records the request; the spin loop then ends.
-
-    ``rclpy.init`` would install handlers that raise KeyboardInterrupt in whatever Python code
-    runs at that moment -- inside rclpy's message conversion it surfaces from ``take_message`` as
-    ``RuntimeError: Unable to convert call argument '0'`` -- and shut the context down from
-    another thread while the executor still uses it. Here a callback in progress (an estimate
-    writing calibration.yaml) always finishes, and the node is destroyed before the context.
-    """
-
-    def __init__(self) -> None:
-        self.signum = 0
-
-    def install(self) -> None:
-        """Handle SIGINT and SIGTERM from now on."""
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            signal.signal(sig, self._handler)
-
-    def _handler(self, signum: int, frame: Any) -> None:
-        self.signum = signum
-
-
 def main(args: Optional[list[str]] = None) -> int:
-    stop = StopRequest()
-    stop.install()
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    stop = ros_main.init(args)
     node: Optional[EstimatorNode] = None
     try:
         node = EstimatorNode()
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        # The handler runs between Python bytecodes, so the wait must return now and then.
-        while not stop.signum:
-            executor.spin_once(timeout_sec=SPIN_TIMEOUT_S)
-        node.get_logger().info(f'{signal.Signals(stop.signum).name} received: stopping')
+        ros_main.spin_until_stopped(node, stop)
+        node.get_logger().info(f'{stop.name} received: stopping')
         return 0
     except (StandConfigError, ParameterException) as exc:
         print(f'estimator: {exc}', file=sys.stderr)

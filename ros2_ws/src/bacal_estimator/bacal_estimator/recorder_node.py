@@ -27,7 +27,7 @@ from rclpy.node import Node
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSProfile,
                        ReliabilityPolicy)
 
-from bacal_estimator import bag
+from bacal_estimator import bag, ros_main
 
 DEFAULT_TOPICS = ['/bacal', '/diagnostics']
 MAX_PENDING = 10000
@@ -287,27 +287,22 @@ class RecorderNode(Node):
             self.pending.clear()
         self.writer.close()
         counts = ', '.join(f'{t.name}: {t.message_count}' for t in self.writer.topics.values())
-        # The context is usually shut down by now (signal), so /rosout is gone: plain stderr.
         print(f'[{self.get_name()}] recording finished in {self.writer.directory}: '
               f'{self.writer.message_count} messages ({counts or "none"})', file=sys.stderr,
               flush=True)
 
 
 def main(args: Optional[list[str]] = None) -> int:
-    rclpy.init(args=args)
+    stop = ros_main.init(args)
     node = None
     try:
         node = RecorderNode()
-        rclpy.spin(node)
+        ros_main.spin_until_stopped(node, stop)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (ValueError, bag.BagError) as exc:
         print(f'recorder: {exc}', file=sys.stderr)
         return 1
-    except Exception:  # noqa: B902 - rclpy's RCLError has no public name
-        if rclpy.ok():
-            raise
-        # SIGTERM shut the context down while a callback was publishing: finish the file.
     finally:
         if node is not None:
             node.close()

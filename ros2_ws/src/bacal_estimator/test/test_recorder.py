@@ -29,12 +29,13 @@ PEER = str(Path(__file__).resolve().parent / 'recording_peer.py')
 STAND_YAML = '/**:\n  ros__parameters:\n    gamma_deg: 45.0\n    delta_arcsec: 12.5\n'
 
 
-def start_recorder(processes, executable, tmp_path: Path, out: Path, *extra: str):
+def start_recorder(processes, executable, tmp_path: Path, out: Path, *extra: str,
+                   name: str = 'recorder'):
     """Start the recorder on its shipped config plus a stand file, as bringup does."""
     params = tmp_path / 'stand.yaml'
     params.write_text(STAND_YAML)
     shipped = Path(get_package_share_directory('bacal_estimator')) / 'config' / 'recorder.yaml'
-    proc = processes.start('recorder', [
+    proc = processes.start(name, [
         str(executable('bacal_estimator', 'recorder')), '--ros-args',
         '--params-file', str(shipped), '--params-file', str(params),
         '-p', f'output_dir:={out}', '-p', 'scenario:=unit-test',
@@ -136,6 +137,35 @@ def test_recorder_killed_hard_loses_at_most_a_few_seconds(processes, executable,
     assert positions == list(range(positions[0], positions[0] + len(positions)))
     last_stamp = angles[-1].header.stamp.sec + angles[-1].header.stamp.nanosec * 1e-9
     assert killed_at - last_stamp < 2.5, f'lost {killed_at - last_stamp:.2f} s'
+
+
+@pytest.mark.parametrize('stop_signal', [signal.SIGINT, signal.SIGTERM])
+def test_a_signal_while_messages_pour_in_still_finishes_the_recording(
+        processes, executable, wait_for, tmp_path, stop_signal):
+    # rclpy's own handlers raised KeyboardInterrupt inside take_message or shut the context
+    # down under a callback; the race is likeliest while messages arrive as fast as they can,
+    # so each attempt signals a fresh recorder at another moment of the flood.
+    processes.start('pub', [sys.executable, PEER, 'publish', '--count', '60000',
+                            '--rate', '2000', '--wait', '30', '--hold', '0'])
+    for attempt in range(3):
+        out = tmp_path / f'rec{attempt}'
+        name = f'recorder{attempt}'
+        proc = start_recorder(processes, executable, tmp_path, out, name=name)
+        wait_for(lambda: 'recording /bacal/turntable/angle' in processes.log(name), 30,
+                 what=f'attempt {attempt}: the angle subscription')
+        time.sleep(0.5 + 0.2 * attempt)
+        proc.send_signal(stop_signal)
+        code = proc.wait(20)
+        log = processes.log(name)
+        assert code == 0, f'attempt {attempt}: status {code}\n{log[-3000:]}'
+        assert 'Traceback' not in log, f'attempt {attempt}:\n{log[-3000:]}'
+        assert (out / 'metadata.yaml').is_file(), f'attempt {attempt}:\n{log[-3000:]}'
+        info = yaml.safe_load((out / 'metadata.yaml').read_text())
+        info = info['rosbag2_bagfile_information']
+        counts = check_with_outside_readers(out)
+        assert counts == {e['topic_metadata']['name']: e['message_count']
+                          for e in info['topics_with_message_count']}
+        assert counts['/bacal/turntable/angle'] > 100, f'attempt {attempt}: {counts}'
 
 
 def test_recorder_refuses_an_existing_output(processes, executable, tmp_path):
