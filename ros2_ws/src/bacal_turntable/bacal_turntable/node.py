@@ -28,6 +28,7 @@ too: they are about the physical port, not the simulated stand.
 """
 
 import math
+import signal
 import sys
 import time
 
@@ -37,9 +38,10 @@ from rcl_interfaces.msg import (
 import rclpy
 from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
 from rclpy.time import Time
 from sensor_msgs.msg import JointState
 import serial
@@ -58,6 +60,7 @@ JOINT_NAME = 'turntable'
 TARGET_LIMIT_RAD = 2.0 * math.pi
 THROTTLE_S = 5.0
 LINK_CHECK_S = 0.05
+SPIN_TIMEOUT_S = 0.1
 
 
 def _float_range(low: float, high: float) -> list[FloatingPointRange]:
@@ -405,9 +408,34 @@ class TurntableDriver(LifecycleNode):
         self._diag_pub.publish(array)
 
 
+class StopRequest:
+    """
+    SIGINT and SIGTERM handler that only records the request; the spin loop then ends.
+
+    It mirrors ``bacal_estimator.ros_main`` (the drivers stand alone, without bacal_estimator):
+    the handlers ``rclpy.init`` installs raise KeyboardInterrupt inside rclpy's message
+    conversion (``take_message``: 'Unable to convert call argument') and shut the context down
+    from another thread while a poll still publishes. Here the port is closed and the node
+    destroyed before the context goes.
+    """
+
+    def __init__(self) -> None:
+        self.signum = 0
+
+    def install(self) -> None:
+        """Handle SIGINT and SIGTERM from now on."""
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, self._handler)
+
+    def _handler(self, signum: int, frame: object) -> None:
+        self.signum = signum
+
+
 def main(args: list[str] | None = None) -> int:
-    """Run the driver until interrupted; with ``autostart`` configure and activate it first."""
-    rclpy.init(args=args)
+    """Run the driver until SIGINT or SIGTERM; with ``autostart`` configure and activate first."""
+    stop = StopRequest()
+    stop.install()
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     try:
         node = TurntableDriver()
     except ParameterException as exc:
@@ -422,7 +450,11 @@ def main(args: list[str] | None = None) -> int:
             if node.trigger_activate() != TransitionCallbackReturn.SUCCESS:
                 node.get_logger().error('autostart: activate failed')
                 return 1
-        rclpy.spin(node)
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        # The handler runs between Python bytecodes, so the wait must return now and then.
+        while not stop.signum:
+            executor.spin_once(timeout_sec=SPIN_TIMEOUT_S)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
