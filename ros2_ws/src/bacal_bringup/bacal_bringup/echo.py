@@ -15,6 +15,8 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 import yaml
 
+from bacal_estimator import ros_main
+
 
 def to_plain(value: Any) -> Any:
     """Convert a ROS message (or a field value) into plain Python types for YAML."""
@@ -49,13 +51,15 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
 
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(sys.argv[1:] if argv is None else argv)
-    rclpy.init()
+    stop = ros_main.init()
     node = rclpy.create_node('bacal_echo')
     received = 0
     try:
         deadline = time.monotonic() + args.timeout if args.timeout > 0 else float('inf')
         infos = []
         while not infos:
+            if stop:
+                return 0
             infos = node.get_publishers_info_by_topic(args.topic)
             if time.monotonic() > deadline:
                 print(f'echo: no publisher of {args.topic} within {args.timeout:g} s',
@@ -75,13 +79,15 @@ def main(argv: list[str] | None = None) -> int:
             sys.stdout.flush()
 
         node.create_subscription(message_class(infos[0].topic_type), args.topic, on_message, qos)
-        while args.count == 0 or received < args.count:
-            if time.monotonic() > deadline:
-                print(f'echo: {received} of {args.count} messages on {args.topic} within '
-                      f'{args.timeout:g} s', file=sys.stderr)
-                return 1
-            rclpy.spin_once(node, timeout_sec=0.1)
-        return 0
+
+        def done() -> bool:
+            return (args.count > 0 and received >= args.count) or time.monotonic() > deadline
+
+        if ros_main.spin_until_stopped(node, stop, done) or received >= args.count > 0:
+            return 0
+        print(f'echo: {received} of {args.count} messages on {args.topic} within '
+              f'{args.timeout:g} s', file=sys.stderr)
+        return 1
     except (KeyboardInterrupt, ExternalShutdownException):
         return 0
     finally:

@@ -19,6 +19,7 @@ from std_msgs.msg import String
 import yaml
 
 from bacal_bringup.progress import parse_status, ProgressView, StatusError
+from bacal_estimator import ros_main
 
 
 def _byte(level: int | bytes) -> int:
@@ -94,20 +95,25 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
 
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(sys.argv[1:] if argv is None else argv)
-    rclpy.init()
+    stop = ros_main.init()
     node = rclpy.create_node('bacal_monitor')
     view = ProgressView(sys.stdout, tty=sys.stdout.isatty() and not args.plain,
                         width=shutil.get_terminal_size((100, 24)).columns)
     monitor = Monitor(node, view)
     start = time.monotonic()
+
+    def timed_out() -> bool:
+        return args.timeout > 0 and monitor.statuses == 0 and \
+            time.monotonic() - start > args.timeout
+
+    def done() -> bool:
+        return monitor.statuses >= args.count > 0 or timed_out()
+
     try:
-        while args.count == 0 or monitor.statuses < args.count:
-            rclpy.spin_once(node, timeout_sec=0.1)
-            if args.timeout > 0 and monitor.statuses == 0 and \
-                    time.monotonic() - start > args.timeout:
-                print(f'monitor: no status on /bacal/run/status within {args.timeout:g} s; is a '
-                      'run going on this ROS_DOMAIN_ID?', file=sys.stderr)
-                return 1
+        if not ros_main.spin_until_stopped(node, stop, done) and timed_out():
+            print(f'monitor: no status on /bacal/run/status within {args.timeout:g} s; is a '
+                  'run going on this ROS_DOMAIN_ID?', file=sys.stderr)
+            return 1
         return 0
     except (KeyboardInterrupt, ExternalShutdownException):
         return 0

@@ -33,6 +33,7 @@ from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64, UInt8
 import yaml
 
+from bacal_estimator import ros_main
 from bacal_sim.scenario import load_scenario, ScenarioError
 from bacal_sim.stand import SimClock, VirtualStand
 
@@ -240,13 +241,12 @@ class VirtualStandNode(Node):
 
 def main(argv: list[str] | None = None) -> int:
     raw = sys.argv if argv is None else ['virtual_stand', *argv]
-    rclpy.init(args=raw)
+    stop = ros_main.init(raw)
     args = parse_args(rclpy.utilities.remove_ros_args(raw)[1:])
     node = None
     try:
         node = VirtualStandNode(args)
-        while rclpy.ok() and not node.stop_event.is_set():
-            rclpy.spin_once(node, timeout_sec=0.1)
+        ros_main.spin_until_stopped(node, stop, done=node.stop_event.is_set)
         if node.failure is not None:
             print(f'virtual_stand: simulation failed: {node.failure}', file=sys.stderr)
             return 1
