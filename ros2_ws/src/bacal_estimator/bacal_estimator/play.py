@@ -23,7 +23,7 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 
-from bacal_estimator import bag
+from bacal_estimator import bag, ros_main
 from bacal_estimator.recorder_node import message_class
 
 
@@ -74,9 +74,11 @@ def parse_args(argv: Optional[list[str]]) -> argparse.Namespace:
 class Player(Node):
     """Republish a recording."""
 
-    def __init__(self, recording: bag.Bag, topics: Optional[list[str]]) -> None:
+    def __init__(self, recording: bag.Bag, topics: Optional[list[str]],
+                 stop: Optional[ros_main.StopRequest] = None) -> None:
         super().__init__('bacal_play')
         self.recording = recording
+        self.stop = stop
         infos = recording.topics
         if topics is not None:
             unknown = sorted(set(topics) - set(infos))
@@ -99,13 +101,17 @@ class Player(Node):
         self.clock_pub = self.create_publisher(Clock, '/clock', 10)
         self.last_clock = -1
 
+    def going(self) -> bool:
+        """Tell whether playback may go on: no stop request, context valid."""
+        return not self.stop and rclpy.ok()
+
     def wait_for_subscribers(self, timeout: float) -> list[str]:
         """Wait until every topic has a subscriber; return the topics still without one."""
         deadline = time.monotonic() + timeout
         while True:
             lonely = [t for t, p in self.publishers_by_topic.items()
                       if p.get_subscription_count() == 0]
-            if not lonely or time.monotonic() >= deadline or not rclpy.ok():
+            if not lonely or time.monotonic() >= deadline or not self.going():
                 return lonely
             time.sleep(0.05)
 
@@ -126,7 +132,7 @@ class Player(Node):
         sent = 0
         next_clock = 0.0
         for raw in self.recording.raw_messages(wanted):
-            if not rclpy.ok():
+            if not self.going():
                 break
             if start_wall is None:
                 start_wall, first = time.monotonic(), raw.log_time_ns
@@ -139,11 +145,11 @@ class Player(Node):
                     self.publish_clock(min(raw.log_time_ns,
                                            first + int((now - start_wall) * speed * 1e9)))
                     next_clock += clock_period * max(1, int((now - next_clock) / clock_period))
-                if now >= due or not rclpy.ok():
+                if now >= due or not self.going():
                     break
                 wake = due if clock_period is None else min(due, next_clock)
                 time.sleep(max(0.0, min(wake - now, 0.05)))
-            if not rclpy.ok():
+            if not self.going():
                 break
             self.publish_clock(raw.log_time_ns)
             publisher = self.publishers_by_topic.get(raw.topic)
@@ -157,15 +163,17 @@ class Player(Node):
 
 def main(argv: Optional[list[str]] = None) -> int:
     args = parse_args(sys.argv[1:] if argv is None else argv)
-    rclpy.init()
+    stop = ros_main.init()
     node = None
     try:
         recording = bag.Bag(args.bag)
-        node = Player(recording, args.topics)
-        time.sleep(args.delay)
+        node = Player(recording, args.topics, stop)
+        deadline = time.monotonic() + args.delay
+        while node.going() and time.monotonic() < deadline:
+            time.sleep(0.05)
         if args.wait_for_subscribers > 0:
             lonely = node.wait_for_subscribers(args.wait_for_subscribers)
-            if lonely:
+            if lonely and node.going():
                 node.get_logger().warning(f'no subscriber after {args.wait_for_subscribers:g} '
                                           f's on: {", ".join(lonely)}; playing anyway')
         node.get_logger().info(f'playing {args.bag} at speed {args.speed:g}: '
@@ -175,23 +183,18 @@ def main(argv: Optional[list[str]] = None) -> int:
             node.get_logger().warning(warning)
         for topic, n in node.skipped.items():
             node.get_logger().warning(f'{topic}: {n} messages not played (type not installed)')
-        if not rclpy.ok():
+        if not node.going():
             print(f'play: stopped after {sent} messages', file=sys.stderr)
             return 0
         node.get_logger().info(f'played {sent} messages of {args.bag} at speed {args.speed:g}')
         deadline = time.monotonic() + args.linger
-        while rclpy.ok() and time.monotonic() < deadline:
+        while node.going() and time.monotonic() < deadline:
             time.sleep(0.05)
     except (KeyboardInterrupt, ExternalShutdownException, NotInitializedException):
-        pass  # a signal before or during playback: stop quietly
+        pass
     except bag.BagError as exc:
         print(f'play: {exc}', file=sys.stderr)
         return 1
-    except Exception:  # noqa: B902 - rclpy's RCLError has no public name
-        if rclpy.ok():
-            raise
-        # SIGTERM shut the context down between the ok() check and a publish.
-        print('play: stopped', file=sys.stderr)
     finally:
         if node is not None:
             node.destroy_node()
