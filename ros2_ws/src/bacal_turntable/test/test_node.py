@@ -11,6 +11,7 @@ import os
 from pathlib import Path
 import re
 import select
+import signal
 import threading
 import time
 import tty
@@ -285,6 +286,39 @@ def test_move_is_refused_for_a_manual_table_and_counted(
     graph.target.publish(Float64(data=math.nan))
     wait_for(lambda: graph.diagnostics.get('targets_rejected') == '2', 5, what='the NaN')
     assert 'nan rad is not a finite angle' in graph.diagnostics['last_rejection']
+
+
+@pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM])
+def test_a_signal_while_targets_pour_in_ends_the_driver_cleanly(
+        processes, executable, wait_for, graph, port_link, emulators, sig):
+    # rclpy.init's handlers raised KeyboardInterrupt inside take_message or shut the context
+    # down under a poll; the race is likeliest while messages arrive, so flood the target topic
+    # (refused: manual table) and signal a fresh driver at another moment each time.
+    emulators(port_link, motorised=False, angle_deg=5.0)
+    flooding = threading.Event()
+
+    def flood() -> None:
+        while not flooding.is_set():
+            graph.target.publish(Float64(data=0.25))
+            time.sleep(0.0005)
+
+    flooder = threading.Thread(target=flood, daemon=True)
+    flooder.start()
+    try:
+        for attempt in range(3):
+            graph.diagnostics = {}
+            proc = start_driver(processes, executable, port_link, 'poll_rate_hz:=200.0')
+            wait_for(lambda: int(graph.diagnostics.get('targets_rejected', '0')) > 10, 20,
+                     what=f'attempt {attempt}: rejected targets')
+            time.sleep(0.2 + 0.15 * attempt)
+            os.killpg(proc.pid, sig)
+            code = proc.wait(20)
+            log = processes.log('turntable_driver')
+            assert code == 0, f'attempt {attempt}: status {code}\n{log[-3000:]}'
+            assert 'Traceback' not in log, f'attempt {attempt}:\n{log[-3000:]}'
+    finally:
+        flooding.set()
+        flooder.join(5)
 
 
 def test_a_move_the_device_refuses_is_counted_with_its_error(
