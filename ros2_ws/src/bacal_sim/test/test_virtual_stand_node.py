@@ -4,7 +4,9 @@ import json
 import math
 import os
 from pathlib import Path
+import signal
 import sys
+import time
 
 import numpy as np
 import pytest
@@ -59,6 +61,27 @@ def test_clock_runs_at_speed_and_face_1_is_announced(processes, executable, tmp_
     assert not (tmp_path / 'tty' / 'accel').exists()
     log = processes.log('virtual_stand')
     assert 'Traceback' not in log and 'FATAL' not in log, log
+
+
+@pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM])
+def test_a_signal_while_the_clock_runs_ends_the_stand_cleanly(processes, executable, tmp_path,
+                                                              wait_for, sig):
+    # rclpy.init's handlers shut the context down while the simulation thread published
+    # /clock; each try signals a fresh stand at another moment.
+    for attempt in range(2):
+        (tmp_path / 'truth.yaml').unlink(missing_ok=True)
+        proc = _start_stand(processes, executable, tmp_path, SCENARIOS / 'short.yaml', 30.0)
+        wait_for(lambda: (tmp_path / 'tty' / 'accel').is_symlink() or proc.poll() is not None,
+                 timeout=30, what=f'attempt {attempt}: the accel pty')
+        time.sleep(0.3 + 0.4 * attempt)
+        os.killpg(proc.pid, sig)
+        code = proc.wait(20)
+        log = processes.log('virtual_stand')
+        assert code == 0, f'attempt {attempt}: status {code}\n{log[-3000:]}'
+        assert 'Traceback' not in log and 'FATAL' not in log, f'attempt {attempt}:\n{log}'
+        truth = yaml.safe_load((tmp_path / 'truth.yaml').read_text())
+        assert truth['format'] == 'bacal-truth/1'
+        assert not (tmp_path / 'tty' / 'accel').exists()
 
 
 def test_bad_scenario_is_one_clear_line(processes, executable, tmp_path):
