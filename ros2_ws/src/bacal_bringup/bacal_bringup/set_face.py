@@ -14,6 +14,8 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import UInt8
 
+from bacal_estimator import ros_main
+
 FACE_TOPIC = '/bacal/run/face'
 FACE_QOS = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL,
                       reliability=ReliabilityPolicy.RELIABLE)
@@ -32,12 +34,14 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
 
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(sys.argv[1:] if argv is None else argv)
-    rclpy.init()
+    stop = ros_main.init()
     node = rclpy.create_node('bacal_set_face')
     try:
         publisher = node.create_publisher(UInt8, FACE_TOPIC, FACE_QOS)
         deadline = time.monotonic() + args.wait
         while publisher.get_subscription_count() < args.min_subscribers:
+            if stop:
+                return 130
             if time.monotonic() > deadline:
                 print(f'set_face: no subscriber on {FACE_TOPIC} within {args.wait:g} s '
                       f'({publisher.get_subscription_count()} of {args.min_subscribers}); '
@@ -47,7 +51,10 @@ def main(argv: list[str] | None = None) -> int:
         matched = publisher.get_subscription_count()
         publisher.publish(UInt8(data=args.face))
         remaining = max(0.1, deadline - time.monotonic())
-        if not publisher.wait_for_all_acked(rclpy.duration.Duration(seconds=remaining)):
+        acked = publisher.wait_for_all_acked(rclpy.duration.Duration(seconds=remaining))
+        if not acked and stop:
+            return 130
+        if not acked:
             print(f'set_face: face {args.face} published but not acknowledged within '
                   f'{args.wait:g} s', file=sys.stderr)
             return 1
