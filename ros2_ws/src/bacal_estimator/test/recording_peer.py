@@ -92,6 +92,8 @@ def listen(args: argparse.Namespace) -> None:
     deadline = time.monotonic() + args.duration
     while time.monotonic() < deadline:
         rclpy.spin_once(node, timeout_sec=0.05)
+        if args.until_all and all(got.values()):
+            break
     print(json.dumps(got), flush=True)
     node.destroy_node()
 
@@ -109,6 +111,8 @@ def main() -> None:
     lis.add_argument('topics', nargs='+')
     lis.add_argument('--latched', action='append', default=[])
     lis.add_argument('--duration', type=float, default=5.0)
+    lis.add_argument('--until-all', action='store_true',
+                     help='stop as soon as every topic has delivered a message')
     args = parser.parse_args()
     rclpy.init()
     try:

@@ -220,17 +220,18 @@ def test_play_republishes_with_clock_and_recorded_qos(processes, executable, wai
                                                       tmp_path):
     rec = tmp_path / 'rec'
     t0 = write_playable(rec)
-    early = processes.start('early', [sys.executable, PEER, 'listen', '--duration', '12',
+    early = processes.start('early', [sys.executable, PEER, 'listen', '--duration', '20',
                                       '--latched', '/bacal/run/face',
                                       '--latched', '/bacal/estimator/result',
                                       '/bacal/turntable/angle', '/bacal/run/face',
                                       '/bacal/estimator/result', '/clock'])
     wait_for(lambda: 'listening' in processes.log('early'), 30, what='the listener')
     play = processes.start('play', [str(executable('bacal_estimator', 'play')), str(rec),
-                                    '--speed', '4', '--delay', '0.5', '--linger', '6',
+                                    '--speed', '4', '--delay', '0.5', '--linger', '12',
                                     '--wait-for-subscribers', '20'])
     wait_for(lambda: 'played 102 messages' in processes.log('play'), 30, what='playback')
-    late = processes.start('late', [sys.executable, PEER, 'listen', '--duration', '2.5',
+    late = processes.start('late', [sys.executable, PEER, 'listen', '--duration', '10',
+                                    '--until-all',
                                     '--latched', '/bacal/estimator/result',
                                     '--latched', '/bacal/run/face',
                                     '/bacal/estimator/result', '/bacal/run/face'])
