@@ -164,7 +164,7 @@ def test_children_are_interrupted_when_the_supervisor_is_killed(tmp_path):
         time.sleep(0.02)
     parent.kill()
     parent.wait()
-    while not record.exists():
+    while not (record.exists() and record.read_text()):
         assert time.monotonic() < deadline, 'the orphan did not get SIGINT'
         time.sleep(0.02)
     assert record.read_text().startswith('orphan ')
