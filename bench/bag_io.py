@@ -1,4 +1,4 @@
-"""Benchmark of bacal_estimator.bag: can a replay read a long run quickly enough.
+"""Benchmark of bacal_core.recording.bag: can a replay read a long run quickly enough.
 
     ./bacal env -- python bench/bag_io.py [--hours 1]
 
@@ -22,7 +22,7 @@ from rosbags.rosbag2 import Reader as RosbagsReader
 from rosbags.typesys import get_typestore, Stores
 from sensor_msgs.msg import Imu, JointState
 
-from bacal_estimator import bag
+from bacal_core.recording import bag
 
 VOLATILE = {'history': 'keep_last', 'depth': 10, 'reliability': 'reliable',
             'durability': 'volatile', 'deadline': bag.INFINITE_DURATION,

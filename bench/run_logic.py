@@ -18,12 +18,11 @@ import time
 
 import numpy as np
 
-from bacal_estimator.calibration import calibrate
-from bacal_estimator.data import RunData
-from bacal_estimator.plan import Plan
-from bacal_estimator.replay import (data_messages, effective_config, read_recording,
-                                    run_logic_on)
-from bacal_estimator.run_logic import RunLogic, RunSettings
+from bacal_core.pipeline import calibrate
+from bacal_core.run.dwell import RunData
+from bacal_core.run.logic import RunLogic, RunSettings
+from bacal_core.run.plan import Plan
+from bacal_core.tools.replay import data_messages, effective_config, read_recording, run_logic_on
 
 NS = 1_000_000_000
 

@@ -17,8 +17,8 @@ import pytest
 from rosbags.highlevel import AnyReader
 import yaml
 
-from bacal_estimator.calfile import read_calibration
-from bacal_estimator.report import from_calibration, truth_rows
+from bacal_core.files.calfile import read_calibration
+from bacal_core.report.report import from_calibration, truth_rows
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 

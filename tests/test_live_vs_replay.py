@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 import yaml
 
-from bacal_estimator.calfile import read_calibration
+from bacal_core.files.calfile import read_calibration
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 

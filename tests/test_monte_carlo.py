@@ -10,12 +10,12 @@ covariance must describe the spread, and the two-step iteration must equal the L
 import numpy as np
 import pytest
 
-from bacal_estimator.covariance import Priors
-from bacal_estimator.montecarlo import (draw_truth, estimation_error, Protocol, run_trial,
-                                        summarize, synthesize_run)
-from bacal_estimator.plan import Plan
-from bacal_estimator.solver import estimate, estimate_lm, EstimatorOptions
-from bacal_estimator.units import ARCSEC, INDEX, PARAMETER_NAMES
+from bacal_core.method.solver import estimate, estimate_lm, EstimatorOptions
+from bacal_core.run.plan import Plan
+from bacal_core.uncertainty.covariance import Priors
+from bacal_core.units import ARCSEC, INDEX, PARAMETER_NAMES
+from bacal_core.validation.montecarlo import (draw_truth, estimation_error, Protocol, run_trial,
+                                              summarize, synthesize_run)
 
 N_RUNS = 500
 N_LM = 20
@@ -120,9 +120,9 @@ def test_priors_of_the_protocol_are_those_of_method_6_5():
 
 def torsion_run(shape, seed=7):
     """Restricted-method run of the §7.2 torsion-bending truth (bacal_sim), nearly noise-free."""
+    from bacal_core.model import specific_force_block
     from bacal_sim.physics import torsion_output
     from bacal_sim.scenario import TorsionConfig
-    from bacal_estimator.model import specific_force_block
     rng = np.random.default_rng(seed)
     protocol = Protocol(sigma_a_ug=0.01, sigma_phi_arcsec=0.0, lambda_sigma_arcsec=0.0,
                         delta_told_sigma_arcsec=0.0, g_sigma_ppm=0.0)
@@ -145,7 +145,7 @@ def test_orientation_dependent_truth_leaves_residual_third_harmonic():
     # METHOD.md §6.5 (iv) and §7.4: the quad torsion shape leaves 3φ residual power (up to
     # ≈ 1 μg on Z); the threshold shape is zero on the stand (all OA loads ≤ 0.5) and leaves
     # none: only the Ξ cocking remains, which is of degree 2 in φ (residual RMS 0.04-0.5 μg).
-    from bacal_estimator.diagnostics import evaluate
+    from bacal_core.method.diagnostics import evaluate
     run, est = torsion_run('quad')
     quad = [h for h in evaluate(run, est).harmonics if h.order == 3]
     assert any(h.significant for h in quad)
@@ -158,9 +158,9 @@ def test_orientation_dependent_truth_leaves_residual_third_harmonic():
 
 def envelope_rms_error(params_hat, C_hat, output_of_stand_force, cap_deg, g_ratio):
     """Return the solid-angle RMS per axis of the compensated stand-frame force error, μg."""
-    from bacal_estimator.compensation import Compensator
-    from bacal_estimator.covariance import cap_directions
-    from bacal_estimator.units import G0
+    from bacal_core.compensation import Compensator
+    from bacal_core.uncertainty.covariance import cap_directions
+    from bacal_core.units import G0
     up, w = cap_directions(cap_deg)
     f = up * g_ratio
     y = output_of_stand_force(f) * G0
@@ -171,11 +171,11 @@ def envelope_rms_error(params_hat, C_hat, output_of_stand_force, cap_deg, g_rati
 def tumble_vs_restricted(enabled):
     """Return the ±10° RMS errors (restricted, tumble) per axis for the torsion truth."""
     from scipy.optimize import least_squares
+    from bacal_core.geometry import exp_so3
+    from bacal_core.model import block_output, Parameters, specific_force_block
+    from bacal_core.units import UG
     from bacal_sim.physics import torsion_output
     from bacal_sim.scenario import TorsionConfig
-    from bacal_estimator.geometry import exp_so3
-    from bacal_estimator.model import block_output, Parameters, specific_force_block
-    from bacal_estimator.units import UG
     rng = np.random.default_rng(12)
     protocol = Protocol(sigma_a_ug=1e-6, sigma_phi_arcsec=0.0, lambda_sigma_arcsec=0.0,
                         delta_told_sigma_arcsec=0.0, g_sigma_ppm=0.0, misalignment_max_deg=1.0)

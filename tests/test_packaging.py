@@ -22,9 +22,9 @@ def documented_ros2_run() -> list[tuple[str, str]]:
     return sorted(found)
 
 
-def test_the_five_packages_exist():
-    assert PACKAGES == ['bacal_accel', 'bacal_bringup', 'bacal_estimator', 'bacal_sim',
-                        'bacal_turntable']
+def test_the_eight_packages_exist():
+    assert PACKAGES == ['bacal_accel', 'bacal_bringup', 'bacal_core', 'bacal_estimator',
+                        'bacal_recording', 'bacal_ros', 'bacal_sim', 'bacal_turntable']
 
 
 @pytest.mark.parametrize('package', PACKAGES)

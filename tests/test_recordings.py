@@ -15,9 +15,9 @@ from rclpy.serialization import serialize_message
 from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import String, UInt8
 
-from bacal_estimator import bag
+from bacal_core.recording import bag
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / 'ros2_ws' / 'src' / 'bacal_estimator'
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / 'ros2_ws' / 'src' / 'bacal_core'
                        / 'test'))
 from bag_checks import check_with_outside_readers, LATCHED, VOLATILE  # noqa: E402, I100
 
@@ -29,7 +29,7 @@ CONTRACT = {'/bacal/turntable/angle': 'sensor_msgs/msg/JointState',
 
 
 def recorder(processes, executable, name: str, out: Path, *params: str):
-    return processes.start(name, [str(executable('bacal_estimator', 'recorder')), '--ros-args',
+    return processes.start(name, [str(executable('bacal_core', 'recorder')), '--ros-args',
                                   '-p', f'output_dir:={out}', '-p', 'discovery_period_s:=0.2',
                                   *params])
 
@@ -115,7 +115,7 @@ def test_play_then_record_gives_the_same_messages_on_the_same_timeline(
     copy = tmp_path / 'copy'
     rec = recorder(processes, executable, 'recorder', copy, '-p', 'use_sim_time:=true')
     wait_for(lambda: 'recording /bacal' in processes.log('recorder'), 30, what='the recorder')
-    play = processes.run('play', [str(executable('bacal_estimator', 'play')), str(original),
+    play = processes.run('play', [str(executable('bacal_core', 'play')), str(original),
                                   '--speed', '2', '--delay', '0.5', '--linger', '1.5',
                                   '--wait-for-subscribers', '30'],
                          timeout=60)

@@ -20,13 +20,13 @@ import time
 
 import numpy as np
 
-from bacal_estimator.calibration import calibrate
-from bacal_estimator.covariance import consider_covariance, predict_plan_accuracy, Priors
-from bacal_estimator.diagnostics import evaluate
-from bacal_estimator.montecarlo import (draw_truth, Protocol, run_trial, summarize,
-                                        synthesize_run)
-from bacal_estimator.plan import Plan
-from bacal_estimator.solver import estimate, estimate_lm, EstimatorOptions
+from bacal_core.method.diagnostics import evaluate
+from bacal_core.method.solver import estimate, estimate_lm, EstimatorOptions
+from bacal_core.pipeline import calibrate
+from bacal_core.run.plan import Plan
+from bacal_core.uncertainty.covariance import consider_covariance, predict_plan_accuracy, Priors
+from bacal_core.validation.montecarlo import (draw_truth, Protocol, run_trial, summarize,
+                                              synthesize_run)
 
 
 def timed(fn, repeat):

@@ -9,7 +9,10 @@
 
   <exec_depend>bacal_turntable</exec_depend>
   <exec_depend>bacal_accel</exec_depend>
+  <exec_depend>bacal_core</exec_depend>
+  <exec_depend>bacal_ros</exec_depend>
   <exec_depend>bacal_estimator</exec_depend>
+  <exec_depend>bacal_recording</exec_depend>
   <exec_depend>bacal_sim</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>std_msgs</exec_depend>

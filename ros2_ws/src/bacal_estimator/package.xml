@@ -3,20 +3,18 @@
 <package format="3">
   <name>bacal_estimator</name>
   <version>0.1.0</version>
-  <description>Restricted-range two-face calibration method, run logic, estimator and recorder nodes, replay and report tools.</description>
+  <description>The two-face estimator node over bacal_core, and the ros2 run entry points of the replay, report and design tools.</description>
   <maintainer email="bacal@example.org">bacal developers</maintainer>
   <license>Apache-2.0</license>
 
+  <exec_depend>bacal_core</exec_depend>
+  <exec_depend>bacal_ros</exec_depend>
   <exec_depend>rclpy</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>std_srvs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
-  <exec_depend>rosgraph_msgs</exec_depend>
-  <exec_depend>python3-numpy</exec_depend>
-  <exec_depend>python3-scipy</exec_depend>
-  <exec_depend>python3-yaml</exec_depend>
-  <exec_depend>python3-matplotlib</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 

@@ -9,7 +9,8 @@
 
   <exec_depend>bacal_turntable</exec_depend>
   <exec_depend>bacal_accel</exec_depend>
-  <exec_depend>bacal_estimator</exec_depend>
+  <exec_depend>bacal_core</exec_depend>
+  <exec_depend>bacal_ros</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>ament_index_python</exec_depend>
   <exec_depend>builtin_interfaces</exec_depend>

@@ -29,8 +29,8 @@ from rclpy.time import Time
 from sensor_msgs.msg import Imu
 import serial
 
-from bacal_accel.averaging import (
-    COVARIANCE_METHODS, DEFAULT_REJECT_MASK, Window, WindowAccumulator, WindowStats)
+from bacal_accel.averaging import (COVARIANCE_METHODS, DEFAULT_REJECT_MASK, Window,
+                                   WindowAccumulator, WindowStats)
 from bacal_accel.backoff import Backoff
 from bacal_accel.protocol import check_scale, FrameDecoder, Received
 

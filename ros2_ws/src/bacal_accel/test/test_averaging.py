@@ -4,9 +4,8 @@ import numpy as np
 import numpy.testing as npt
 import pytest
 
-from bacal_accel.averaging import (
-    covariance_of_mean_batch_means, covariance_of_mean_white, DEFAULT_REJECT_MASK, window_mean,
-    WindowAccumulator)
+from bacal_accel.averaging import (covariance_of_mean_batch_means, covariance_of_mean_white,
+                                   DEFAULT_REJECT_MASK, window_mean, WindowAccumulator)
 from bacal_accel.protocol import encode_frame, Frame, FrameDecoder, Received, Status
 
 SIGMA = np.array([[4.0, 1.2, -0.8],

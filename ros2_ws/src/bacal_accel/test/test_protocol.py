@@ -7,10 +7,10 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 import pytest
 
-from bacal_accel.protocol import (
-    counts_from_mps2, crc16_ccitt_false, decode_frame, DecoderStats, encode_frame, Frame,
-    FRAME_SIZE, FrameCrcError, FrameDecoder, FrameFieldError, FrameLengthError,
-    FrameMalformedError, FrameSyncError, iter_frames, Status, SYNC)
+from bacal_accel.protocol import (counts_from_mps2, crc16_ccitt_false, decode_frame, DecoderStats,
+                                  encode_frame, Frame, FRAME_SIZE, FrameCrcError, FrameDecoder,
+                                  FrameFieldError, FrameLengthError, FrameMalformedError,
+                                  FrameSyncError, iter_frames, Status, SYNC)
 
 INT32 = st.integers(-(1 << 31), (1 << 31) - 1)
 VALID_STATUS = st.sampled_from([0, 0x01, 0x02, 0x04, 0x08, 0x80, 0x8F])

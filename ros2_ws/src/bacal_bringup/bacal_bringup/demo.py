@@ -23,8 +23,8 @@ from rclpy.executors import ExternalShutdownException
 
 from bacal_bringup.graph import NodeCommand, stand_graph, STOP_FIRST
 from bacal_bringup.progress import ProgressView
-from bacal_bringup.session import (DATA_LISTENERS, interrupt_on_sigterm, RunSession,
-                                   SessionError, shipped_driver_configs)
+from bacal_bringup.session import (DATA_LISTENERS, interrupt_on_sigterm, RunSession, SessionError,
+                                   shipped_driver_configs)
 
 DEFAULT_SPEED = 40.0
 

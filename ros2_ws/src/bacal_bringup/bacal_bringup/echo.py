@@ -15,7 +15,7 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 import yaml
 
-from bacal_estimator import ros_main
+from bacal_ros import main as ros_main
 
 
 def to_plain(value: Any) -> Any:

@@ -89,7 +89,7 @@ def stand_graph(params_file: Path, output_dir: Path, turntable_port: str | None,
     table = {} if turntable_port is None else {'port': turntable_port}
     accel = {} if accel_port is None else {'port': accel_port}
     return [
-        NodeCommand('recorder', 'bacal_estimator', 'recorder', params_files=files,
+        NodeCommand('recorder', 'bacal_recording', 'recorder', params_files=files,
                     parameters={**common, 'output_dir': str(Path(output_dir) / 'recording')},
                     stop_rank=STOP_LAST, node_name='bacal_recorder'),
         NodeCommand('turntable', 'bacal_turntable', 'turntable_driver',

@@ -19,7 +19,7 @@ from std_msgs.msg import String
 import yaml
 
 from bacal_bringup.progress import parse_status, ProgressView, StatusError
-from bacal_estimator import ros_main
+from bacal_ros import main as ros_main
 
 
 def _byte(level: int | bytes) -> int:

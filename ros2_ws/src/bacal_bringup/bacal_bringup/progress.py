@@ -6,7 +6,7 @@ current and next angle, the dwell countdown, the ETA and the warning counters. E
 change, a new warning, a state change) are printed as lines above the block. When the stream is
 not a TTY only the event lines are written, one per event, so logs stay readable.
 
-The status keys are those of ``bacal_estimator.run_logic.RunLogic.status`` (the estimator node
+The status keys are those of ``bacal_core.run.logic.RunLogic.status`` (the estimator node
 publishes them; it may add keys): ``state``, ``time``, ``face``, ``face_request``,
 ``positions_done`` and ``positions_total`` (face → count), ``current_angle_deg``,
 ``next_angle_deg``, ``dwell_countdown_s``, ``eta_s``, ``dwells_accepted``, ``dwells_rejected``,

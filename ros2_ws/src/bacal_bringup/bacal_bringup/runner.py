@@ -33,8 +33,8 @@ import yaml
 
 from bacal_bringup.graph import stand_graph
 from bacal_bringup.progress import ProgressView, Status
-from bacal_bringup.session import (DATA_LISTENERS, interrupt_on_sigterm, RunSession,
-                                   SessionError, shipped_driver_configs)
+from bacal_bringup.session import (DATA_LISTENERS, interrupt_on_sigterm, RunSession, SessionError,
+                                   shipped_driver_configs)
 from bacal_bringup.set_face import FACE_QOS, FACE_TOPIC
 
 ESTIMATOR_NODE = '/bacal_estimator'

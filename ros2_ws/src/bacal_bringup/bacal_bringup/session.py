@@ -26,8 +26,8 @@ from bacal_bringup.graph import NodeCommand
 from bacal_bringup.progress import parse_status, ProgressView, StatusError
 from bacal_bringup.supervisor import (choose_domain_id, installed_executable, Supervisor,
                                       SupervisorError)
-from bacal_estimator.report import (from_calibration, load_calibration, load_yaml, ReportError,
-                                    summary_line, write_report)
+from bacal_core.report.report import (from_calibration, load_calibration, load_yaml, ReportError,
+                                      summary_line, write_report)
 
 STATUS_TOPIC = '/bacal/run/status'
 RESULT_TOPIC = '/bacal/estimator/result'

@@ -14,7 +14,7 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import UInt8
 
-from bacal_estimator import ros_main
+from bacal_ros import main as ros_main
 
 FACE_TOPIC = '/bacal/run/face'
 FACE_QOS = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL,

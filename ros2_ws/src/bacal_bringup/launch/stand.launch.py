@@ -36,7 +36,7 @@ def _nodes(context, *args, **kwargs):
         drivers.append(Node(package=package, executable=executable, name=executable,
                             output='screen', parameters=[defaults, params_file, overrides]))
     return [
-        Node(package='bacal_estimator', executable='recorder', name='bacal_recorder',
+        Node(package='bacal_recording', executable='recorder', name='bacal_recorder',
              output='screen',
              parameters=[params_file, {**common,
                                        'output_dir': os.path.join(output_dir, 'recording')}],

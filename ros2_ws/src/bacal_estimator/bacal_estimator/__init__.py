@@ -1,1 +1,1 @@
-"""Restricted-range two-face calibration method, estimator and recorder nodes, replay."""
+"""The estimator node and the ros2 run entry points of the tools (replay, report, design)."""

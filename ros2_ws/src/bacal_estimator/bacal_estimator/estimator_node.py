@@ -2,7 +2,7 @@
 
 ``ros2 run bacal_estimator estimator --ros-args --params-file stand.yaml`` subscribes to the
 contract topics (``/bacal/turntable/angle``, ``/bacal/accel/specific_force``, ``/bacal/run/face``),
-feeds them to the pure run logic (``bacal_estimator.run_logic``, the same code replay uses),
+feeds them to the pure run logic (``bacal_core.run.logic``, the same code replay uses),
 publishes the run status and progress (DESIGN.md 5), and, when both faces are complete or on
 ``~/estimate``, runs the method and publishes the calibration file on ``/bacal/estimator/result``
 (and writes ``<output_dir>/calibration.yaml``).
@@ -37,12 +37,12 @@ from std_msgs.msg import Float64, String, UInt8
 from std_srvs.srv import Trigger
 import yaml
 
-from bacal_estimator import ros_main
-from bacal_estimator.calibration import calibrate
-from bacal_estimator.run_logic import (ACCEL_TOPIC, ANGLE_TOPIC, DwellClosed, FACE_TOPIC,
-                                       FaceChanged, InputRejected, PlanComplete, RUN_INPUTS_TOPIC,
-                                       RunLogic, stamp_to_ns)
-from bacal_estimator.stand_config import PARAMETERS, SPECS, StandConfig, StandConfigError
+from bacal_core.pipeline import calibrate
+from bacal_core.run.config import PARAMETERS, SPECS, StandConfig, StandConfigError
+from bacal_core.run.logic import (ACCEL_TOPIC, ANGLE_TOPIC, DwellClosed, FACE_TOPIC, FaceChanged,
+                                  InputRejected, PlanComplete, RUN_INPUTS_TOPIC, RunLogic,
+                                  stamp_to_ns)
+from bacal_ros import main as ros_main
 
 RESULT_TOPIC = '/bacal/estimator/result'
 STATUS_TOPIC = '/bacal/run/status'

@@ -22,7 +22,7 @@ from std_msgs.msg import Float64, String, UInt8
 from std_srvs.srv import Trigger
 import yaml
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
+sys.path.insert(0, str(Path(__file__).resolve().parents[2] / 'bacal_core' / 'test'))
 from run_streams import NS, synthetic_run, TRUTH  # noqa: E402, I100
 
 pytestmark = pytest.mark.ros

@@ -1,6 +1,6 @@
 """Truth physics of the virtual stand: block output, noise, bias processes, table angle error.
 
-The stand geometry (eq. 1.1) and the block model (eq. 2.1) are ``bacal_estimator.model``; this
+The stand geometry (eq. 1.1) and the block model (eq. 2.1) are ``bacal_core.model``; this
 module adds the error sources the estimator does not model: the orientation-dependent torsion
 bending of METHOD §7.2 (eq. 7.1), white noise with a flicker floor (§6.1), linear bias drift and
 turn-on repeatability per power-on, settling transients after each turn (§7.3) and the table's
@@ -15,9 +15,9 @@ import numpy as np
 import numpy.typing as npt
 from scipy.signal import lfilter
 
-from bacal_estimator.geometry import exp_so3
-from bacal_estimator.model import block_output, Parameters, specific_force_block, Stand
-from bacal_estimator.units import ARCSEC, G0, PPM, UG
+from bacal_core.geometry import exp_so3
+from bacal_core.model import block_output, Parameters, specific_force_block, Stand
+from bacal_core.units import ARCSEC, G0, PPM, UG
 from bacal_sim.scenario import NoiseConfig, Scenario, TorsionConfig, TransientConfig
 
 Array = npt.NDArray[np.float64]

@@ -15,8 +15,8 @@ from typing import Any, Mapping, Sequence
 
 import yaml
 
-from bacal_estimator.plan import Plan as EstimatorPlan, PlanError
-from bacal_estimator.units import PARAMETER_NAMES
+from bacal_core.run.plan import Plan as EstimatorPlan, PlanError
+from bacal_core.units import PARAMETER_NAMES
 
 FORMAT = 'bacal-scenario/1'
 TABLE_KINDS = ('manual', 'motorised')
@@ -263,7 +263,7 @@ class Fault:
 
 @dataclass(frozen=True)
 class Plan:
-    """A suggested plan, in the estimator's plan parameters (``bacal_estimator.plan``).
+    """A suggested plan, in the estimator's plan parameters (``bacal_core.run.plan``).
 
     Attributes
     ----------

@@ -16,12 +16,10 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from bacal_estimator.geometry import log_so3
-from bacal_estimator.units import (ARCSEC, DRIFT_NAMES, jump_names, PARAMETER_NAMES,
-                                   REPORT_UNITS)
+from bacal_core.geometry import log_so3
+from bacal_core.units import ARCSEC, DRIFT_NAMES, jump_names, PARAMETER_NAMES, REPORT_UNITS
 from bacal_sim.devices import AccelEmulator, TurntableEmulator
-from bacal_sim.physics import (BiasProcess, BlockNoise, BlockTruth, IN_HAND_NOISE,
-                               output_to_mps2)
+from bacal_sim.physics import BiasProcess, BlockNoise, BlockTruth, IN_HAND_NOISE, output_to_mps2
 from bacal_sim.ptylink import PtyPort
 from bacal_sim.scenario import Fault, Scenario
 from bacal_sim.stand_operator import Action, Operator

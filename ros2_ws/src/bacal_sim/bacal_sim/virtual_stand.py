@@ -33,7 +33,7 @@ from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64, UInt8
 import yaml
 
-from bacal_estimator import ros_main
+from bacal_ros import main as ros_main
 from bacal_sim.scenario import load_scenario, ScenarioError
 from bacal_sim.stand import SimClock, VirtualStand
 

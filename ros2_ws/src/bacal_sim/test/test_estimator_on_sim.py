@@ -14,12 +14,12 @@ import numpy as np
 import pytest
 
 from bacal_accel.protocol import FrameDecoder
-from bacal_estimator.calibration import calibrate
-from bacal_estimator.covariance import Priors
-from bacal_estimator.data import Dwell, RunData
-from bacal_estimator.geometry import log_so3
-from bacal_estimator.solver import EstimatorOptions
-from bacal_estimator.units import ARCSEC, PARAMETER_NAMES
+from bacal_core.geometry import log_so3
+from bacal_core.method.solver import EstimatorOptions
+from bacal_core.pipeline import calibrate
+from bacal_core.run.dwell import Dwell, RunData
+from bacal_core.uncertainty.covariance import Priors
+from bacal_core.units import ARCSEC, PARAMETER_NAMES
 from bacal_sim.physics import known_stand
 from bacal_sim.scenario import parse_scenario
 from bacal_sim.stand import VirtualStand

@@ -7,10 +7,10 @@ import numpy.testing as npt
 import pytest
 
 from bacal_accel.protocol import FrameDecoder
-from bacal_estimator.model import block_output, predict
-from bacal_estimator.units import ARCSEC, G0, UG
-from bacal_sim.physics import (BiasProcess, BlockNoise, BlockTruth, OUTPUT_AXES,
-                               torsion_output, torsion_shape, truth_parameters, truth_stand)
+from bacal_core.model import block_output, predict
+from bacal_core.units import ARCSEC, G0, UG
+from bacal_sim.physics import (BiasProcess, BlockNoise, BlockTruth, OUTPUT_AXES, torsion_output,
+                               torsion_shape, truth_parameters, truth_stand)
 from bacal_sim.scenario import NoiseConfig, parse_scenario, TorsionConfig
 from bacal_sim.stand import VirtualStand
 from bacal_sim.table import Table

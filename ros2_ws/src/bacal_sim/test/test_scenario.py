@@ -6,7 +6,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from bacal_estimator.units import PARAMETER_NAMES
+from bacal_core.units import PARAMETER_NAMES
 from bacal_sim.scenario import load_scenario, parse_scenario, ScenarioError
 
 SCENARIOS = Path(__file__).resolve().parents[1] / 'scenarios'

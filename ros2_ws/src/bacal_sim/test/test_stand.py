@@ -7,9 +7,9 @@ import numpy.testing as npt
 import pytest
 
 from bacal_accel.protocol import FrameDecoder
-from bacal_estimator.geometry import exp_so3
-from bacal_estimator.model import predict
-from bacal_estimator.units import ARCSEC, G0, PARAMETER_NAMES, UG
+from bacal_core.geometry import exp_so3
+from bacal_core.model import predict
+from bacal_core.units import ARCSEC, G0, PARAMETER_NAMES, UG
 from bacal_sim.physics import truth_parameters, truth_stand
 from bacal_sim.scenario import parse_scenario
 from bacal_sim.stand import SimClock, VirtualStand

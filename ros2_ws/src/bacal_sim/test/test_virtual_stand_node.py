@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 import yaml
 
-from bacal_estimator.model import predict
-from bacal_estimator.units import G0
+from bacal_core.model import predict
+from bacal_core.units import G0
 from bacal_sim.physics import truth_parameters, truth_stand
 from bacal_sim.scenario import parse_scenario
 

@@ -47,9 +47,8 @@ from sensor_msgs.msg import JointState
 import serial
 from std_msgs.msg import Float64
 
-from bacal_turntable.codec import (
-    DeviceError, dialect_names, FramingError, get_dialect, Identity, ProtocolError,
-    ReplyTimeout, Status, TableClient, TableCodec)
+from bacal_turntable.codec import (DeviceError, dialect_names, FramingError, get_dialect, Identity,
+                                   ProtocolError, ReplyTimeout, Status, TableClient, TableCodec)
 from bacal_turntable.link import LinkMonitor
 
 ANGLE_TOPIC = '/bacal/turntable/angle'
@@ -412,7 +411,7 @@ class StopRequest:
     """
     SIGINT and SIGTERM handler that only records the request; the spin loop then ends.
 
-    It mirrors ``bacal_estimator.ros_main`` (the drivers stand alone, without bacal_estimator):
+    It mirrors ``bacal_ros.main`` (the drivers stand alone, without bacal_estimator):
     the handlers ``rclpy.init`` installs raise KeyboardInterrupt inside rclpy's message
     conversion (``take_message``: 'Unable to convert call argument') and shut the context down
     from another thread while a poll still publishes. Here the port is closed and the node

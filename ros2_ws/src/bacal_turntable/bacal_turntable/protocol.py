@@ -36,9 +36,9 @@ import enum
 import math
 import re
 
-from bacal_turntable.codec import (
-    check_move_angle, CommandError, DeviceError, FramingError, Identity, LineSplitter,
-    Measurement, ProtocolError, ReplyError, ReplyTimeout, Status, TableCodec, UnexpectedReply)
+from bacal_turntable.codec import (check_move_angle, CommandError, DeviceError, FramingError,
+                                   Identity, LineSplitter, Measurement, ProtocolError, ReplyError,
+                                   ReplyTimeout, Status, TableCodec, UnexpectedReply)
 
 __all__ = [
     'ANGLE_DECIMALS', 'ANGLE_RESOLUTION_DEG', 'COMMAND_ERROR', 'Command', 'CommandError',

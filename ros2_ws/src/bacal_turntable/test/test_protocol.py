@@ -4,9 +4,9 @@ from hypothesis import given, settings, strategies as st
 import pytest
 
 from bacal_turntable import protocol
-from bacal_turntable.codec import (
-    CommandError, DeviceError, FramingError, get_dialect, Identity, LineSplitter, Measurement,
-    register_dialect, ReplyError, ReplyTimeout, Status, TableClient, UnexpectedReply)
+from bacal_turntable.codec import (CommandError, DeviceError, FramingError, get_dialect, Identity,
+                                   LineSplitter, Measurement, register_dialect, ReplyError,
+                                   ReplyTimeout, Status, TableClient, UnexpectedReply)
 
 angles = st.floats(min_value=-720.0, max_value=720.0, allow_nan=False)
 velocities = st.floats(min_value=-100.0, max_value=100.0, allow_nan=False)

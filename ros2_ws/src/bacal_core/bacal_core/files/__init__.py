@@ -1,0 +1,1 @@
+"""Text files: the calibration file, the simulator truth, shared YAML helpers."""

@@ -1,0 +1,295 @@
+"""Writer and strict reader of the calibration file ``bacal-calibration/1``.
+
+The file is YAML (ARCHITECTURE.md §4.3). Required top-level keys, in this order:
+
+``format``
+    the literal ``bacal-calibration/1``.
+``parameters``
+    a flat map ``name: {value, sigma, unit}`` in reporting units (METHOD.md §1.1); ``sigma`` is
+    the total 1σ including the consider terms of METHOD.md §6.2.
+``alignment``
+    ``{C_stand_block: 3x3}``: C_{O<-O_k}, v_stand = C v_block.
+``checksum``
+    the last line, ``checksum: sha256:<hex>``: SHA-256 of the UTF-8 bytes of everything before
+    that line. Any edit of the file above it invalidates the file.
+
+Optional sections (METHOD.md §8.3), in this order when present: ``model`` (A, A⁻¹, C_k A⁻¹),
+``stand``, ``run``, ``estimator``, ``covariance``, ``accuracy`` (requirements pass/fail),
+``envelope`` (``cap_10deg``/``cap_45deg``: max_ug, rms_ug per axis), ``diagnostics``,
+``residuals`` (per dwell: face, phi_deg, ug), ``control_test`` (same shape), ``provenance``.
+"""
+
+from dataclasses import dataclass, field
+import hashlib
+import math
+from pathlib import Path
+import re
+from typing import Any, Mapping, TYPE_CHECKING
+
+import numpy as np
+import yaml
+
+from bacal_core.units import PARAMETER_NAMES, REPORT_UNITS
+
+if TYPE_CHECKING:
+    from bacal_core.model import Parameters
+    from bacal_core.pipeline import CalibrationResult
+
+FORMAT = 'bacal-calibration/1'
+OPTIONAL_SECTIONS = ('model', 'stand', 'run', 'estimator', 'covariance', 'accuracy',
+                     'envelope', 'diagnostics', 'residuals', 'control_test', 'provenance')
+ORTHONORMAL_TOL = 1e-8
+"""Largest accepted max |CᵀC − I| of ``C_stand_block`` (1e-8 rad ≈ 0.002″)."""
+
+_CHECKSUM_LINE = re.compile(r'^checksum: *(\S*) *$')
+
+
+class CalibrationFileError(ValueError):
+    """The calibration file is malformed; the message names the key and the offending value."""
+
+
+@dataclass
+class Calibration:
+    """A calibration file read back: parameters in reporting units and the alignment.
+
+    Attributes
+    ----------
+    values, sigmas : dict[str, float]
+        Parameter values and total 1σ in reporting units, by name.
+    units : dict[str, str]
+        Reporting unit of each parameter.
+    C_stand_block : numpy.ndarray, shape (3, 3)
+        C_{O<-O_k}, orthonormal.
+    sections : dict
+        The optional sections as parsed YAML.
+    checksum : str
+        ``sha256:<hex>`` as found in (and verified against) the file.
+    """
+
+    values: dict[str, float]
+    sigmas: dict[str, float]
+    units: dict[str, str]
+    C_stand_block: np.ndarray
+    sections: dict[str, Any] = field(default_factory=dict)
+    checksum: str = ''
+
+    @property
+    def names(self) -> list[str]:
+        """Return the parameter names in file order."""
+        return list(self.values)
+
+    def to_parameters(self) -> 'Parameters':
+        """Return model parameters equivalent to the file for ``model.predict``.
+
+        The mounting rotation is carried entirely by ``R_n = C_stand_block`` and ``e`` is zero,
+        which gives the same ``C_{F1<-O} = R_n Exp(e)`` as the estimator's pair.
+        """
+        from bacal_core.model import Parameters
+        report = {name: self.values[name] for name in PARAMETER_NAMES}
+        for name in ('e_x', 'e_y', 'e_z'):
+            report[name] = 0.0
+        return Parameters.from_report(report, R_n=self.C_stand_block.copy())
+
+
+def _plain(value: Any, where: str) -> Any:
+    """Convert numpy scalars and arrays (also nested) into plain Python for YAML.
+
+    Raises CalibrationFileError naming ``where`` for a value YAML cannot carry plainly.
+    """
+    if isinstance(value, np.ndarray):
+        return _plain(value.tolist(), where)
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, Mapping):
+        return {str(k): _plain(v, f'{where}.{k}') for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_plain(v, f'{where}[{i}]') for i, v in enumerate(value)]
+    if value is None or isinstance(value, (bool, int, float, str)):
+        return value
+    raise CalibrationFileError(f'{where}: cannot write a value of type {type(value).__name__} '
+                               f'({value!r}); give plain numbers, strings, lists or mappings')
+
+
+def _check_finite_tree(value: Any, where: str) -> None:
+    if isinstance(value, float) and not math.isfinite(value):
+        raise CalibrationFileError(f'{where}: non-finite value {value!r} cannot be written')
+    if isinstance(value, Mapping):
+        for k, v in value.items():
+            _check_finite_tree(v, f'{where}.{k}')
+    elif isinstance(value, list):
+        for i, v in enumerate(value):
+            _check_finite_tree(v, f'{where}[{i}]')
+
+
+def checksum_of(body: str) -> str:
+    """Return ``sha256:<hex>`` of the UTF-8 bytes of ``body`` (the file above the checksum)."""
+    return 'sha256:' + hashlib.sha256(body.encode('utf-8')).hexdigest()
+
+
+def format_calibration(parameters: Mapping[str, tuple[float, float]],
+                       C_stand_block: np.ndarray,
+                       sections: Mapping[str, Any] | None = None) -> str:
+    """Return the text of a ``bacal-calibration/1`` file.
+
+    Parameters
+    ----------
+    parameters : mapping name -> (value, sigma)
+        Reporting units; the 24 names of ``PARAMETER_NAMES`` first, then extensions.
+    C_stand_block : array_like, shape (3, 3)
+        C_{O<-O_k}.
+    sections : mapping, optional
+        Optional sections by name (see ``OPTIONAL_SECTIONS``); numpy values are converted.
+
+    Raises
+    ------
+    CalibrationFileError
+        A value is non-finite, a name has no reporting unit, or a section is unknown.
+    """
+    params: dict[str, dict[str, Any]] = {}
+    for name, (value, sigma) in parameters.items():
+        if name not in REPORT_UNITS:
+            raise CalibrationFileError(f'parameters.{name}: no reporting unit known for it')
+        params[name] = {'value': float(value), 'sigma': float(sigma),
+                        'unit': REPORT_UNITS[name]}
+    C = np.asarray(C_stand_block, dtype=float)
+    if C.shape != (3, 3):
+        raise CalibrationFileError(f'alignment.C_stand_block: shape {C.shape}, expected (3, 3)')
+    doc: dict[str, Any] = {'format': FORMAT, 'parameters': params,
+                           'alignment': {'C_stand_block': C.tolist()}}
+    for name, content in (sections or {}).items():
+        if name not in OPTIONAL_SECTIONS:
+            raise CalibrationFileError(f'{name}: unknown section (known: {OPTIONAL_SECTIONS})')
+        doc[name] = _plain(content, name)
+    _check_finite_tree(doc, 'calibration')
+    body = ('# bacal calibration file; format and units: ARCHITECTURE.md §4.3, METHOD.md §1-§2, '
+            '§8.\n')
+    body += yaml.safe_dump(doc, sort_keys=False, default_flow_style=None, allow_unicode=True,
+                           width=99)
+    return body + f'checksum: {checksum_of(body)}\n'
+
+
+def write_calibration(result: 'CalibrationResult') -> str:
+    """Return the calibration file text of a calibration result (``calibrate()``)."""
+    parameters = {name: (float(v), float(s))
+                  for name, v, s in zip(result.names, result.value, result.sigma)}
+    return format_calibration(parameters, result.C_stand_block, result.file_sections())
+
+
+def _fail(key: str, problem: str) -> CalibrationFileError:
+    return CalibrationFileError(f'{key}: {problem}')
+
+
+def _finite_number(value: Any, key: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise _fail(key, f'expected a number, got {value!r}')
+    if not math.isfinite(value):
+        raise _fail(key, f'non-finite value {value!r}')
+    return float(value)
+
+
+def _split_checksum(text: str) -> tuple[str, str]:
+    lines = text.splitlines(keepends=True)
+    while lines and not lines[-1].strip():
+        lines.pop()
+    if not lines:
+        raise _fail('checksum', 'empty file')
+    match = _CHECKSUM_LINE.match(lines[-1].rstrip('\r\n'))
+    if match is None:
+        raise _fail('checksum', 'missing: the last line must be "checksum: sha256:<hex>"')
+    return ''.join(lines[:-1]), match.group(1)
+
+
+def read_calibration(source: str | Path) -> Calibration:
+    """Read and validate a calibration file strictly.
+
+    Parameters
+    ----------
+    source : str or pathlib.Path
+        The file text, or a path (a ``Path``, or a string without a newline naming a file).
+
+    Returns
+    -------
+    Calibration
+
+    Raises
+    ------
+    CalibrationFileError
+        Wrong or missing format, unknown section, missing or unknown parameter, wrong unit,
+        non-finite value, negative sigma, malformed or non-orthonormal ``C_stand_block``, missing
+        checksum or checksum mismatch. The message names the key.
+    """
+    if isinstance(source, Path) or ('\n' not in source and Path(source).is_file()):
+        text = Path(source).read_text(encoding='utf-8')
+    else:
+        text = source
+    body, found = _split_checksum(text)
+    try:
+        doc = yaml.safe_load(body)
+    except yaml.YAMLError as exc:
+        raise CalibrationFileError(f'not valid YAML: {exc}') from None
+    if not isinstance(doc, dict):
+        raise _fail('format', f'the file is not a YAML mapping but {type(doc).__name__}')
+    if 'format' not in doc:
+        raise _fail('format', f'missing (expected {FORMAT!r})')
+    if doc['format'] != FORMAT:
+        raise _fail('format', f'{doc["format"]!r} is not {FORMAT!r}')
+    expected = checksum_of(body)
+    if found != expected:
+        raise _fail('checksum', f'mismatch: file says {found!r}, content hashes to {expected!r}')
+    for key in doc:
+        if key not in ('format', 'parameters', 'alignment', *OPTIONAL_SECTIONS):
+            raise _fail(str(key), 'unknown section')
+    values, sigmas, units = _read_parameters(doc.get('parameters'))
+    C = _read_alignment(doc.get('alignment'))
+    sections = {k: doc[k] for k in OPTIONAL_SECTIONS if k in doc}
+    return Calibration(values=values, sigmas=sigmas, units=units, C_stand_block=C,
+                       sections=sections, checksum=found)
+
+
+def _read_parameters(params: Any) -> tuple[dict[str, float], dict[str, float], dict[str, str]]:
+    if not isinstance(params, dict):
+        raise _fail('parameters', f'missing or not a mapping: {params!r}')
+    missing = [name for name in PARAMETER_NAMES if name not in params]
+    if missing:
+        raise _fail('parameters', f'missing parameter(s) {", ".join(missing)}')
+    values: dict[str, float] = {}
+    sigmas: dict[str, float] = {}
+    units: dict[str, str] = {}
+    for name, entry in params.items():
+        key = f'parameters.{name}'
+        if name not in REPORT_UNITS:
+            raise _fail(key, 'unknown parameter')
+        if not isinstance(entry, dict) or set(entry) != {'value', 'sigma', 'unit'}:
+            raise _fail(key, f'expected {{value, sigma, unit}}, got {entry!r}')
+        if entry['unit'] != REPORT_UNITS[name]:
+            raise _fail(f'{key}.unit', f'wrong unit {entry["unit"]!r}, expected '
+                        f'{REPORT_UNITS[name]!r}')
+        values[name] = _finite_number(entry['value'], f'{key}.value')
+        sigma = _finite_number(entry['sigma'], f'{key}.sigma')
+        if sigma < 0:
+            raise _fail(f'{key}.sigma', f'negative sigma {sigma!r}')
+        sigmas[name] = sigma
+        units[name] = entry['unit']
+    return values, sigmas, units
+
+
+def _read_alignment(alignment: Any) -> np.ndarray:
+    key = 'alignment.C_stand_block'
+    if not isinstance(alignment, dict) or 'C_stand_block' not in alignment:
+        raise _fail(key, f'missing (alignment is {alignment!r})')
+    if set(alignment) != {'C_stand_block'}:
+        extra = sorted(set(alignment) - {'C_stand_block'})
+        raise _fail('alignment', f'unknown key(s) {extra}')
+    rows = alignment['C_stand_block']
+    if (not isinstance(rows, list) or len(rows) != 3
+            or not all(isinstance(r, list) and len(r) == 3 for r in rows)):
+        raise _fail(key, f'expected a 3x3 list of lists, got {rows!r}')
+    C = np.array([[_finite_number(v, f'{key}[{i}][{j}]') for j, v in enumerate(r)]
+                  for i, r in enumerate(rows)])
+    err = float(np.max(np.abs(C.T @ C - np.eye(3))))
+    if err > ORTHONORMAL_TOL:
+        raise _fail(key, f'not orthonormal: max |C^T C - I| = {err:.3g} > {ORTHONORMAL_TOL:g}')
+    det = float(np.linalg.det(C))
+    if det < 0:
+        raise _fail(key, f'a reflection, not a rotation: det = {det:.6f}')
+    return C

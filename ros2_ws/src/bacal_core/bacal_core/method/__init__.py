@@ -1,0 +1,1 @@
+"""Step (a) filter, two-step solver, single-step cross-check and diagnostics."""

@@ -1,0 +1,285 @@
+"""The calibration pipeline facade: estimate, total covariance, accuracy, diagnostics, file.
+
+``calibrate(run, options, priors, provenance)`` is what the estimator node, replay and the demo
+call. Its `CalibrationResult` carries everything the calibration file and the report need:
+
+- the estimate (two-step, METHOD.md §4) and, optionally, the LM cross-check difference (§4.7);
+- noise-only and total covariance with the consider terms of λ, Δ, G (and χ when fixed), §6.2;
+- per-parameter pass/fail against the proposed requirements of §5.4;
+- the working-envelope accuracy over the ±10° and ±45° tilt caps (max and RMS per axis), §6.3;
+- residuals, χ², redundant-pair z-scores, the bias-jump test, 3φ/4φ harmonics and the control
+  test (§4.8), and the iterations.
+
+``CalibrationResult.to_yaml()`` gives the ``bacal-calibration/1`` file text (ARCHITECTURE.md
+§4.3, `calfile`).
+"""
+
+from dataclasses import dataclass, field
+import math
+from typing import Any, Sequence
+
+import numpy as np
+import numpy.typing as npt
+
+from bacal_core.files.calfile import write_calibration
+from bacal_core.geometry import log_so3
+from bacal_core.method.diagnostics import Diagnostics, evaluate
+from bacal_core.method.solver import Estimate, estimate, estimate_lm, EstimatorOptions
+from bacal_core.model import model_matrix
+from bacal_core.run.dwell import Dwell, RunData
+from bacal_core.uncertainty.covariance import (consider_covariance, ConsiderCovariance,
+                                               DEFAULT_CAPS_DEG, EnvelopeAccuracy, Priors,
+                                               working_envelope_errors)
+from bacal_core.units import ARCSEC, G0, REPORT_UNITS, UG
+
+Array = npt.NDArray[np.float64]
+
+#: Proposed 1σ requirements of METHOD.md §5.4, reporting units.
+REQUIREMENTS: dict[str, float] = {
+    'b_x': 2.0, 'b_y': 2.0, 'b_z': 3.0,
+    'm_x': 5.0, 'm_y': 5.0, 'm_z': 5.0,
+    'eta_xy': 1.0, 'eta_xz': 1.0, 'eta_yz': 1.0,
+    'k_x': 5.0, 'k_y': 5.0, 'k_z': 5.0,
+    'k_xy': 10.0, 'k_xz': 5.0, 'k_yx': 10.0, 'k_yz': 5.0, 'k_zx': 5.0, 'k_zy': 5.0,
+    'e_x': 0.5, 'e_y': 0.5, 'e_z': 1.5,
+    'beta_x': 1.0, 'beta_y': 1.0, 'chi': 1.0,
+}
+#: Design target per horizontal channel, 1σ (METHOD.md §5.4): 1″·g₀ in the ±10° cap, 2″·g₀ in
+#: the ±45° cap, μg.
+ENVELOPE_TARGETS_UG: dict[float, float] = {10.0: ARCSEC / UG, 45.0: 2.0 * ARCSEC / UG}
+SOFTWARE = 'bacal_estimator'
+VERSION = '0.1.0'
+
+
+class CalibrationError(ValueError):
+    """The pipeline cannot produce a calibration (bad inputs; the message names them)."""
+
+
+@dataclass
+class CalibrationResult:
+    """Everything one calibration produced.
+
+    Attributes
+    ----------
+    run : RunData
+    options : EstimatorOptions
+    priors : Priors
+    provenance : dict
+        Caller's provenance (run id, operator, time, source recording, ...), kept as given.
+    estimate : solver.Estimate
+    covariance : ConsiderCovariance
+        Over the estimated parameters.
+    names : list of str
+        All parameters (the estimate's names), file order.
+    value, sigma, sigma_noise : (n,) ndarray
+        Reporting units; sigma is the total 1σ (with consider terms). For a held χ the value
+        is the attested one and sigma its prior.
+    total_covariance, noise_covariance : (n, n) ndarray
+        Reporting units, ``names`` order (a held χ has its prior variance and no correlation).
+    envelope, envelope_noise : dict cap_deg -> EnvelopeAccuracy
+        Total and noise-only working-envelope accuracy.
+    diagnostics : Diagnostics
+    lm_difference_over_sigma : float or None
+        max |two-step − LM| / σ_noise when the cross-check ran.
+    """
+
+    run: RunData
+    options: EstimatorOptions
+    priors: Priors
+    provenance: dict[str, Any]
+    estimate: Estimate
+    covariance: ConsiderCovariance
+    names: list[str]
+    value: Array
+    sigma: Array
+    sigma_noise: Array
+    total_covariance: Array
+    noise_covariance: Array
+    envelope: dict[float, EnvelopeAccuracy]
+    envelope_noise: dict[float, EnvelopeAccuracy]
+    diagnostics: Diagnostics
+    lm_difference_over_sigma: float | None = None
+    _requirements: dict[str, dict[str, Any]] = field(default_factory=dict, repr=False)
+
+    @property
+    def C_stand_block(self) -> Array:
+        """Return C_{O<-O_k}, (3, 3)."""
+        return self.estimate.C_stand_block
+
+    @property
+    def requirements(self) -> dict[str, dict[str, Any]]:
+        """Return name -> {sigma, requirement, unit, passed} for the parameters of §5.4."""
+        if not self._requirements:
+            for name, limit in REQUIREMENTS.items():
+                if name in self.names:
+                    s = float(self.sigma[self.names.index(name)])
+                    self._requirements[name] = {'sigma': s, 'requirement': limit,
+                                                'unit': REPORT_UNITS[name],
+                                                'passed': bool(s <= limit)}
+        return self._requirements
+
+    @property
+    def envelope_passed(self) -> dict[float, bool]:
+        """Return cap -> whether both horizontal axes meet `ENVELOPE_TARGETS_UG`."""
+        return {cap: bool(np.all(acc.max_ug[:2] <= ENVELOPE_TARGETS_UG[cap]))
+                for cap, acc in self.envelope.items() if cap in ENVELOPE_TARGETS_UG}
+
+    @property
+    def passed(self) -> bool:
+        """Return whether every requirement, envelope target and acceptance test passed."""
+        d = self.diagnostics
+        checks = [r['passed'] for r in self.requirements.values()]
+        checks += list(self.envelope_passed.values())
+        checks += [d.chi2_ok, self.estimate.converged]
+        checks += [p.ok for p in d.redundant_pairs.values()]
+        checks += [not j['flagged'] for j in d.bias_jump.values()]
+        if d.control is not None:
+            checks.append(d.control.passed)
+        return bool(all(checks))
+
+    def report(self) -> dict[str, tuple[float, float]]:
+        """Return name -> (value, total sigma), reporting units."""
+        return {n: (float(v), float(s)) for n, v, s in zip(self.names, self.value, self.sigma)}
+
+    def file_sections(self) -> dict[str, Any]:
+        """Return the optional sections of the calibration file (`calfile`)."""
+        est, run, stand = self.estimate, self.run, self.run.stand
+        A = model_matrix(est.params.eta)
+        A_inv = np.linalg.inv(A)
+        faces = {f'face{j}': len(run.face(j)) for j in stand.faces}
+        durations = [d.t_end - d.t_start for d in run.dwells]
+        chi_held = not bool(est.free[est.names.index('chi')])
+        d = self.diagnostics
+        return {
+            'model': {'A': A, 'A_inv': A_inv, 'T_k_without_CGO': self.C_stand_block @ A_inv,
+                      'C_k_rotvec_arcsec': log_so3(self.C_stand_block) / ARCSEC,
+                      'equation': 'y = b + M (u + n(u)), u = A f, A = I - H(eta)/2'},
+            'stand': {'gamma_deg': math.degrees(stand.gamma),
+                      'delta_arcsec': stand.delta / ARCSEC,
+                      'delta_sigma_arcsec': self.priors.delta_sigma_arcsec,
+                      'level_arcsec': [v / ARCSEC for v in stand.lambdas],
+                      'level_sigma_arcsec': self.priors.lambda_sigma_arcsec,
+                      'g_local_mps2': stand.g_ratio * G0,
+                      'g_sigma_ppm': self.priors.g_sigma_ppm,
+                      'chi': {'estimated': not chi_held,
+                              'known_arcsec': None if stand.chi_known is None
+                              else stand.chi_known / ARCSEC,
+                              'sigma_arcsec': self.priors.chi_sigma_arcsec}},
+            'run': {'n_dwells': len(run.dwells), 'dwells_per_face': faces,
+                    'plan_deg': {f'face{j}': [math.degrees(x.phi) for x in run.face(j)]
+                                 for j in stand.faces},
+                    'averaging_s': {'min': min(durations), 'max': max(durations)},
+                    't_start_s': min(x.t_start for x in run.dwells),
+                    't_end_s': max(x.t_end for x in run.dwells),
+                    'metadata': run.metadata},
+            'estimator': {'method': est.method, 'initializer': est.initializer,
+                          'restarted': est.restarted, 'converged': est.converged,
+                          'n_iterations': len(est.iterations),
+                          'kalman': self.options.kalman, 'drift': self.options.drift,
+                          'chi_mode': self.options.chi_mode,
+                          'sigma_phi_arcsec': self.options.sigma_phi_arcsec,
+                          'lm_difference_over_sigma': self.lm_difference_over_sigma},
+            'covariance': {'order': self.names,
+                           'units': [REPORT_UNITS[n] for n in self.names],
+                           'total': self.total_covariance, 'noise_only': self.noise_covariance,
+                           'consider': {'names': self.covariance.consider_names,
+                                        'sigma': self.covariance.consider_sigma,
+                                        'sensitivity': self.covariance.sensitivity}},
+            'accuracy': {'requirements': self.requirements,
+                         'envelope_targets_ug': {f'cap_{c:g}deg': t
+                                                 for c, t in ENVELOPE_TARGETS_UG.items()},
+                         'envelope_passed': {f'cap_{c:g}deg': p
+                                             for c, p in self.envelope_passed.items()},
+                         'envelope_noise_only': {f'cap_{c:g}deg': a.as_dict()
+                                                 for c, a in self.envelope_noise.items()},
+                         'passed': self.passed},
+            'envelope': {f'cap_{c:g}deg': a.as_dict() for c, a in self.envelope.items()},
+            'diagnostics': {'iterations': [dict(it) for it in est.iterations], **d.as_dict()},
+            'residuals': [{'face': int(f), 'phi_deg': math.degrees(float(p)),
+                           'ug': [float(v) for v in r], 'normalized': [float(v) for v in z]}
+                          for f, p, r, z in zip(d.face, d.phi, d.residuals_ug, d.normalized)],
+            **({'control_test': d.control.as_list()} if d.control is not None else {}),
+            'provenance': {'software': SOFTWARE, 'version': VERSION, **self.provenance},
+        }
+
+    def to_yaml(self) -> str:
+        """Return the ``bacal-calibration/1`` file text."""
+        return write_calibration(self)
+
+
+def _embed(names: list[str], free: Array, cov: Array, held_var: dict[str, float]) -> Array:
+    full = np.zeros((len(names), len(names)))
+    idx = np.flatnonzero(free)
+    full[np.ix_(idx, idx)] = cov
+    for name, var in held_var.items():
+        i = names.index(name)
+        full[i, i] = var
+    return full
+
+
+def calibrate(run: RunData, options: EstimatorOptions | None = None,
+              priors: Priors | None = None, provenance: dict[str, Any] | None = None,
+              control: Sequence[Dwell] | None = None, lm_check: bool = False,
+              caps_deg: Sequence[float] = DEFAULT_CAPS_DEG) -> CalibrationResult:
+    """Calibrate the block from a run: estimate, covariance, accuracy and diagnostics.
+
+    Parameters
+    ----------
+    run : RunData
+        Dwells of both faces and the stand inputs.
+    options : EstimatorOptions, optional
+    priors : Priors, optional
+        Knowledge of λ, Δ, G (and χ, required when ``options.chi_mode == 'fixed'``).
+    provenance : dict, optional
+        Carried into the file's ``provenance`` section as given (no clock is read here).
+    control : sequence of Dwell, optional
+        Control-test dwells; default: the calibration dwells within ±15° (in-sample).
+    lm_check : bool
+        Also run the LM cross-check (§4.7) and record max |two-step − LM| / σ.
+    caps_deg : sequence of float
+        Tilt caps of the working envelope, deg.
+
+    Returns
+    -------
+    CalibrationResult
+
+    Raises
+    ------
+    CalibrationError
+        χ fixed without a χ prior, or bad provenance.
+    solver.EstimationError
+        The run cannot be estimated (a face missing, too few angles, NaN input, ...).
+    """
+    options = options or EstimatorOptions()
+    priors = priors or Priors()
+    provenance = dict(provenance or {})
+    if options.chi_mode == 'fixed' and priors.chi_sigma_arcsec is None:
+        raise CalibrationError("chi_mode 'fixed' needs priors.chi_sigma_arcsec (the attested "
+                               'chi uncertainty) for honest error bars')
+    est = estimate(run, options)
+    cov = consider_covariance(run, est, priors)
+    free = np.asarray(est.free, dtype=bool)
+    names = list(est.names)
+    held_var = {}
+    if not bool(free[names.index('chi')]):
+        assert priors.chi_sigma_arcsec is not None
+        held_var['chi'] = priors.chi_sigma_arcsec ** 2
+    total = _embed(names, free, cov.total, held_var)
+    noise = _embed(names, free, cov.noise, held_var)
+    value = np.asarray(est.value, dtype=float).copy()
+    if held_var:
+        assert run.stand.chi_known is not None
+        value[names.index('chi')] = run.stand.chi_known / ARCSEC
+    env_names = [n for n in names if free[names.index(n)]]
+    env = working_envelope_errors({'total': cov.total, 'noise': cov.noise}, est.params,
+                                  env_names, caps_deg, run.stand.g_ratio)
+    diagnostics = evaluate(run, est, control)
+    lm_diff = None
+    if lm_check:
+        lm = estimate_lm(run, options)
+        s = np.sqrt(np.diag(cov.noise))
+        diff = (lm.value[free] - est.value[free]) / s
+        lm_diff = float(np.max(np.abs(diff)))
+    return CalibrationResult(run, options, priors, provenance, est, cov, names, value,
+                             np.sqrt(np.diag(total)), np.sqrt(np.diag(noise)), total, noise,
+                             env['total'], env['noise'], diagnostics, lm_diff)

@@ -1,0 +1,1 @@
+"""rosbag2 recordings (MCAP storage) read and written without ROS."""

@@ -1,0 +1,1 @@
+"""The calibration report: content, figures and HTML/Markdown rendering."""

@@ -1,0 +1,1 @@
+"""Dwells, plans, the run state machine, the stand parameter file and the run records."""

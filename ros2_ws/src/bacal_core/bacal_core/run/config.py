@@ -1,0 +1,389 @@
+"""Stand parameters of the estimator: one table of names, types, ranges and meanings.
+
+The estimator node declares its ROS 2 parameters from :data:`PARAMETERS` (descriptors with
+description, unit, range, read-only flag) and the replay tool parses the same ROS 2 parameter
+file (``bacal_bringup/config/stand.yaml``) with :func:`load_parameter_file`, so both read the
+same names with the same checks. :class:`StandConfig` turns the values into the method's inputs:
+the `Stand`, the run settings, the plan, the estimator options and the consider priors.
+
+Pure module: no rclpy. Types follow ROS 2 parameter typing: a ``double`` must be written as a
+float (``45.0``, not ``45``), as rclpy would refuse the integer.
+"""
+
+from dataclasses import dataclass
+import math
+from pathlib import Path
+from typing import Any, Mapping, Optional, Union
+
+import yaml
+
+from bacal_core.method.solver import EstimatorOptions
+from bacal_core.model import Stand
+from bacal_core.run.logic import RunSettings
+from bacal_core.run.plan import Plan, PLAN_NAMES, PlanError
+from bacal_core.uncertainty.covariance import Priors
+
+NODE_NAME = 'bacal_estimator'
+TYPES = ('double', 'integer', 'bool', 'string', 'double_array')
+
+
+class StandConfigError(ValueError):
+    """A stand parameter file or value that cannot be used; the message names the parameter."""
+
+
+@dataclass(frozen=True)
+class ParameterSpec:
+    """
+    One estimator parameter.
+
+    Attributes
+    ----------
+    name : str
+        Parameter name.
+    kind : str
+        One of ``TYPES``.
+    default : Any
+        Value when the file does not give one; None: no default (see ``required``).
+    description : str
+        Meaning, with the unit.
+    unit : str
+        Unit ('' when dimensionless or not a quantity).
+    low, high : float or None
+        Inclusive range (for arrays: of every element).
+    choices : tuple of str
+        Allowed strings (empty: any).
+    read_only : bool
+        False only for what may change during a run.
+    length : int or None
+        Required length of a ``double_array``.
+    required : bool
+        With no default: True when always required, False when only some settings need it.
+    """
+
+    name: str
+    kind: str
+    default: Any
+    description: str
+    unit: str = ''
+    low: Optional[float] = None
+    high: Optional[float] = None
+    choices: tuple[str, ...] = ()
+    read_only: bool = True
+    length: Optional[int] = None
+    required: bool = True
+
+    def check(self, value: Any) -> Any:
+        """Return ``value`` if it is valid for this parameter, else raise `StandConfigError`."""
+        name = self.name
+        if self.kind == 'double':
+            if isinstance(value, bool) or not isinstance(value, float):
+                raise StandConfigError(f'{name} must be a float ({self.unit}), got {value!r}'
+                                       + (f' (write {value}.0)' if isinstance(value, int)
+                                          and not isinstance(value, bool) else ''))
+            self._range(value)
+            return value
+        if self.kind == 'integer':
+            if isinstance(value, bool) or not isinstance(value, int):
+                raise StandConfigError(f'{name} must be an integer, got {value!r}')
+            self._range(value)
+            return value
+        if self.kind == 'bool':
+            if not isinstance(value, bool):
+                raise StandConfigError(f'{name} must be true or false, got {value!r}')
+            return value
+        if self.kind == 'string':
+            if not isinstance(value, str):
+                raise StandConfigError(f'{name} must be a string, got {value!r}')
+            if self.choices and value not in self.choices:
+                raise StandConfigError(f'{name} must be one of {", ".join(self.choices)}, '
+                                       f'got {value!r}')
+            return value
+        if not isinstance(value, (list, tuple)) or any(
+                isinstance(v, bool) or not isinstance(v, float) for v in value):
+            raise StandConfigError(f'{name} must be a list of floats ({self.unit}), got '
+                                   f'{value!r}')
+        if self.length is not None and len(value) != self.length:
+            raise StandConfigError(f'{name} must hold {self.length} values, got {len(value)}: '
+                                   f'{list(value)!r}')
+        for v in value:
+            self._range(v)
+        return [float(v) for v in value]
+
+    def _range(self, value: float) -> None:
+        if not math.isfinite(value):
+            raise StandConfigError(f'{self.name} must be finite, got {value!r}')
+        if (self.low is not None and value < self.low) or \
+                (self.high is not None and value > self.high):
+            raise StandConfigError(f'{self.name}={value!r} is outside [{self.low:g}, '
+                                   f'{self.high:g}] {self.unit}'.rstrip())
+
+
+def _spec(name: str, type_: str, default: Any, description: str, **kw: Any) -> ParameterSpec:
+    return ParameterSpec(name, type_, default, description, **kw)
+
+
+PARAMETERS: tuple[ParameterSpec, ...] = (
+    # stand (ARCHITECTURE.md 4.2)
+    _spec('gamma_deg', 'double', 45.0, 'nominal angle gamma between each face trace and the '
+          'table axis, deg', unit='deg', low=1.0, high=89.0),
+    _spec('delta_arcsec', 'double', None, 'attested Delta: horizontal angle between the faces '
+          'minus 2 gamma, arcsec', unit='arcsec', low=-3600.0, high=3600.0),
+    _spec('g_local_mps2', 'double', None, 'local gravity from the gravimetric survey, m/s^2',
+          unit='m/s^2', low=9.7, high=9.9),
+    _spec('level_arcsec', 'double_array', None, '[lambda_1, lambda_2]: level readings of face 3 '
+          'about the axis per face set-up, arcsec; may be set during the run (the value at '
+          'estimate time is used and recorded)', unit='arcsec', low=-3600.0, high=3600.0,
+          length=2, read_only=False),
+    _spec('chi_mode', 'string', 'estimate', "axis elevation chi: 'estimate' (biases continuous "
+          "across the set-ups) or 'fixed' at chi_arcsec with per-face biases",
+          choices=('estimate', 'fixed')),
+    _spec('chi_arcsec', 'double', None, ('attested axis elevation chi, arcsec; required when '
+                                         "chi_mode is 'fixed', unused otherwise"),
+          unit='arcsec', low=-3600.0, high=3600.0, required=False),
+    # dwell detection (run logic)
+    _spec('settle_s', 'double', 60.0, 'time the table must be still before averaging starts, s',
+          unit='s', low=0.0, high=3600.0),
+    _spec('dwell_s', 'double', 200.0, 'averaging interval per position, s', unit='s', low=1.0,
+          high=36000.0),
+    _spec('still_tolerance_arcsec', 'double', 5.0, 'half width of the band the table reading '
+          'must stay in to count as still, arcsec', unit='arcsec', low=0.01, high=3600.0),
+    _spec('still_velocity_arcsec_s', 'double', 10.0, 'largest |table velocity| counted as '
+          'still, arcsec/s', unit='arcsec/s', low=0.01, high=36000.0),
+    _spec('max_angle_gap_s', 'double', 5.0, 'largest gap between table readings inside an '
+          'averaging interval, s; (1 - min_coverage) * dwell_s when that is longer',
+          unit='s', low=0.001, high=600.0),
+    _spec('min_windows', 'integer', 10, 'fewest accelerometer windows a dwell may average',
+          low=2, high=1000000),
+    _spec('min_coverage', 'double', 0.9, 'smallest fraction of dwell_s the averaged windows '
+          'must span', low=0.01, high=1.0),
+    _spec('variance_alpha', 'double', 1e-4, 'two-sided false-rejection probability of the '
+          'window-variance test per channel', low=1e-12, high=0.5),
+    _spec('noise_floor_ug', 'double', 0.5, 'flicker floor B of the Allan deviation of the '
+          'block (METHOD 6.1: sigma^2(T) = N^2/T + B^2), added as B^2 to each channel variance '
+          'of a dwell mean, ug', unit='ug', low=0.0, high=1000.0),
+    _spec('reorder_horizon_s', 'double', 1.0, 'how far both data streams must be past a '
+          'message before it is processed, s', unit='s', low=0.0, high=60.0),
+    # plan
+    _spec('plan', 'string', 'thesis', "run plan: 'thesis' (each angle once) or "
+          "'time_symmetric' (forward and back, every angle twice)", choices=PLAN_NAMES),
+    _spec('plan_step_deg', 'double', 15.0, 'step between planned positions, deg', unit='deg',
+          low=0.1, high=90.0),
+    _spec('plan_half_range_deg', 'double', 45.0, 'half width of each range around 0 and 180 '
+          'deg, deg', unit='deg', low=0.1, high=90.0),
+    _spec('plan_tolerance_deg', 'double', 1.0, 'largest distance of a dwell from a planned '
+          'angle to count for it, deg', unit='deg', low=0.001, high=7.0),
+    # model options (solver)
+    _spec('initializer', 'string', 'polar', "starting point: 'polar' (robust, METHOD 4.3 "
+          "option 1) or 'nominal' (zero parameters)", choices=('polar', 'nominal')),
+    _spec('max_iterations', 'integer', 10, 'iteration cap of the two-step estimator', low=1,
+          high=100),
+    _spec('sigma_phi_arcsec', 'double', 0.2, 'table angle noise 1 sigma, arcsec',
+          unit='arcsec', low=0.0, high=100.0),
+    _spec('drift', 'bool', False, 'estimate a per-channel linear drift (3 more parameters, '
+          'use with the time_symmetric plan)'),
+    _spec('kalman', 'string', 'information', "step (a) form: 'information' or 'filterpy' "
+          '(sequential Joseph-form KF)', choices=('information', 'filterpy')),
+    # consider priors (covariance)
+    _spec('lambda_sigma_arcsec', 'double', 0.5, '1 sigma of each level reading, arcsec',
+          unit='arcsec', low=0.0, high=3600.0),
+    _spec('delta_sigma_arcsec', 'double', 0.5, '1 sigma of the attested Delta, arcsec',
+          unit='arcsec', low=0.0, high=3600.0),
+    _spec('g_sigma_ppm', 'double', 1.0, '1 sigma of the local gravity, ppm', unit='ppm',
+          low=0.0, high=1e4),
+    _spec('chi_sigma_arcsec', 'double', 0.5, ('1 sigma of the attested chi when chi_mode is '
+                                              "'fixed', arcsec"),
+          unit='arcsec', low=0.0, high=3600.0),
+    # node
+    _spec('output_dir', 'string', '', "run output folder (calibration.yaml is written there); '' "
+          'writes no file (the result topic only)', read_only=False),
+    _spec('drive_table', 'bool', False, 'publish /bacal/turntable/target with the next planned '
+          'angle (motorised table)', read_only=False),
+    _spec('estimate_on_complete', 'bool', True, 'estimate as soon as both faces are complete',
+          read_only=False),
+    _spec('status_period_s', 'double', 1.0, 'period of the status and diagnostics messages, s '
+          '(node clock)', unit='s', low=0.01, high=60.0),
+)
+
+SPECS: dict[str, ParameterSpec] = {p.name: p for p in PARAMETERS}
+
+# ROS parameters every node has; accepted in a node section and ignored here.
+ROS_BUILTIN = ('use_sim_time', 'qos_overrides', 'start_type_description_service')
+
+
+def parameter_sections(data: Any, source: str,
+                       node_name: str = NODE_NAME) -> tuple[dict[str, Any], dict[str, Any]]:
+    """
+    Return the ``/**`` and node-name ``ros__parameters`` of a parsed ROS 2 parameter file.
+
+    Parameters
+    ----------
+    data : Any
+        The parsed YAML.
+    source : str
+        Name of the file, for messages.
+    node_name : str
+        Node section to read (also as ``/node_name``).
+
+    Returns
+    -------
+    wildcard, node : dict
+        Parameters of the ``/**`` section and of the node's own section ({} when absent).
+    """
+    if not isinstance(data, dict):
+        raise StandConfigError(f'{source}: a ROS 2 parameter file is a mapping of node names to '
+                               f'{{ros__parameters: ...}}, got {type(data).__name__}')
+    sections: list[dict[str, Any]] = []
+    for key in ('/**', node_name, '/' + node_name):
+        if key not in data:
+            sections.append({})
+            continue
+        body = data[key]
+        if not isinstance(body, dict) or not isinstance(body.get('ros__parameters'), dict):
+            raise StandConfigError(f'{source}: section {key!r} must hold a ros__parameters '
+                                   'mapping')
+        sections.append(dict(body['ros__parameters']))
+    wildcard, node, slashed = sections
+    node.update(slashed)
+    if not wildcard and not node:
+        raise StandConfigError(f"{source}: no {node_name!r} or '/**' section with "
+                               'ros__parameters')
+    return wildcard, node
+
+
+def load_parameter_file(path_or_text: Union[str, Path],
+                        node_name: str = NODE_NAME) -> dict[str, Any]:
+    """
+    Read the estimator parameters of a ROS 2 parameter file.
+
+    Parameters
+    ----------
+    path_or_text : str or Path
+        A file path, or YAML text (a string containing a newline).
+    node_name : str
+        Node section to read besides ``/**``.
+
+    Returns
+    -------
+    dict
+        name → value of the estimator parameters given (node section over ``/**``); unknown
+        names in the node section are an error, in ``/**`` they belong to other nodes.
+    """
+    if isinstance(path_or_text, str) and '\n' in path_or_text:
+        text, source = path_or_text, 'parameter text'
+    else:
+        path = Path(path_or_text)
+        source = str(path)
+        try:
+            text = path.read_text()
+        except FileNotFoundError:
+            raise StandConfigError(f'{source}: no such parameter file') from None
+        except (OSError, UnicodeDecodeError) as exc:
+            raise StandConfigError(f'{source}: cannot read the parameter file: {exc}') from None
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        raise StandConfigError(f'{source}: not valid YAML: '
+                               f'{str(exc).splitlines()[0]}') from None
+    wildcard, node = parameter_sections(data, source, node_name)
+    unknown = sorted(k for k in node if k not in SPECS and k not in ROS_BUILTIN)
+    if unknown:
+        raise StandConfigError(f'{source}: unknown parameter(s) {", ".join(unknown)} in the '
+                               f'{node_name!r} section')
+    values = {k: v for k, v in wildcard.items() if k in SPECS}
+    values.update({k: v for k, v in node.items() if k in SPECS})
+    return values
+
+
+@dataclass(frozen=True)
+class StandConfig:
+    """Checked estimator parameters (every name of `PARAMETERS`) and what they build."""
+
+    values: Mapping[str, Any]
+
+    @classmethod
+    def from_values(cls, given: Mapping[str, Any]) -> 'StandConfig':
+        """
+        Check ``given`` against `PARAMETERS`, fill the defaults, refuse what is missing.
+
+        Raises
+        ------
+        StandConfigError
+            Naming the unknown, missing or invalid parameter.
+        """
+        unknown = sorted(k for k in given if k not in SPECS)
+        if unknown:
+            raise StandConfigError(f'unknown parameter(s) {", ".join(unknown)}')
+        missing = [p.name for p in PARAMETERS
+                   if p.default is None and p.required and given.get(p.name) is None]
+        if given.get('chi_mode') == 'fixed' and given.get('chi_arcsec') is None:
+            missing.append("chi_arcsec (chi_mode is 'fixed')")
+        if missing:
+            raise StandConfigError(f'required stand parameter(s) not set: {", ".join(missing)} '
+                                   '(see bacal_bringup/config/stand.yaml)')
+        values = {}
+        for spec in PARAMETERS:
+            value = given.get(spec.name)
+            values[spec.name] = spec.default if value is None else spec.check(value)
+        config = cls(values)
+        try:
+            config.plan()
+        except PlanError as exc:
+            raise StandConfigError(f'plan parameters: {exc}') from None
+        return config
+
+    def with_overrides(self, overrides: Mapping[str, Any]) -> 'StandConfig':
+        """Return a config with ``overrides`` (checked) replacing values."""
+        merged = dict(self.values)
+        merged.update(overrides)
+        return StandConfig.from_values(merged)
+
+    def __getitem__(self, name: str) -> Any:
+        return self.values[name]
+
+    def stand(self) -> Stand:
+        """Return the known stand quantities."""
+        v = self.values
+        return Stand.from_report(gamma_deg=v['gamma_deg'], delta_arcsec=v['delta_arcsec'],
+                                 level_arcsec=tuple(v['level_arcsec']),
+                                 g_local_mps2=v['g_local_mps2'],
+                                 chi_arcsec=v['chi_arcsec'] if v['chi_mode'] == 'fixed'
+                                 else None)
+
+    def run_settings(self) -> RunSettings:
+        """Return the dwell detection settings."""
+        names = ('settle_s', 'dwell_s', 'still_tolerance_arcsec', 'still_velocity_arcsec_s',
+                 'max_angle_gap_s', 'min_windows', 'min_coverage', 'variance_alpha',
+                 'reorder_horizon_s', 'plan_tolerance_deg', 'noise_floor_ug')
+        return RunSettings(**{n: self.values[n] for n in names})
+
+    def plan(self) -> Plan:
+        """Return the run plan."""
+        return Plan.build(self.values['plan'], step_deg=self.values['plan_step_deg'],
+                          half_range_deg=self.values['plan_half_range_deg'])
+
+    def options_kwargs(self) -> dict[str, Any]:
+        """Return the keyword arguments of ``solver.EstimatorOptions``."""
+        names = ('initializer', 'max_iterations', 'sigma_phi_arcsec', 'drift', 'chi_mode',
+                 'kalman')
+        return {n: self.values[n] for n in names}
+
+    def priors_kwargs(self) -> dict[str, Any]:
+        """Return the keyword arguments of ``covariance.Priors``."""
+        v = self.values
+        return {'lambda_sigma_arcsec': v['lambda_sigma_arcsec'],
+                'delta_sigma_arcsec': v['delta_sigma_arcsec'],
+                'g_sigma_ppm': v['g_sigma_ppm'],
+                'chi_sigma_arcsec': v['chi_sigma_arcsec'] if v['chi_mode'] == 'fixed' else None}
+
+    def options(self) -> EstimatorOptions:
+        """Return the estimator options."""
+        return EstimatorOptions(**self.options_kwargs())
+
+    def priors(self) -> Priors:
+        """Return the consider priors."""
+        return Priors(**self.priors_kwargs())
+
+    def to_yaml(self, node_name: str = NODE_NAME) -> str:
+        """Return the values as a ROS 2 parameter file (what the run used)."""
+        return yaml.safe_dump({node_name: {'ros__parameters': dict(self.values)}},
+                              sort_keys=False)

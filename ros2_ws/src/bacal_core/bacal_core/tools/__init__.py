@@ -1,0 +1,1 @@
+"""Command-line tools: replay, report and design (bacal-replay, bacal-report, bacal-design)."""

@@ -1,0 +1,338 @@
+"""Re-estimate a recorded run: ``./bacal replay BAG --params-file STAND.yaml --output CAL.yaml``.
+
+The recording (a rosbag2 directory or a bare ``.mcap``, read with ``bacal_core.recording.bag``)
+goes through the same run logic and the same method as the live estimator node. Parameters, lowest
+precedence first: the stand parameter file stored in the recording's metadata, the parameters the
+live estimator published on ``/bacal/estimator/run_inputs`` (they include ``level_arcsec`` set
+during the run), ``--params-file``, then the model-option flags (``--drift``, ``--chi fixed``,
+``--initializer polar``, ...).
+
+What the live node decided on that is not in a stamped message is taken from ``run_inputs`` when
+the recording has it: the time each face change took effect, the first table and accelerometer
+message it received (earlier recorded ones are skipped) and the dwells the last live estimate
+used (when the run settings are unchanged), so the replay of a live run reproduces its
+calibration bit for bit; ``--all-dwells`` uses every recorded message and accepted dwell.
+Without ``run_inputs`` (another recorder, no estimator running) the face changes take effect at
+their log time and the dwells are those at plan completion (else all).
+
+Errors print one line on stderr and exit non-zero: 2 for bad arguments or parameters, 3 for an
+unreadable recording, 4 for a recording the method cannot estimate from.
+
+Pure module: no rclpy.
+"""
+
+import argparse
+from dataclasses import dataclass, field
+from pathlib import Path
+import sys
+from typing import Any, Iterable, Iterator, Optional
+
+import yaml
+
+from bacal_core.pipeline import calibrate
+from bacal_core.recording.bag import Bag, BagError
+from bacal_core.run.config import load_parameter_file, StandConfig, StandConfigError
+from bacal_core.run.dwell import RunData
+from bacal_core.run.logic import (ACCEL_TOPIC, ANGLE_TOPIC, DwellRecord, FACE_TOPIC, InputRejected,
+                                  PlanComplete, RUN_INPUTS_TOPIC, RunLogic, stamp_to_ns)
+from bacal_core.run.plan import FACES
+
+RUN_SETTING_NAMES = ('settle_s', 'dwell_s', 'still_tolerance_arcsec', 'still_velocity_arcsec_s',
+                     'max_angle_gap_s', 'min_windows', 'min_coverage', 'variance_alpha',
+                     'reorder_horizon_s', 'plan_tolerance_deg', 'plan', 'plan_step_deg',
+                     'plan_half_range_deg')
+
+
+class ReplayError(Exception):
+    """A replay that cannot go on; ``exit_code`` says which kind (see the module text)."""
+
+    def __init__(self, message: str, exit_code: int) -> None:
+        super().__init__(message)
+        self.exit_code = exit_code
+
+
+@dataclass
+class Recording:
+    """What a recording holds for the estimator besides the data streams (log-time order)."""
+
+    path: Path
+    face_messages: list[tuple[int, int]] = field(default_factory=list)
+    run_inputs: list[dict[str, Any]] = field(default_factory=list)
+    stored_parameters: dict[str, Any] = field(default_factory=dict)
+    warnings: list[str] = field(default_factory=list)
+
+
+def read_recording(path: Path) -> Recording:
+    """
+    Read the topics the estimator uses from a rosbag2 directory or ``.mcap`` file.
+
+    Raises
+    ------
+    ReplayError
+        (exit code 3) naming the path and the problem.
+    """
+    rec = Recording(path)
+    topics = (FACE_TOPIC, RUN_INPUTS_TOPIC)
+    try:
+        with Bag(path) as bag:
+            stored = bag.metadata.get('stand_parameters')
+            if stored:
+                try:
+                    rec.stored_parameters = load_parameter_file(stored)
+                except StandConfigError as exc:
+                    rec.warnings.append(f'stand parameters stored in the recording ignored: '
+                                        f'{exc}')
+            for topic, log_time, msg in bag.messages(topics):
+                if topic == FACE_TOPIC:
+                    rec.face_messages.append((log_time, int(msg.data)))
+                else:
+                    rec.run_inputs.append(_run_input(path, log_time, msg.data))
+            rec.warnings += list(bag.warnings)
+    except BagError as exc:
+        raise ReplayError(str(exc), 3) from None
+    return rec
+
+
+def data_messages(path: Path) -> Iterator[tuple[str, int, Any]]:
+    """Stream the table and accelerometer messages of a recording (second pass, no copy)."""
+    try:
+        with Bag(path) as bag:
+            yield from bag.messages((ANGLE_TOPIC, ACCEL_TOPIC))
+    except BagError as exc:
+        raise ReplayError(str(exc), 3) from None
+
+
+RUN_INPUT_KEYS = {'parameters': ('stamp_ns', 'parameters'), 'face': ('stamp_ns', 'face'),
+                  'first_data': ('stamp_ns', 'stream'), 'estimate': ('stamp_ns', 'dwells'),
+                  'reset': ('stamp_ns',)}
+
+
+def _run_input(path: Path, log_time: int, text: str) -> dict[str, Any]:
+    try:
+        entry = yaml.safe_load(text)
+    except yaml.YAMLError:
+        entry = None
+    kind = entry.get('kind') if isinstance(entry, dict) else None
+    if kind not in RUN_INPUT_KEYS or any(k not in entry for k in RUN_INPUT_KEYS[kind]) or \
+            not isinstance(entry['stamp_ns'], int):
+        raise ReplayError(f'{path}: {RUN_INPUTS_TOPIC} message at log time {log_time} ns is not '
+                          f'a run-input entry: {text[:80]!r}', 3)
+    return entry
+
+
+def effective_config(rec: Recording, params_file: Optional[Path],
+                     flags: dict[str, Any]) -> StandConfig:
+    """Merge stored, live, file and flag parameters (later wins) and check them."""
+    values = dict(rec.stored_parameters)
+    live = [e for e in rec.run_inputs if e.get('kind') == 'parameters']
+    if live:
+        values.update(live[-1].get('parameters') or {})
+    if params_file is not None:
+        values.update(load_parameter_file(params_file))
+    values.update(flags)
+    if not values:
+        raise StandConfigError('the recording holds no stand parameters; give --params-file')
+    return StandConfig.from_values(values)
+
+
+def face_events(rec: Recording) -> list[tuple[int, int]]:
+    """Return (time ns, face) of the face changes: as the live node applied them, else logged."""
+    live = [(int(e['stamp_ns']), int(e['face'])) for e in rec.run_inputs
+            if e.get('kind') == 'face']
+    return live if live else list(rec.face_messages)
+
+
+def live_dwell_selection(rec: Recording, config: StandConfig) -> Optional[list[int]]:
+    """Return the dwell indices of the last live estimate, None when they do not apply."""
+    if any(e.get('kind') == 'reset' for e in rec.run_inputs):
+        return None
+    estimates = [e for e in rec.run_inputs if e.get('kind') == 'estimate']
+    live = [e for e in rec.run_inputs if e.get('kind') == 'parameters']
+    if not estimates or not live:
+        return None
+    try:
+        live_config = StandConfig.from_values(live[-1].get('parameters') or {})
+    except StandConfigError:
+        return None
+    if any(live_config[n] != config[n] for n in RUN_SETTING_NAMES):
+        return None
+    return [int(i) for i in estimates[-1].get('dwells') or []]
+
+
+@dataclass
+class ReplayRun:
+    """The run logic's outcome on a recording."""
+
+    records: list[DwellRecord]
+    selected: list[DwellRecord]
+    selection: str
+    rejected_inputs: int
+
+
+def first_stamps(rec: Recording) -> dict[str, int]:
+    """Return, per data topic, the stamp of the first message the live node received."""
+    topics = {'angle': ANGLE_TOPIC, 'accel': ACCEL_TOPIC}
+    out: dict[str, int] = {}
+    for e in rec.run_inputs:
+        if e.get('kind') == 'first_data' and e.get('stream') in topics:
+            topic = topics[e['stream']]
+            out[topic] = min(out.get(topic, int(e['stamp_ns'])), int(e['stamp_ns']))
+    return out
+
+
+def run_logic_on(rec: Recording, config: StandConfig, all_dwells: bool = False) -> ReplayRun:
+    """Feed the recording through the run logic and choose the dwells to estimate from."""
+    logic = RunLogic(config.run_settings(), config.plan())
+    first = {} if all_dwells else first_stamps(rec)
+    for stamp, face in face_events(rec):
+        logic.add_face(stamp, face)
+    at_complete: Optional[list[DwellRecord]] = None
+    rejected = 0
+
+    def consume(events: Iterable[Any]) -> None:
+        nonlocal at_complete, rejected
+        for event in events:
+            if isinstance(event, PlanComplete) and at_complete is None:
+                at_complete = list(logic.accepted)
+            elif isinstance(event, InputRejected):
+                rejected += 1
+
+    count = 0
+    for topic, _, msg in data_messages(rec.path):
+        count += 1
+        if topic in first and stamp_to_ns(msg.header.stamp) < first[topic]:
+            continue
+        consume(logic.add_joint_state(msg) if topic == ANGLE_TOPIC else logic.add_imu(msg))
+    if count == 0:
+        raise ReplayError(f'{rec.path}: no {ANGLE_TOPIC} or {ACCEL_TOPIC} messages in the '
+                          'recording', 4)
+    consume(logic.flush())
+    records = list(logic.records)
+    if all_dwells:
+        return ReplayRun(records, logic.accepted, 'all accepted dwells (--all-dwells)', rejected)
+    chosen = live_dwell_selection(rec, config)
+    if chosen is not None:
+        by_index = {r.index: r for r in records}
+        for i in chosen:
+            if i not in by_index or not by_index[i].accepted:
+                why = 'not found' if i not in by_index else f'rejected: {by_index[i].reason}'
+                raise ReplayError(f'replay differs from the live run: dwell {i} used live is '
+                                  f'{why}; rerun with --all-dwells', 4)
+        return ReplayRun(records, [by_index[i] for i in chosen],
+                         'the dwells of the last live estimate', rejected)
+    if at_complete is not None:
+        return ReplayRun(records, at_complete, 'the dwells at plan completion', rejected)
+    return ReplayRun(records, logic.accepted, 'all accepted dwells (plan not complete)',
+                     rejected)
+
+
+def check_faces(path: Path, run: ReplayRun, rec: Recording) -> None:
+    """Refuse a run without accepted dwells on a face, naming the face and why."""
+    for face in FACES:
+        if any(r.face == face for r in run.selected):
+            continue
+        seen = {f for _, f in face_events(rec)}
+        if face not in seen:
+            why = f'face {face} was never set on {FACE_TOPIC}'
+        else:
+            rejected = [r for r in run.records if r.face == face and not r.accepted]
+            why = (f'{len(rejected)} dwell(s) on face {face}, all rejected (first: '
+                   f'{rejected[0].reason})' if rejected else f'no dwell found on face {face}')
+        raise ReplayError(f'{path}: recording is missing face {face}: {why}', 4)
+
+
+def parse_args(argv: list[str]) -> argparse.Namespace:
+    parser = argparse.ArgumentParser(
+        prog='replay', description='Re-estimate a recorded calibration run (rosbag2 directory '
+        "or .mcap) with the live estimator's run logic and method.")
+    parser.add_argument('bag', type=Path, help='rosbag2 directory or .mcap file')
+    parser.add_argument('--params-file', type=Path, metavar='STAND.yaml',
+                        help='stand parameter file; overrides what the recording holds')
+    parser.add_argument('--output', type=Path, metavar='CAL.yaml',
+                        help='calibration file to write (default: print it on stdout)')
+    parser.add_argument('--drift', action=argparse.BooleanOptionalAction, default=None,
+                        help='estimate (or not) a per-channel linear drift')
+    parser.add_argument('--chi', choices=('estimate', 'fixed'), default=None,
+                        help="axis elevation chi: 'estimate' or 'fixed' at chi_arcsec")
+    parser.add_argument('--chi-arcsec', type=float, default=None, metavar='ARCSEC',
+                        help='attested chi for --chi fixed, arcsec')
+    parser.add_argument('--initializer', choices=('polar', 'nominal'), default=None,
+                        help='starting point of the iteration')
+    parser.add_argument('--kalman', choices=('information', 'filterpy'), default=None,
+                        help='step (a) implementation')
+    parser.add_argument('--all-dwells', action='store_true',
+                        help='use every accepted dwell, not those of the live estimate')
+    parser.add_argument('--dwells', type=Path, metavar='DWELLS.yaml',
+                        help='also write every dwell record (accepted and rejected) here')
+    return parser.parse_args(argv)
+
+
+def replay(args: argparse.Namespace) -> tuple[str, str]:
+    """Run the replay; return the calibration YAML and a one-line summary."""
+    flags: dict[str, Any] = {}
+    if args.drift is not None:
+        flags['drift'] = args.drift
+    if args.chi is not None:
+        flags['chi_mode'] = args.chi
+    if args.chi_arcsec is not None:
+        flags['chi_arcsec'] = args.chi_arcsec
+    if args.initializer is not None:
+        flags['initializer'] = args.initializer
+    if args.kalman is not None:
+        flags['kalman'] = args.kalman
+    if args.params_file is not None and not args.params_file.is_file():
+        raise ReplayError(f'{args.params_file}: no such parameter file', 2)
+    rec = read_recording(args.bag)
+    try:
+        config = effective_config(rec, args.params_file, flags)
+    except StandConfigError as exc:
+        raise ReplayError(str(exc), 2) from None
+    run = run_logic_on(rec, config, all_dwells=args.all_dwells)
+    if args.dwells is not None:
+        args.dwells.write_text(yaml.safe_dump([r.to_dict() for r in run.records],
+                                              sort_keys=False))
+    check_faces(args.bag, run, rec)
+    data_run = RunData(dwells=[r.to_dwell() for r in run.selected], stand=config.stand(),
+                       metadata={'plan': config['plan']})
+    provenance = {'source': 'replay', 'recording': str(args.bag),
+                  'params_file': None if args.params_file is None else str(args.params_file),
+                  'dwell_selection': run.selection, 'dwells_used': len(run.selected),
+                  'dwells_rejected': sum(1 for r in run.records if not r.accepted),
+                  'level_arcsec': list(config['level_arcsec']), 'plan': config['plan'],
+                  'noise_floor_ug': config['noise_floor_ug'],
+                  'recording_warnings': rec.warnings}
+    try:
+        result = calibrate(data_run, config.options(), config.priors(), provenance)
+        text = result.to_yaml()
+    except ValueError as exc:
+        raise ReplayError(f'{args.bag}: cannot estimate from the recording: {exc}', 4) from None
+    per_face = ', '.join(f'face {f}: {sum(1 for r in run.selected if r.face == f)}'
+                         for f in FACES)
+    summary = (f'replay: {len(run.selected)} dwells ({per_face}; {run.selection}), '
+               f'{len(run.records) - len(run.selected)} other dwell record(s)')
+    return text, summary
+
+
+def main(argv: Optional[list[str]] = None) -> int:
+    args = parse_args(sys.argv[1:] if argv is None else argv)
+    try:
+        text, summary = replay(args)
+    except ReplayError as exc:
+        print(f'replay: {exc}', file=sys.stderr)
+        return exc.exit_code
+    if args.output is None:
+        sys.stdout.write(text)
+    else:
+        try:
+            args.output.parent.mkdir(parents=True, exist_ok=True)
+            args.output.write_text(text)
+        except OSError as exc:
+            print(f'replay: cannot write {args.output}: {exc}', file=sys.stderr)
+            return 2
+        summary += f'; written to {args.output}'
+    print(summary, file=sys.stderr)
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,1 @@
+"""Covariance with consider terms, the working-envelope mapping and the plan design tool."""

@@ -1,0 +1,1 @@
+"""Validation of the method: seeded Monte Carlo over random truths."""

@@ -1,0 +1,256 @@
+"""Tests of the covariance, consider terms, working-envelope mapping and the plan design tool.
+
+The reference numbers are METHOD.md §6.4 (thesis design) and §1.5 (γ = 45° row); the
+sensitivities are METHOD.md §3.2 and §6.5 tests (i), (ii).
+"""
+
+import math
+
+import numpy as np
+import pytest
+
+from bacal_core.model import Parameters, Stand
+from bacal_core.run.plan import Plan, PlanPosition
+from bacal_core.uncertainty.covariance import (consider_jacobian, covariance_at, CovarianceError,
+                                               NoiseModel, observation_jacobian,
+                                               predict_plan_accuracy, Priors, Systematics, Timing,
+                                               working_envelope_error)
+from bacal_core.units import INDEX, PARAMETER_NAMES
+
+
+@pytest.fixture(scope='module')
+def thesis():
+    return predict_plan_accuracy(Plan.build('thesis'))
+
+
+# label -> (max ±10°, max ±45°) in μg, METHOD.md §6.4.
+SECTION_6_4 = {'noise only': (0.68, 1.10), '+ lambda': (1.84, 1.87), '+ Delta': (0.73, 1.52),
+               '+ G': (1.07, 1.31), 'all': (1.85, 2.05)}
+
+
+@pytest.mark.parametrize('label', list(SECTION_6_4))
+def test_reproduces_method_6_4_contributions(thesis, label):
+    row = thesis.envelope[label]
+    assert row[10.0].worst_ug == pytest.approx(SECTION_6_4[label][0], abs=0.03)
+    assert row[45.0].worst_ug == pytest.approx(SECTION_6_4[label][1], abs=0.03)
+
+
+def test_reproduces_method_1_5_per_axis_row(thesis):
+    all_ = thesis.envelope['all']
+    np.testing.assert_allclose(all_[10.0].max_ug, [1.8, 1.8, 1.1], atol=0.06)
+    np.testing.assert_allclose(all_[45.0].max_ug, [2.0, 2.1, 2.0], atol=0.06)
+
+
+def test_crlb_matches_method_5_4_column(thesis):
+    s = dict(zip(thesis.covariance.names, thesis.covariance.sigma))
+    assert 0.33 <= s['b_x'] <= 0.58 and 0.33 <= s['b_y'] <= 0.58
+    assert s['b_z'] == pytest.approx(0.9, abs=0.05)
+    assert s['m_x'] == pytest.approx(1.7, abs=0.05) and s['m_y'] == pytest.approx(1.7, abs=0.05)
+    assert s['m_z'] == pytest.approx(1.0, abs=0.05)
+    assert all(0.13 <= s[n] <= 0.20 for n in ('eta_xy', 'eta_xz', 'eta_yz'))
+    assert all(1.05 <= s[n] <= 2.35 for n in ('k_x', 'k_y', 'k_z', 'k_xy', 'k_yx'))
+    assert all(0.7 <= s[n] <= 0.85 for n in ('k_xz', 'k_yz', 'k_zx', 'k_zy'))
+    assert s['e_x'] == pytest.approx(0.37, abs=0.02)
+    assert s['e_z'] == pytest.approx(0.26, abs=0.02)
+
+
+def test_rms_never_exceeds_max(thesis):
+    for row in thesis.envelope.values():
+        for cap in row.values():
+            assert np.all(cap.rms_ug <= cap.max_ug + 1e-12)
+
+
+# (plan kwargs, design kwargs) -> (max ±10°, max ±45°), METHOD.md §6.4 design scans.
+SCANS = [
+    ({'step_deg': 5.0}, {}, (1.77, 1.92)),
+    ({'step_deg': 45.0}, {}, (2.06, 2.19)),
+    ({'half_range_deg': 30.0}, {}, (1.89, 2.90)),
+    ({}, {'sigma_phi_arcsec': 0.0}, (1.80, 2.00)),
+    ({}, {'sigma_phi_arcsec': 1.0}, (2.57, 2.57)),
+    ({}, {'priors': Priors(lambda_sigma_arcsec=0.25, delta_sigma_arcsec=0.25)}, (1.09, 1.51)),
+    ({}, {'priors': Priors(lambda_sigma_arcsec=2.0, delta_sigma_arcsec=2.0)}, (6.90, 6.94)),
+    ({}, {'averaging_s': 50.0, 'noise': NoiseModel()}, (1.94, 2.30)),
+    ({}, {'averaging_s': 800.0, 'noise': NoiseModel()}, (1.80, 1.93)),
+]
+
+
+@pytest.mark.parametrize('plan_kw,design_kw,expected', SCANS,
+                         ids=[f'{a}{b}' for a, b, _ in SCANS])
+def test_reproduces_method_6_4_design_scans(plan_kw, design_kw, expected):
+    acc = predict_plan_accuracy(Plan.build('thesis', **plan_kw), **design_kw)
+    assert acc.envelope['all'][10.0].worst_ug == pytest.approx(expected[0], rel=0.03)
+    assert acc.envelope['all'][45.0].worst_ug == pytest.approx(expected[1], rel=0.03)
+
+
+def test_one_range_only_is_weak():
+    positions = tuple(PlanPosition(face, math.radians(a)) for face in (1, 2)
+                      for a in range(-45, 46, 15))
+    acc = predict_plan_accuracy(Plan('upright only', positions))
+    assert acc.envelope['all'][10.0].worst_ug == pytest.approx(61.0, rel=0.05)
+    assert acc.envelope['all'][45.0].worst_ug == pytest.approx(68.0, rel=0.05)
+
+
+def test_single_face_is_not_observable():
+    phi = np.radians(np.r_[-45:46:15, 135:226:15])
+    R = np.broadcast_to(np.eye(3), (phi.size, 3, 3))
+    with pytest.raises(CovarianceError, match=r'not observable.*rank 1[0-9] of 24'):
+        covariance_at(phi, 1, R, Parameters.zeros(), Stand(), Priors())
+
+
+def test_noise_model_default_is_0_87_ug_at_200_s():
+    assert NoiseModel().sigma(200.0) == pytest.approx(0.866, abs=1e-3)
+    assert NoiseModel(sigma_ug=1.0).sigma(5.0) == 1.0
+
+
+def test_noise_model_rejects_bad_averaging_time():
+    with pytest.raises(CovarianceError, match='averaging_s must be > 0'):
+        NoiseModel().sigma(0.0)
+
+
+def test_priors_reject_negative_sigma():
+    with pytest.raises(CovarianceError, match='delta_sigma_arcsec must be finite and >= 0'):
+        Priors(delta_sigma_arcsec=-0.5)
+
+
+def test_fixed_chi_needs_a_prior():
+    with pytest.raises(CovarianceError, match='chi: no prior given'):
+        Priors().sigmas(['chi'])
+
+
+def test_fixed_chi_becomes_a_consider_quantity():
+    acc = predict_plan_accuracy(Plan.build('thesis'), estimate_chi=False,
+                                priors=Priors(chi_sigma_arcsec=1.0), sigma_phi_arcsec=0.0)
+    assert 'chi' not in acc.covariance.names
+    assert acc.covariance.consider_names[-1] == 'chi'
+    cov = acc.covariance
+    s = dict(zip(cov.names, cov.sensitivity[:, cov.consider_names.index('chi')]))
+    # χ puts g c χ on X on both faces (METHOD.md §3.2): b_x absorbs it; b_y sees ∓g s χ, odd
+    # across faces, which b_y cannot absorb (k_yx takes a share, the rest stays in residuals).
+    assert s['b_x'] == pytest.approx(-4.8481 * math.cos(math.pi / 4), rel=1e-3)
+    assert abs(s['b_y']) < 1e-3
+
+
+def test_delta_sensitivity_is_method_3_2(thesis):
+    S = thesis.covariance.sensitivity[:, thesis.covariance.consider_names.index('Delta')]
+    s = dict(zip(thesis.covariance.names, S))
+    assert s['m_x'] == pytest.approx(-2.424, abs=0.005)
+    assert s['m_y'] == pytest.approx(+2.424, abs=0.005)
+    assert s['e_z'] == pytest.approx(0.5, abs=0.002)
+    others = [abs(v) for n, v in s.items() if n not in ('m_x', 'm_y', 'e_z')]
+    assert max(others) < 1e-3
+
+
+def test_lambda_moves_only_mounting_angles(thesis):
+    cov = thesis.covariance
+    for name, moved, sign in (('lambda_1', ('e_x', 'e_y'), (-1, +1)),
+                              ('lambda_2', ('beta_x', 'beta_y'), (-1, -1))):
+        s = dict(zip(cov.names, cov.sensitivity[:, cov.consider_names.index(name)]))
+        for n, sg in zip(moved, sign):
+            assert abs(s[n]) == pytest.approx(0.7071, abs=2e-3)
+        intrinsic = [abs(s[n]) for n in PARAMETER_NAMES[:18]]
+        assert max(intrinsic) < 1e-6
+
+
+def test_g_moves_the_common_scale_factor(thesis):
+    cov = thesis.covariance
+    s = dict(zip(cov.names, cov.sensitivity[:, cov.consider_names.index('G')]))
+    for n in ('m_x', 'm_y', 'm_z'):
+        assert s[n] == pytest.approx(-1.0, abs=1e-3)
+
+
+def test_jacobians_match_a_direct_perturbation():
+    stand = Stand(delta=25 * 4.8481368e-6, lambdas=(1e-6, -2e-6), g_ratio=1.0012)
+    params = Parameters.zeros()
+    params.vector[INDEX['m_x']] = 1e-3
+    phi = np.radians([-30.0, 10.0, 170.0])
+    H = observation_jacobian(phi, 1, params, stand)
+    from bacal_core.model import predict
+    bumped = params.copy()
+    bumped.vector[INDEX['e_z']] += 4.8481368e-6 * 2.0
+    direct = (predict(phi, 1, bumped, stand) - predict(phi, 1, params, stand)).ravel() / 1e-6
+    np.testing.assert_allclose(H[:, INDEX['e_z']] * 2.0, direct, rtol=1e-4, atol=1e-6)
+    Hc = consider_jacobian(phi, np.array([1, 1, 1]), params, stand, ['G'])
+    np.testing.assert_allclose(Hc[2::3, 0], np.cos(phi) * 1.0012 * (1 + 0) * 1.0, rtol=1e-3)
+
+
+def test_envelope_of_a_pure_bias_is_flat():
+    cov = np.zeros((24, 24))
+    cov[INDEX['b_x'], INDEX['b_x']] = 4.0
+    env = working_envelope_error(cov, Parameters.zeros())
+    for cap in env.values():
+        np.testing.assert_allclose(cap.max_ug, [2.0, 0.0, 0.0], atol=1e-6)
+        np.testing.assert_allclose(cap.rms_ug, [2.0, 0.0, 0.0], atol=1e-6)
+
+
+def test_envelope_rejects_shape_mismatch():
+    with pytest.raises(CovarianceError, match=r"covariance 'covariance' has shape \(3, 3\)"):
+        working_envelope_error(np.eye(3), Parameters.zeros())
+
+
+def test_table_text_lists_every_contribution(thesis):
+    text = thesis.table()
+    for label in SECTION_6_4:
+        assert label in text
+
+
+def test_time_symmetric_schedule_noise_only_is_method_6_4():
+    acc = predict_plan_accuracy(Plan.build('time_symmetric'), sigma_phi_arcsec=0.0)
+    noise = acc.envelope['noise only']
+    assert noise[10.0].worst_ug == pytest.approx(0.37, abs=0.02)
+    assert noise[45.0].worst_ug == pytest.approx(0.72, abs=0.02)
+
+
+def test_drift_model_needs_the_time_symmetric_schedule():
+    # METHOD.md §3.2: σ(drift) ≤ 0.23 μg/h time-symmetric; σ(d_y) = 4.8 μg/h monotonic.
+    sym = predict_plan_accuracy(Plan.build('time_symmetric'), sigma_phi_arcsec=0.0, drift=True)
+    mono = predict_plan_accuracy(Plan.build('thesis'), sigma_phi_arcsec=0.0, drift=True)
+    assert sym.covariance.names[24:] == ['d_x', 'd_y', 'd_z']
+    assert np.all(sym.covariance.sigma_noise[24:] < 0.235)
+    assert mono.covariance.sigma_noise[25] == pytest.approx(4.8, rel=0.03)
+    assert mono.envelope['noise only'][10.0].worst_ug > 5 * sym.envelope['noise only'][10.0] \
+        .worst_ug
+
+
+def test_unmodelled_drift_and_encoder_errors_are_method_6_4():
+    acc = predict_plan_accuracy(Plan.build('thesis'), systematics=Systematics(
+        drift_ug_per_h=1.0, encoder_arcsec=(0.4, 0.4)))
+    drift = acc.systematic['drift 1/h']
+    assert drift[10.0].worst_ug == pytest.approx(1.0, abs=0.1)
+    enc1, enc2 = acc.systematic['enc 1phi 0.4"'], acc.systematic['enc 2phi 0.4"']
+    assert 0.3 <= enc1[10.0].worst_ug <= 1.4 and 1.0 <= enc1[45.0].worst_ug <= 1.7
+    assert 0.7 <= enc2[10.0].worst_ug <= 0.9 and 0.9 <= enc2[45.0].worst_ug <= 1.7
+    assert 'drift 1/h' in acc.table()
+
+
+def test_timing_places_the_faces_apart():
+    t = Timing(settle_s=60.0, remount_s=600.0).mid_times(Plan.build('thesis'), 200.0)
+    np.testing.assert_allclose(t[:2], [160.0, 420.0])
+    assert t[14] - t[13] == pytest.approx(600.0 + 260.0)
+
+
+# γ deg -> (max ±10° x/y/z, max ±45° x/y/z, σm_x, σm_y, σk_x, σk_y), METHOD.md §1.5 table.
+GAMMA_TABLE = {
+    15.0: ((1.9, 2.4, 1.2), (8.2, 2.5, 2.1), 4.9, 1.2, 15.1, 1.3),
+    30.0: ((1.5, 2.2, 1.1), (2.8, 2.2, 2.0), 2.5, 1.3, 4.2, 1.6),
+    35.26: ((1.6, 2.0, 1.1), (2.3, 2.0, 2.0), 2.1, 1.4, 3.3, 1.7),
+    60.0: ((2.2, 1.4, 1.1), (2.2, 2.8, 2.0), 1.3, 2.5, 1.6, 4.2),
+}
+
+
+@pytest.mark.parametrize('gamma_deg', list(GAMMA_TABLE))
+def test_reproduces_method_1_5_gamma_table(gamma_deg):
+    cap10, cap45, mx, my, kx, ky = GAMMA_TABLE[gamma_deg]
+    acc = predict_plan_accuracy(Plan.build('thesis'), stand=Stand(gamma=math.radians(gamma_deg)))
+    np.testing.assert_allclose(acc.envelope['all'][10.0].max_ug, cap10, atol=0.06)
+    np.testing.assert_allclose(acc.envelope['all'][45.0].max_ug, cap45, atol=0.11)
+    s = dict(zip(acc.covariance.names, acc.covariance.sigma))
+    np.testing.assert_allclose([s['m_x'], s['m_y'], s['k_x'], s['k_y']], [mx, my, kx, ky],
+                               rtol=0.03, atol=0.06)
+
+
+@pytest.mark.parametrize('gamma_deg', [0.0, 90.0])
+def test_gamma_0_and_90_are_unobservable(gamma_deg):
+    # METHOD.md §1.5: X or Y never sees gravity. At the nominal point the rank is 15 / 16
+    # (METHOD quotes 16 / 17, presumably away from nominal, where second-order terms add one).
+    with pytest.raises(CovarianceError, match=r'not observable.*rank 1[5-7] of 24'):
+        predict_plan_accuracy(Plan.build('thesis'), stand=Stand(gamma=math.radians(gamma_deg)))

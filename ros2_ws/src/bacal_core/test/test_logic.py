@@ -1,0 +1,434 @@
+"""Run logic: dwell detection, rejection, face tracking, plan progress, order independence."""
+
+import math
+from pathlib import Path
+import re
+import sys
+from types import SimpleNamespace
+
+import numpy as np
+import numpy.testing as npt
+import pytest
+
+from bacal_core.run.logic import (DwellClosed, FaceChanged, InputRejected, PlanComplete, RunLogic,
+                                  RunSettings, RunSettingsError)
+from bacal_core.run.plan import angle_difference, Plan, PlanError, PlanProgress
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from run_streams import ARCSEC, feed, NS, Streams  # noqa: E402, I100
+
+SETTINGS = RunSettings(settle_s=5.0, dwell_s=20.0, min_windows=10, reorder_horizon_s=1.0,
+                       still_tolerance_arcsec=5.0, still_velocity_arcsec_s=10.0,
+                       max_angle_gap_s=1.0)
+SMALL_PLAN = Plan.build('thesis', step_deg=45.0, half_range_deg=45.0)
+
+
+def closed(events):
+    return [e.record for e in events if isinstance(e, DwellClosed)]
+
+
+def one_dwell_run(seed=1, **kw):
+    s = Streams(seed=seed, **kw)
+    s.set_face(1)
+    s.move_to(45.0)
+    s.hold(30.0)
+    s.move_to(0.0)
+    s.hold(3.0)
+    return s
+
+
+def test_a_dwell_has_the_mean_angle_and_output_of_the_windows_inside_its_interval():
+    s = one_dwell_run()
+    logic = RunLogic(SETTINGS, SMALL_PLAN)
+    records = closed(feed(logic, s.events()))
+    assert len(records) == 1
+    rec = records[0]
+    assert rec.accepted, rec.reason
+    still_from = next(t for t, phi, vel in s.angle
+                      if abs(phi - math.radians(45)) < 5 * ARCSEC and abs(vel) < 10 * ARCSEC)
+    t_a, t_b = still_from + 5 * NS, still_from + 25 * NS
+    previous = [0] + [t for t, _, _ in s.accel[:-1]]
+    inside = [(t0, t1, y) for t0, (t1, y, _) in zip(previous, s.accel) if t0 >= t_a and t1 <= t_b]
+    w0, w1 = inside[0][0], inside[-1][1]
+    npt.assert_array_equal(rec.y, np.mean([y for _, _, y in inside], axis=0))
+    phis = [phi for t, phi, _ in s.angle if w0 <= t <= w1]
+    assert rec.phi == np.mean(phis)
+    assert rec.n_windows == len(inside) >= 38
+    assert rec.n_angles == len(phis)
+    assert (rec.t_start, rec.t_end) == (w0 / NS, w1 / NS)
+    assert abs(rec.phi - math.radians(45.0)) < 0.1 * ARCSEC
+    assert rec.plan_index == SMALL_PLAN.positions.index(
+        next(p for p in SMALL_PLAN.positions if p.face == 1 and abs(p.phi_deg - 45) < 1e-9))
+    dwell = rec.to_dwell()
+    assert dwell.face == 1 and dwell.n_samples == rec.n_windows
+
+
+def test_dwell_covariance_is_the_reported_mean_over_n_inflated_by_the_scatter():
+    s = one_dwell_run(seed=3)
+    rec = closed(feed(RunLogic(SETTINGS, SMALL_PLAN), s.events()))[0]
+    reported = s.sigma_y ** 2 / rec.n_windows
+    ratio = np.array(rec.variance_ratio)
+    npt.assert_allclose(np.diag(rec.cov), reported * np.maximum(1.0, ratio), rtol=1e-12)
+    assert np.all(np.abs(ratio - 1.0) < 0.8)
+
+
+def test_dwell_errors_follow_their_covariance_over_many_seeds():
+    chi2_values = []
+    for seed in range(40):
+        s = one_dwell_run(seed=seed)
+        rec = closed(feed(RunLogic(SETTINGS, SMALL_PLAN), s.events()))[0]
+        err = rec.y - s.y_of(math.radians(45.0))
+        chi2_values.append(float(err @ np.linalg.solve(rec.cov, err)))
+    # chi2(3) mean is 3; inflating by max(1, r) makes it a little smaller, never larger.
+    assert 2.0 < np.mean(chi2_values) < 3.6
+
+
+def test_a_table_moving_during_averaging_rejects_the_dwell_with_the_reason():
+    s = Streams(seed=2)
+    s.set_face(1)
+    s.move_to(45.0)
+    s.hold(12.0)
+    s.phi += 20 * ARCSEC
+    s.hold(30.0)
+    logic = RunLogic(SETTINGS, SMALL_PLAN)
+    records = closed(feed(logic, s.events()))
+    assert not records[0].accepted
+    assert records[0].reason.startswith('table moved at t=')
+    assert re.search(r'is \+(19|20)\.\d arcsec from the dwell angle', records[0].reason)
+    # after the move the table settles again and a good dwell follows
+    assert records[1].accepted
+    assert logic.status()['dwells_rejected'] == 1
+    assert logic.status()['last_dwell'] == {'index': 1, 'face': 1, 'accepted': True,
+                                            'reason': ''}
+
+
+def test_motion_during_settling_only_restarts_the_settling():
+    s = Streams(seed=2)
+    s.set_face(1)
+    s.move_to(45.0)
+    s.hold(3.0)
+    s.phi += 20 * ARCSEC
+    s.hold(30.0)
+    records = closed(feed(RunLogic(SETTINGS, SMALL_PLAN), s.events()))
+    assert [r.accepted for r in records] == [True]
+
+
+def test_window_variance_out_of_family_is_rejected_naming_the_channel():
+    s = Streams(seed=4)
+    s.set_face(1)
+    s.move_to(45.0)
+    s.hold(30.0, sigma_scale=3.0)
+    s.move_to(0.0)
+    s.hold(2.0)
+    records = closed(feed(RunLogic(SETTINGS, SMALL_PLAN), s.events()))
+    with pytest.raises(ValueError, match='rejected'):
+        records[0].to_dwell()
+    assert not records[0].accepted
+    assert 'window variance out of family: channel x scatter/reported' in records[0].reason
+
+
+def test_data_while_face_is_zero_or_unknown_are_never_used():
+    s = Streams(seed=5)
+    s.move_to(45.0)
+    s.hold(30.0)             # face unknown
+    s.set_face(0)
+    s.move_to(0.0)
+    s.hold(30.0)             # face 0
+    logic = RunLogic(SETTINGS, SMALL_PLAN)
+    events = feed(logic, s.events())
+    assert closed(events) == []
+    assert logic.state() == 'no_face'
+    assert [e.face for e in events if isinstance(e, FaceChanged)] == []
+
+
+def test_a_face_change_during_a_dwell_rejects_it():
+    s = Streams(seed=6)
+    s.set_face(1)
+    s.move_to(45.0)
+    s.hold(15.0)
+    s.set_face(0)
+    s.hold(30.0)
+    events = feed(RunLogic(SETTINGS, SMALL_PLAN), s.events())
+    records = closed(events)
+    assert len(records) == 1
+    assert records[0].reason == 'face changed from 1 to 0 during the dwell'
+    changes = [(e.previous, e.face) for e in events if isinstance(e, FaceChanged)]
+    assert changes == [(0, 1), (1, 0)]
+
+
+@pytest.mark.parametrize('order', ['accel_late', 'angle_late'])
+def test_the_arrival_order_between_topics_does_not_change_the_dwells(order):
+    s = Streams(seed=7)
+    s.set_face(1)
+    for deg in (45.0, 0.0, -45.0):
+        s.move_to(deg)
+        s.hold(27.0)
+    s.hold(3.0)
+    reference = closed(feed(RunLogic(SETTINGS, SMALL_PLAN), s.events('stamp')))
+    other = closed(feed(RunLogic(SETTINGS, SMALL_PLAN), s.events(order)))
+    assert len(reference) == 3
+    assert [r.to_dict() for r in other] == [r.to_dict() for r in reference]
+
+
+def test_a_message_later_than_the_reorder_horizon_is_rejected_and_counted():
+    logic = RunLogic(SETTINGS, SMALL_PLAN)
+    logic.add_angle(10 * NS, 0.0)
+    logic.add_accel(10 * NS, [0, 0, 9.8], np.eye(3) * 1e-10)
+    logic.add_angle(12 * NS, 0.0)
+    logic.add_accel(12 * NS, [0, 0, 9.8], np.eye(3) * 1e-10)
+    late = logic.add_angle(5 * NS, 0.0)
+    assert len(late) == 1 and isinstance(late[0], InputRejected)
+    assert 'older than the processed time 10.000000000 s' in late[0].reason
+    assert logic.counters['rejected angle inputs'] == 1
+
+
+@pytest.mark.parametrize('call,match', [
+    (lambda lg: lg.add_angle(0, math.nan), r'table reading phi=nan is not finite'),
+    (lambda lg: lg.add_accel(0, [0, math.inf, 1], np.eye(3)), r'window mean y=\[0.0, inf'),
+    (lambda lg: lg.add_accel(0, [0, 0, 1], np.full(9, -1.0)), r'diagonal \[-1.0, -1.0, -1.0\]'),
+    (lambda lg: lg.add_accel(0, [0, 0, 1], np.ones(4)), r'is not a finite 3x3 matrix'),
+    (lambda lg: lg.add_face(0, 3), r'face=3 is not 0, 1 or 2'),
+])
+def test_bad_inputs_are_rejected_with_the_value(call, match):
+    events = call(RunLogic(SETTINGS, SMALL_PLAN))
+    assert len(events) == 1 and isinstance(events[0], InputRejected)
+    assert re.search(match, events[0].reason), events[0].reason
+
+
+@pytest.mark.parametrize('kwargs,match', [
+    ({'dwell_s': 0.0}, r'dwell_s must be a finite number > 0, got 0.0'),
+    ({'settle_s': -1.0}, r'settle_s must be a finite number >= 0, got -1.0'),
+    ({'min_windows': 1}, r'min_windows must be an integer >= 2, got 1'),
+    ({'min_coverage': 1.5}, r'min_coverage must be in \(0, 1\], got 1.5'),
+    ({'variance_alpha': 0.0}, r'variance_alpha must be in \(0, 1\), got 0.0'),
+    ({'still_tolerance_arcsec': math.nan}, r'still_tolerance_arcsec must be a finite'),
+])
+def test_run_settings_validation_names_the_setting(kwargs, match):
+    with pytest.raises(RunSettingsError, match=match):
+        RunSettings(**kwargs)
+
+
+def test_thesis_plan_is_14_positions_per_face_in_15_degree_steps():
+    plan = Plan.build()
+    assert plan.name == 'thesis'
+    per_face = [p.phi_deg for p in plan.positions if p.face == 1]
+    npt.assert_allclose(per_face, [-45, -30, -15, 0, 15, 30, 45, 135, 150, 165, 180, 195, 210,
+                                   225], atol=1e-12)
+    assert [p.face for p in plan.positions] == [1] * 14 + [2] * 14
+
+
+def test_time_symmetric_plan_visits_every_angle_twice_symmetrically():
+    plan = Plan.build('time_symmetric')
+    per_face = [round(p.phi_deg) for p in plan.positions if p.face == 2]
+    assert len(per_face) == 28
+    assert per_face == per_face[::-1]
+    assert per_face[:7] == [-45, -30, -15, 0, 15, 30, 45]
+    assert per_face[7:14] == [135, 150, 165, 180, 195, 210, 225]
+
+
+@pytest.mark.parametrize('kwargs,match', [
+    ({'name': 'spiral'}, r"plan name 'spiral' is unknown; use one of thesis, time_symmetric"),
+    ({'step_deg': 0.0}, r'step_deg must be > 0, got 0.0'),
+    ({'step_deg': 20.0}, r'half_range_deg=45 is not a whole number of step_deg=20 steps'),
+    ({'half_range_deg': 100.0}, r'half_range_deg must be in \(0, 90\], got 100.0'),
+])
+def test_plan_errors_name_the_argument(kwargs, match):
+    with pytest.raises(PlanError, match=match):
+        Plan.build(**kwargs)
+
+
+def test_progress_what_next_and_face_request():
+    progress = PlanProgress(SMALL_PLAN, math.radians(1.0))
+    assert progress.face_request(0) == 1
+    assert progress.next_position(1).phi_deg == pytest.approx(-45.0)
+    i = progress.match(1, math.radians(0.5))
+    assert SMALL_PLAN.positions[i].phi_deg == pytest.approx(0.0)
+    assert progress.match(1, math.radians(2.0)) is None
+    assert progress.match(2, math.radians(-180.0)) == 10   # 180 deg on face 2, wrapped
+    for i, p in enumerate(SMALL_PLAN.positions):
+        if p.face == 1:
+            progress.mark(i)
+    assert progress.face_complete(1) and not progress.complete
+    assert progress.face_request(1) == 2 and progress.next_position(1) is None
+    assert angle_difference(math.radians(350), math.radians(10)) == pytest.approx(
+        math.radians(-20))
+
+
+def full_small_run(seed=8, plan=SMALL_PLAN):
+    s = Streams(seed=seed)
+    for face in (1, 2):
+        s.set_face(face)
+        for p in plan.positions:
+            if p.face == face:
+                s.move_to(p.phi_deg, rate_dps=60.0)
+                s.hold(26.0)
+        s.set_face(0)
+        s.hold(2.0)
+    s.hold(3.0)
+    return s
+
+
+def test_status_and_trigger_when_both_faces_are_complete():
+    s = full_small_run()
+    logic = RunLogic(SETTINGS, SMALL_PLAN)
+    events = feed(logic, s.events(), flush=False)
+    records = closed(events)
+    assert len(records) == 12 and all(r.accepted for r in records)
+    complete = [e for e in events if isinstance(e, PlanComplete)]
+    assert len(complete) == 1 and complete[0].n_dwells == 12
+    assert complete[0].t == pytest.approx(records[-1].t_end, abs=1.0)
+    status = logic.status()
+    assert status['state'] == 'complete'
+    assert status['positions_done'] == {1: 6, 2: 6}
+    assert status['face_request'] == 0
+    assert math.isnan(logic.next_angle())
+    assert [d.face for d in logic.dwells()] == [1] * 6 + [2] * 6
+
+
+def test_status_mid_run_tells_the_operator_the_next_angle_and_countdown():
+    s = Streams(seed=9)
+    s.set_face(1)
+    s.move_to(-45.0)
+    s.hold(15.0)
+    logic = RunLogic(SETTINGS, SMALL_PLAN)
+    feed(logic, s.events(), flush=False)
+    status = logic.status()
+    assert status['state'] == 'averaging'
+    assert status['next_angle_deg'] == pytest.approx(-45.0)
+    assert 0.0 < status['dwell_countdown_s'] < 20.0
+    assert status['positions_total'] == {1: 6, 2: 6}
+    s.hold(15.0)
+    s.move_to(0.0)
+    logic = RunLogic(SETTINGS, SMALL_PLAN)
+    feed(logic, s.events(), flush=False)
+    assert logic.status()['next_angle_deg'] == pytest.approx(0.0)
+    assert logic.status()['positions_done'] == {1: 1, 2: 0}
+
+
+def test_time_symmetric_turning_point_is_averaged_twice_without_moving():
+    plan = Plan.build('time_symmetric', step_deg=45.0, half_range_deg=45.0)
+    s = Streams(seed=10)
+    s.set_face(1)
+    for deg in (-45.0, 0.0, 45.0, 135.0, 180.0):
+        s.move_to(deg, rate_dps=60.0)
+        s.hold(26.0)
+    s.move_to(225.0, rate_dps=60.0)
+    s.hold(50.0)
+    logic = RunLogic(SETTINGS, plan)
+    records = closed(feed(logic, s.events()))
+    assert [r.accepted for r in records] == [True] * 7
+    assert records[6].t_start >= records[5].t_end
+    assert [round(math.degrees(r.phi)) for r in records[5:]] == [225, 225]
+    assert logic.progress.done_count(1) == 7
+    assert logic.status()['next_angle_deg'] == pytest.approx(180.0)
+
+
+def test_reset_forgets_dwells_and_progress():
+    s = full_small_run(seed=11)
+    logic = RunLogic(SETTINGS, SMALL_PLAN)
+    feed(logic, s.events())
+    assert logic.progress.complete
+    logic.reset()
+    assert logic.accepted == [] and not logic.progress.complete
+
+
+def ns_msg(**fields):
+    return SimpleNamespace(**fields)
+
+
+def stamp_of(t_ns):
+    return ns_msg(stamp=ns_msg(sec=t_ns // NS, nanosec=t_ns % NS))
+
+
+def test_message_adapters_read_the_contract_fields_and_name_what_is_wrong():
+    logic = RunLogic(SETTINGS, SMALL_PLAN)
+    joint = ns_msg(header=stamp_of(3 * NS + 5), name=['other', 'turntable'],
+                   position=[9.0, 0.25], velocity=[])
+    assert logic.add_joint_state(joint) == []
+    logic.add_accel(5 * NS, [0.0, 0.0, 9.8], np.eye(3) * 1e-10)
+    logic.add_angle(6 * NS, 0.5)
+    assert logic.last_phi == 0.25 and logic.processed_ns == 3 * NS + 5
+    missing = logic.add_joint_state(ns_msg(header=stamp_of(0), name=['x'], position=[1.0],
+                                           velocity=[]))
+    assert missing[0].reason == "JointState has no 'turntable' joint (names ['x'])"
+    empty = logic.add_joint_state(ns_msg(header=stamp_of(0), name=['turntable'], position=[],
+                                         velocity=[]))
+    assert empty[0].reason == "JointState 'turntable' has no position"
+    imu = ns_msg(header=stamp_of(4 * NS), linear_acceleration=ns_msg(x=0.1, y=0.2, z=9.8),
+                 linear_acceleration_covariance=[-1.0] + [0.0] * 8)
+    rejected = logic.add_imu(imu)
+    assert 'diagonal [-1.0, 0.0, 0.0] is not > 0 (no covariance reported?)' in \
+        rejected[0].reason
+
+
+def test_a_later_repeat_of_the_same_angle_waits_for_the_table_to_move_first():
+    plan = Plan.build('time_symmetric', step_deg=45.0, half_range_deg=45.0)
+    s = Streams(seed=12)
+    s.set_face(1)
+    s.move_to(-45.0)          # first position; -45 comes again only at the end of the face
+    s.hold(50.0)
+    logic = RunLogic(SETTINGS, plan)
+    records = closed(feed(logic, s.events()))
+    assert [r.accepted for r in records] == [True]
+    assert logic.state() == 'waiting_for_move'
+    assert logic.status()['next_angle_deg'] == pytest.approx(0.0)
+
+
+def floored(seed: int, floor_ug: float, offset: float):
+    """Return the one-dwell record of a run whose dwell mean is off by ``offset`` (m/s^2)."""
+    base = Streams().y_of
+    s2 = one_dwell_run(seed=seed, truth_y=lambda phi: base(phi) + offset)
+    settings = RunSettings(**{**SETTINGS.__dict__, 'noise_floor_ug': floor_ug})
+    return s2, closed(feed(RunLogic(settings, SMALL_PLAN), s2.events()))[0], base
+
+
+def test_the_noise_floor_adds_b_squared_to_every_channel_of_the_dwell_covariance():
+    _, plain, _ = floored(3, 0.0, 0.0)
+    _, with_floor, _ = floored(3, 0.5, 0.0)
+    b = 0.5e-6 * 9.80665
+    npt.assert_allclose(with_floor.cov - plain.cov, b ** 2 * np.eye(3), rtol=1e-12, atol=0.0)
+    npt.assert_array_equal(with_floor.y, plain.y)
+    assert with_floor.variance_ratio == plain.variance_ratio
+
+
+def test_with_a_flicker_floor_dwell_errors_follow_their_covariance_only_with_the_floor():
+    # Each seed's dwell mean is off by a draw of the floor B = 0.5 ug: invisible to the window
+    # scatter (about 1e-11 (m/s^2)^2 per channel here, B^2 is 2.4e-11).
+    b = 0.5e-6 * 9.80665
+    rng = np.random.default_rng(7)
+    chi2_with, chi2_without = [], []
+    for seed in range(40):
+        offset = rng.normal(0.0, b, 3)
+        for floor_ug, out in ((0.5, chi2_with), (0.0, chi2_without)):
+            _, rec, truth = floored(seed, floor_ug, offset)
+            err = rec.y - truth(math.radians(45.0))
+            out.append(float(err @ np.linalg.solve(rec.cov, err)))
+    assert 2.0 < np.mean(chi2_with) < 4.0
+    assert np.mean(chi2_without) > 6.0
+
+
+def test_a_negative_noise_floor_is_refused_by_name():
+    with pytest.raises(RunSettingsError, match=r'noise_floor_ug must be a finite number >= 0, '
+                       r'got -0.1'):
+        RunSettings(noise_floor_ug=-0.1)
+
+
+def gap_run(gap_s: float):
+    """Return the one-dwell run with the table readings of ``gap_s`` s mid-dwell removed."""
+    s = one_dwell_run(seed=2)
+    still_from = next(t for t, phi, vel in s.angle
+                      if abs(phi - math.radians(45)) < 5 * ARCSEC and abs(vel) < 10 * ARCSEC)
+    lo = still_from + 12 * NS
+    s.angle = [a for a in s.angle if not lo < a[0] < lo + round(gap_s * NS)]
+    return closed(feed(RunLogic(SETTINGS, SMALL_PLAN), s.events()))
+
+
+def test_table_readings_may_pause_for_the_part_of_the_dwell_the_windows_may_miss():
+    # SETTINGS: max_angle_gap_s 1 s, but (1 - min_coverage 0.9) * dwell_s 20 s = 2 s is longer
+    accepted = gap_run(1.7)
+    assert len(accepted) == 1 and accepted[0].accepted, accepted[0].reason
+    rejected = gap_run(2.5)
+    assert len(rejected) == 1 and not rejected[0].accepted
+    assert re.fullmatch(r'table readings missing for 2\.[56]00 s > 2 s \(the longer of '
+                        r'max_angle_gap_s 1 and \(1 - min_coverage\) \* dwell_s\)',
+                        rejected[0].reason), rejected[0].reason

@@ -1,0 +1,124 @@
+"""Tests of the calibration facade: estimate + consider covariance + diagnostics + file."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from bacal_core.compensation import Compensator
+from bacal_core.files.calfile import read_calibration
+from bacal_core.method.solver import EstimatorOptions
+from bacal_core.model import block_output
+from bacal_core.pipeline import calibrate, CalibrationError, REQUIREMENTS
+from bacal_core.report import report
+from bacal_core.run.plan import Plan
+from bacal_core.uncertainty.covariance import cap_directions, Priors
+from bacal_core.units import G0, PARAMETER_NAMES
+from bacal_core.validation.montecarlo import draw_truth, estimation_error, synthesize_run
+
+
+@pytest.fixture(scope='module')
+def case():
+    rng = np.random.default_rng(21)
+    truth = draw_truth(rng)
+    run = synthesize_run(truth, Plan.build('thesis'), rng)
+    result = calibrate(run, EstimatorOptions(), Priors(), {'run_id': 'seed-21'}, lm_check=True)
+    return truth, run, result
+
+
+def test_estimate_is_within_its_total_sigma(case):
+    truth, _, result = case
+    err = estimation_error(result.estimate, truth)
+    sigma = result.sigma[:24]
+    assert np.all(np.abs(err) < 4.0 * sigma), dict(zip(PARAMETER_NAMES, err / sigma))
+
+
+def test_total_covariance_adds_the_consider_terms(case):
+    _, _, result = case
+    assert np.all(result.sigma >= result.sigma_noise - 1e-12)
+    i = result.names.index('e_x')
+    assert result.sigma[i] > 2.0 * result.sigma_noise[i]    # λ-limited (METHOD.md §5.4)
+    np.testing.assert_allclose(result.noise_covariance, result.estimate.covariance,
+                               rtol=1e-6, atol=1e-9)
+
+
+def test_accuracy_at_the_thesis_design(case):
+    _, _, result = case
+    assert result.envelope[10.0].worst_ug == pytest.approx(1.85, abs=0.05)
+    assert result.envelope[45.0].worst_ug == pytest.approx(2.05, abs=0.05)
+    assert result.envelope_noise[10.0].worst_ug == pytest.approx(0.68, abs=0.05)
+    assert set(result.requirements) == set(REQUIREMENTS)
+    assert all(r['passed'] for r in result.requirements.values())
+    assert result.envelope_passed == {10.0: True, 45.0: True}
+
+
+def test_two_step_equals_lm(case):
+    _, _, result = case
+    assert result.lm_difference_over_sigma < 1e-3
+
+
+def test_file_round_trip(case):
+    _, _, result = case
+    cal = read_calibration(result.to_yaml())
+    assert cal.names == result.names
+    np.testing.assert_array_equal([cal.values[n] for n in result.names], result.value)
+    np.testing.assert_array_equal([cal.sigmas[n] for n in result.names], result.sigma)
+    np.testing.assert_array_equal(cal.C_stand_block, result.C_stand_block)
+    cov = cal.sections['covariance']
+    assert cov['order'] == result.names
+    np.testing.assert_array_equal(cov['total'], result.total_covariance)
+    assert cal.sections['provenance']['run_id'] == 'seed-21'
+    assert len(cal.sections['residuals']) == len(result.run.dwells)
+    assert cal.sections['diagnostics']['dof'] == 60
+
+
+def test_report_reads_everything_it_needs_from_the_file(case):
+    _, _, result = case
+    data = report.from_calibration(read_calibration(result.to_yaml()))
+    assert data.missing == []
+    assert sorted(data.envelope) == [10, 45]
+    assert len(data.iterations) == len(result.estimate.iterations)
+
+
+def test_compensated_force_error_is_within_the_predicted_envelope(case):
+    truth, _, result = case
+    comp = Compensator.from_calibration(read_calibration(result.to_yaml()))
+    up, _ = cap_directions(10.0)
+    f = up * truth.stand.g_ratio
+    y = block_output(f @ truth.params.C_stand_block, truth.params) * G0
+    err_ug = (comp.stand_frame(y) / G0 - f) / 1e-6
+    # λ₁ makes the estimated stand frame differ from the truth's about the table axis; the
+    # envelope's total covariance carries that, so the error stays within a few σ of it.
+    assert np.all(np.max(np.abs(err_ug), axis=0) < 4.0 * result.envelope[10.0].max_ug)
+
+
+def test_fixed_chi_needs_a_prior(case):
+    truth, run, _ = case
+    stand = dataclasses.replace(run.stand, chi_known=truth.params.chi)
+    with pytest.raises(CalibrationError, match='needs priors.chi_sigma_arcsec'):
+        calibrate(dataclasses.replace(run, stand=stand), EstimatorOptions(chi_mode='fixed'))
+
+
+def test_fixed_chi_reports_the_attested_value(case):
+    truth, run, _ = case
+    stand = dataclasses.replace(run.stand, chi_known=truth.params.chi)
+    result = calibrate(dataclasses.replace(run, stand=stand), EstimatorOptions(chi_mode='fixed'),
+                       Priors(chi_sigma_arcsec=1.0))
+    i = result.names.index('chi')
+    assert result.value[i] == pytest.approx(truth.params.report()['chi'])
+    assert result.sigma[i] == 1.0
+    assert 'jump2_b_y' in result.names
+    assert read_calibration(result.to_yaml()).units['jump2_b_y'] == 'ug'
+
+
+def test_drift_extension_is_carried_through():
+    rng = np.random.default_rng(22)
+    truth = draw_truth(rng)
+    run = synthesize_run(truth, Plan.build('time_symmetric'), rng)
+    result = calibrate(run, EstimatorOptions(drift=True))
+    assert result.names[24:] == ['d_x', 'd_y', 'd_z']
+    # METHOD.md §3.2: σ(drift) ≤ 0.23 μg/h with the time-symmetric schedule (σ_a = 1 μg).
+    assert np.all(result.sigma[24:] < 0.3)
+    assert any('drift is estimated' in n for n in result.diagnostics.notes)
+    cal = read_calibration(result.to_yaml())
+    assert cal.units['d_z'] == 'ug/h'

@@ -1,0 +1,235 @@
+"""Replay CLI: re-estimation of a recording, parameter precedence, live decisions, failures."""
+
+from pathlib import Path
+import subprocess
+import sys
+
+from builtin_interfaces.msg import Time
+import pytest
+from rclpy.serialization import serialize_message
+from sensor_msgs.msg import Imu, JointState
+from std_msgs.msg import String, UInt8
+import yaml
+
+from bacal_core.pipeline import calibrate
+from bacal_core.recording.bag import BagWriter
+from bacal_core.run.config import load_parameter_file, StandConfig
+from bacal_core.run.logic import RunLogic
+from bacal_core.tools.replay import main
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from run_streams import feed, NS, Streams, synthetic_run, TRUTH  # noqa: E402, I100
+
+REPO = Path(__file__).resolve().parents[4]
+STAND = {'delta_arcsec': 25.0, 'g_local_mps2': 9.8192, 'level_arcsec': [0.0, 0.0],
+         'settle_s': 1.0, 'dwell_s': 4.0, 'min_windows': 4, 'min_coverage': 0.75,
+         'plan_step_deg': 45.0, 'max_angle_gap_s': 1.0, 'reorder_horizon_s': 0.5}
+
+
+def stamp(t_ns):
+    sec, nanosec = divmod(t_ns, NS)
+    return Time(sec=sec, nanosec=nanosec)
+
+
+def write_bag(path: Path, events, run_inputs=(), stand_text=None) -> Path:
+    custom = {'stand_parameters': stand_text} if stand_text else {}
+    writer = BagWriter(path, custom_data=custom)
+    for name, kind in (('/bacal/turntable/angle', 'sensor_msgs/msg/JointState'),
+                       ('/bacal/accel/specific_force', 'sensor_msgs/msg/Imu'),
+                       ('/bacal/run/face', 'std_msgs/msg/UInt8'),
+                       ('/bacal/estimator/run_inputs', 'std_msgs/msg/String')):
+        writer.add_topic(name, kind)
+    out = []
+    for kind, t, *payload in events:
+        if kind == 'angle':
+            msg = JointState(name=['turntable'], position=[payload[0]], velocity=[payload[1]])
+            msg.header.stamp = stamp(t)
+            out.append((t + 1_000_000, '/bacal/turntable/angle', msg))
+        elif kind == 'accel':
+            msg = Imu()
+            msg.header.stamp = stamp(t)
+            y = payload[0]
+            msg.linear_acceleration.x, msg.linear_acceleration.y = y[0], y[1]
+            msg.linear_acceleration.z = y[2]
+            msg.linear_acceleration_covariance = [float(v) for v in payload[1].ravel()]
+            out.append((t + 1_000_000, '/bacal/accel/specific_force', msg))
+        else:
+            out.append((t, '/bacal/run/face', UInt8(data=payload[0])))
+    for t, entry in run_inputs:
+        out.append((t, '/bacal/estimator/run_inputs', String(data=yaml.safe_dump(entry))))
+    for t, topic, msg in sorted(out, key=lambda e: e[0]):
+        writer.write(topic, t, serialize_message(msg))
+    writer.close()
+    return path
+
+
+def params(tmp_path: Path, **extra) -> Path:
+    path = tmp_path / 'stand.yaml'
+    path.write_text(yaml.safe_dump({'bacal_estimator': {'ros__parameters': {**STAND, **extra}}}))
+    return path
+
+
+def run(argv, capsys):
+    code = main([str(a) for a in argv])
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
+def test_replay_re_estimates_a_recording_with_the_run_logic_and_method(tmp_path, capsys):
+    streams = synthetic_run()
+    bag = write_bag(tmp_path / 'rec', streams.events())
+    code, _, err = run([bag, '--params-file', params(tmp_path), '--output',
+                        tmp_path / 'cal.yaml'], capsys)
+    assert code == 0, err
+    assert err.startswith('replay: 12 dwells (face 1: 6, face 2: 6; the dwells at plan '
+                          'completion)')
+    doc = yaml.safe_load((tmp_path / 'cal.yaml').read_text())
+    for name in ('b_y', 'm_x', 'eta_yz', 'beta_x', 'chi'):
+        p = doc['parameters'][name]
+        assert abs(p['value'] - TRUTH.report()[name]) < 6 * p['sigma'] + 1e-6, name
+    # the same events straight into the run logic and the method give the same numbers
+    config = StandConfig.from_values(load_parameter_file(params(tmp_path)))
+    logic = RunLogic(config.run_settings(), config.plan())
+    feed(logic, streams.events())
+    direct = calibrate(logic.run_data(config.stand(), {}), config.options(), config.priors(),
+                       {})
+    for name, value in zip(direct.estimate.names, direct.estimate.value):
+        assert doc['parameters'][name]['value'] == pytest.approx(value, rel=1e-12, abs=1e-12)
+
+
+def test_model_flags_and_recorded_parameters_take_their_precedence(tmp_path, capsys):
+    stored = yaml.safe_dump({'bacal_estimator': {'ros__parameters': {**STAND,
+                                                                     'g_local_mps2': 9.81}}})
+    live = {'kind': 'parameters', 'stamp_ns': 0,
+            'parameters': {**STAND, 'level_arcsec': [1.0, -1.0]}}
+    bag = write_bag(tmp_path / 'rec', synthetic_run().events(), [(0, live)], stored)
+    code, _, err = run([bag, '--output', tmp_path / 'a.yaml', '--drift', '--chi', 'fixed',
+                        '--chi-arcsec', '8.0'], capsys)
+    assert code == 0, err
+    text = (tmp_path / 'a.yaml').read_text()
+    doc = yaml.safe_load(text)
+    assert 'd_x' in doc['parameters']
+    assert doc['provenance']['level_arcsec'] == [1.0, -1.0]   # live value over the stored one
+    assert doc['parameters']['chi']['value'] == pytest.approx(8.0)
+    code, _, err = run([bag, '--params-file', params(tmp_path, level_arcsec=[0.5, 0.5]),
+                        '--output', tmp_path / 'b.yaml'], capsys)
+    assert code == 0, err
+    assert yaml.safe_load((tmp_path / 'b.yaml').read_text())['provenance']['level_arcsec'] == \
+        [0.5, 0.5]
+
+
+def test_face_times_of_the_live_node_replace_the_logged_ones(tmp_path, capsys):
+    streams_at_first_angle = Streams(seed=5, angle_dt=0.1, window_dt=0.5)
+    streams_at_first_angle.move_to(-45.0, rate_dps=90.0)
+    streams_at_first_angle.hold(1.0)
+    streams_at_first_angle.set_face(1)      # the table is already at the first planned angle
+    streams_at_first_angle.hold(8.0)
+    shift = 300_000_000
+    live_faces = [(t + shift, {'kind': 'face', 'stamp_ns': t + shift, 'face': f})
+                  for t, f in streams_at_first_angle.face]
+    config = StandConfig.from_values(STAND)
+    results = {}
+    for name, entries in (('logged', []), ('live', live_faces)):
+        bag = write_bag(tmp_path / name, streams_at_first_angle.events(), entries)
+        dwells = tmp_path / f'{name}.yaml'
+        code, _, err = run([bag, '--params-file', params(tmp_path), '--dwells', dwells],
+                           capsys)
+        assert code == 4 and 'missing face 2' in err
+        results[name] = yaml.safe_load(dwells.read_text())
+    for name, offset in (('logged', 0), ('live', shift)):
+        logic = RunLogic(config.run_settings(), config.plan())
+        events = [(k, t + offset, *p) if k == 'face' else (k, t, *p)
+                  for k, t, *p in streams_at_first_angle.events()]
+        feed(logic, events)
+        assert results[name] == [r.to_dict() for r in logic.records], name
+    assert results['live'][0]['t_start'] > results['logged'][0]['t_start']
+
+
+def test_the_live_dwell_selection_is_reproduced_and_divergence_is_refused(tmp_path, capsys):
+    streams = synthetic_run()
+    live = {'kind': 'parameters', 'stamp_ns': 0, 'parameters': dict(STAND)}
+    chosen = {'kind': 'estimate', 'stamp_ns': 10 * NS, 'dwells': list(range(11))}
+    bag = write_bag(tmp_path / 'rec', streams.events(), [(0, live), (90 * NS, chosen)])
+    code, _, err = run([bag, '--output', tmp_path / 'd.yaml'], capsys)
+    assert code == 0, err
+    assert 'replay: 11 dwells (face 1: 6, face 2: 5; the dwells of the last live estimate)' in err
+    code, _, err = run([bag, '--output', tmp_path / 'e.yaml', '--all-dwells'], capsys)
+    assert code == 0 and 'replay: 12 dwells' in err
+    wrong = {**chosen, 'dwells': [0, 99]}
+    bag2 = write_bag(tmp_path / 'rec2', streams.events(), [(0, live), (90 * NS, wrong)])
+    code, _, err = run([bag2, '--output', tmp_path / 'f.yaml'], capsys)
+    assert code == 4
+    assert 'replay differs from the live run: dwell 99 used live is not found' in err
+
+
+def test_a_garbage_file_is_refused_in_one_line(tmp_path, capsys):
+    garbage = tmp_path / 'junk.mcap'
+    garbage.write_bytes(b'this is not a recording\n' * 10)
+    code, out, err = run([garbage, '--params-file', params(tmp_path)], capsys)
+    assert code == 3
+    assert err.count('\n') == 1 and err.startswith('replay: ') and 'junk.mcap' in err
+    assert out == ''
+
+
+def test_a_recording_missing_face_2_names_the_face(tmp_path, capsys):
+    bag = write_bag(tmp_path / 'rec', synthetic_run(faces=(1,)).events())
+    code, _, err = run([bag, '--params-file', params(tmp_path)], capsys)
+    assert code == 4
+    assert err == (f'replay: {bag}: recording is missing face 2: face 2 was never set on '
+                   '/bacal/run/face\n')
+
+
+def test_a_recording_with_too_few_dwells_names_what_is_missing(tmp_path, capsys):
+    streams = synthetic_run()
+    keep_until = streams.face[1][0] + 16 * NS   # face 2 gets only two positions
+    events = [e for e in streams.events() if e[1] < keep_until]
+    bag = write_bag(tmp_path / 'rec', events)
+    code, _, err = run([bag, '--params-file', params(tmp_path)], capsys)
+    assert code == 4
+    assert err.startswith(f'replay: {bag}: cannot estimate from the recording: ')
+    assert 'face 2' in err and err.count('\n') == 1
+
+
+def test_a_recording_without_stand_parameters_needs_a_params_file(tmp_path, capsys):
+    bag = write_bag(tmp_path / 'rec', synthetic_run(faces=(1,)).events())
+    code, _, err = run([bag], capsys)
+    assert code == 2
+    assert err == ('replay: the recording holds no stand parameters; give --params-file\n')
+    code, _, err = run([bag, '--params-file', tmp_path / 'none.yaml'], capsys)
+    assert code == 2 and 'none.yaml: no such parameter file' in err
+
+
+@pytest.mark.parametrize('cmd', [['ros2_ws/install/bacal_estimator/lib/bacal_estimator/replay'],
+                                 ['./bacal', 'replay']])
+def test_the_installed_command_fails_without_a_traceback(tmp_path, cmd):
+    missing = tmp_path / 'no_such_bag'
+    result = subprocess.run([*cmd, str(missing), '--params-file', str(params(tmp_path))],
+                            cwd=REPO, capture_output=True, text=True, timeout=120)
+    assert result.returncode == 3
+    assert 'Traceback' not in result.stderr
+    assert result.stderr.strip().splitlines()[-1].startswith('replay: ')
+    assert 'no_such_bag' in result.stderr
+
+
+def test_messages_before_the_live_node_started_are_skipped(tmp_path, capsys):
+    streams = synthetic_run()
+    start = streams.face[1][0] - 2 * NS          # the live node saw data from before face 2 on
+    first = [(start, {'kind': 'first_data', 'stream': s, 'stamp_ns': start})
+             for s in ('angle', 'accel')]
+    bag = write_bag(tmp_path / 'rec', streams.events(), first)
+    code, _, err = run([bag, '--params-file', params(tmp_path)], capsys)
+    assert code == 4
+    assert err == (f'replay: {bag}: recording is missing face 1: 1 dwell(s) on face 1, all '
+                   'rejected (first: face changed from 1 to 0 during the dwell)\n')
+    code, _, err = run([bag, '--params-file', params(tmp_path), '--all-dwells', '--output',
+                        tmp_path / 'all.yaml'], capsys)
+    assert code == 0 and 'replay: 12 dwells' in err
+
+
+def test_a_malformed_run_input_entry_is_refused_naming_it(tmp_path, capsys):
+    bag = write_bag(tmp_path / 'rec', synthetic_run(faces=(1,)).events(),
+                    [(5 * NS, {'kind': 'face', 'face': 1})])
+    code, _, err = run([bag, '--params-file', params(tmp_path)], capsys)
+    assert code == 3
+    assert err.startswith(f'replay: {bag}: /bacal/estimator/run_inputs message at log time '
+                          '5000000000 ns is not a run-input entry: ')

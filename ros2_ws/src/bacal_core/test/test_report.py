@@ -1,0 +1,302 @@
+"""Tests of the calibration report (pure: no ROS) and of the ``report`` tool."""
+
+import base64
+import re
+
+import numpy as np
+import pytest
+import yaml
+
+from bacal_core.files.calfile import format_calibration, read_calibration
+from bacal_core.geometry import exp_so3
+from bacal_core.report import report
+from bacal_core.report.report import ReportError
+from bacal_core.units import ARCSEC
+
+NAMES = ['b_x', 'b_y', 'b_z', 'm_x', 'm_y', 'm_z', 'eta_xy', 'eta_xz', 'eta_yz', 'k_x', 'k_y',
+         'k_z', 'k_xy', 'k_xz', 'k_yx', 'k_yz', 'k_zx', 'k_zy', 'e_x', 'e_y', 'e_z', 'beta_x',
+         'beta_y', 'chi']
+UNITS = {'b': 'ug', 'm': 'ppm', 'k': 'ug/g2'}
+TRUTH = dict(zip(NAMES, [250, -180, 120, 150, -90, 210, 40, -25, 30, 12, -8, 15, 10, -6, 7, -9,
+                         5, -4, 120, -90, 200, 15, -10, 8]))
+
+
+def unit(name: str) -> str:
+    return UNITS.get(name.split('_')[0], 'arcsec')
+
+
+def synthetic_document(seed: int = 7) -> dict:
+    """Build the sections of a calibration whose estimates scatter about TRUTH by their sigma."""
+    rng = np.random.default_rng(seed)
+    sigma = dict.fromkeys(NAMES, 0.4)
+    params = {n: {'value': float(TRUTH[n] + sigma[n] * rng.standard_normal()),
+                  'sigma': sigma[n], 'unit': unit(n)} for n in NAMES}
+    angle = np.radians(200 / 3600)
+    C = [[np.cos(angle), -np.sin(angle), 0.0], [np.sin(angle), np.cos(angle), 0.0],
+         [0.0, 0.0, 1.0]]
+    plan = list(range(-45, 46, 15)) + list(range(135, 226, 15))
+    residuals = [{'face': face, 'phi_deg': float(phi),
+                  'ug': [float(v) for v in rng.normal(0.0, 0.8, 3)]}
+                 for face in (1, 2) for phi in plan]
+    control = [{'face': face, 'phi_deg': float(phi),
+                'ug': [float(v) for v in rng.normal(0.0, 0.8, 3)]}
+               for face in (1, 2) for phi in (-15, -10, -5, 0, 5, 10, 15, 165, 180, 195)]
+    return {
+        'format': 'bacal-calibration/1',
+        'parameters': params,
+        'stand': {'gamma_deg': 45.0, 'delta_arcsec': 25.0, 'level_arcsec': [0.0, 0.0],
+                  'g_local_mps2': 9.8192, 'chi': {'estimated': True, 'known_arcsec': None}},
+        'alignment': {'C_stand_block': [[float(v) for v in row] for row in C]},
+        'diagnostics': {
+            'iterations': [{'iteration': 1, 'max_step_over_sigma': 427.0, 'chi2': 9e6},
+                           {'iteration': 2, 'max_step_over_sigma': 0.1, 'chi2': 61.0},
+                           {'iteration': 3, 'max_step_over_sigma': 1e-8, 'chi2': 60.9}],
+            'chi2': 60.9, 'dof': 60,
+            'consistency': {'m_z': 0.4, 'b_z': -1.1, 'k_z': 0.2, 'jump_b_x': 0.7},
+        },
+        'residuals': residuals,
+        'envelope': {'cap_10deg': {'max_ug': [1.8, 1.8, 1.1], 'rms_ug': [1.2, 1.2, 0.9]},
+                     'cap_45deg': {'max_ug': [2.0, 2.1, 2.0], 'rms_ug': [1.5, 1.6, 1.4]}},
+        'control_test': control,
+        'provenance': {'source': 'test', 'seed': seed},
+    }
+
+
+def calibration(doc: dict):
+    """Write ``doc`` with the calibration-file writer and read it back strictly."""
+    params = {n: (e['value'], e['sigma']) for n, e in doc['parameters'].items()}
+    sections = {k: v for k, v in doc.items() if k not in ('format', 'parameters', 'alignment')}
+    return read_calibration(format_calibration(params, np.array(doc['alignment']['C_stand_block']),
+                                               sections))
+
+
+def full_truth() -> dict:
+    """Return a truth document as the virtual stand writes it (parameters, R_n, stand)."""
+    return {'parameters': {n: {'value': float(v), 'unit': unit(n)} for n, v in TRUTH.items()},
+            'alignment': {'R_n': np.eye(3).tolist()},
+            'stand': {'gamma_deg': 45.0, 'delta_arcsec': 25.0, 'level_arcsec': [0.0, 0.0],
+                      'g_local_mps2': 9.8192}}
+
+
+def figures(text: str) -> list[bytes]:
+    return [base64.b64decode(m) for m in re.findall(r'data:image/png;base64,([A-Za-z0-9+/=]+)',
+                                                    text)]
+
+
+def test_html_is_self_contained_with_every_figure():
+    data = report.from_calibration(calibration(synthetic_document()), full_truth())
+    text = report.render_html(data)
+    pngs = figures(text)
+    # residuals, convergence, control test, control test against the truth, truth
+    assert len(pngs) == 5
+    assert all(p.startswith(b'\x89PNG\r\n\x1a\n') and len(p) > 5000 for p in pngs)
+    assert not re.search(r'(src|href)="(?!data:)', text), 'the page links an external resource'
+    assert 'Not in this calibration file' not in text
+    for title in ('Calibrated parameters', 'Alignment matrix', 'Residuals per dwell',
+                  'Convergence', 'consistency tests', 'working-range accuracy', 'Control test',
+                  'simulated truth'):
+        assert title in text
+
+
+def test_verdicts_follow_the_requirements_of_method_5_4():
+    doc = synthetic_document()
+    doc['parameters']['m_y']['sigma'] = 5.5   # requirement 5 ppm
+    doc['parameters']['k_xy']['sigma'] = 9.9  # requirement 10 ug/g2
+    data = report.from_calibration(calibration(doc))
+    verdicts = {r.name: r.passed for r in data.parameters}
+    assert verdicts['m_y'] is False
+    assert verdicts['k_xy'] is True
+    assert [n for n, ok in verdicts.items() if not ok] == ['m_y']
+    text = report.render_html(data)
+    assert re.search(r'<td>m_y</td>.*<td class="FAIL">FAIL</td>', text)
+    assert 'do not meet the METHOD.md §5.4 requirement: m_y.' in text
+
+
+def test_every_estimated_parameter_has_a_requirement():
+    assert sorted(report.REQUIREMENTS) == sorted(NAMES)
+
+
+def test_truth_deviation_is_in_sigma_units():
+    doc = synthetic_document()
+    doc['parameters']['b_x'] = {'value': 251.0, 'sigma': 0.5, 'unit': 'ug'}
+    truth = {'parameters': {'b_x': {'value': 250.0}, 'chi': 8.0}}
+    data = report.from_calibration(calibration(doc), truth)
+    rows = {r[0]: r for r in report.truth_rows(data)}
+    assert sorted(rows) == ['b_x', 'chi']
+    assert rows['b_x'][4] == pytest.approx(2.0)
+    assert rows['chi'][4] == pytest.approx((doc['parameters']['chi']['value'] - 8.0) / 0.4)
+
+
+def test_missing_sections_are_listed_not_invented():
+    doc = synthetic_document()
+    for key in ('residuals', 'envelope', 'control_test', 'diagnostics'):
+        del doc[key]
+    text = report.render_html(report.from_calibration(calibration(doc)))
+    assert figures(text) == []
+    missing = text.split('Not in this calibration file')[1]
+    for what in ('diagnostics.iterations', 'diagnostics.chi2', 'diagnostics.consistency',
+                 'residuals per dwell', 'envelope', 'control_test'):
+        assert what in missing
+
+
+def test_chi2_test_against_scipy_quantiles():
+    p, q, ok = report.chi2_test(60.0, 60)
+    assert q == pytest.approx(88.379, abs=1e-3)
+    assert ok and p == pytest.approx(0.4757, abs=1e-3)
+    assert report.chi2_test(100.0, 60)[2] is False
+
+
+def test_residual_statistics_per_face():
+    doc = synthetic_document()
+    data = report.from_calibration(calibration(doc))
+    section = next(s for s in report.build_sections(data) if s.title.startswith('Residuals'))
+    header, rows = section.tables[0]
+    face1 = np.array([r['ug'] for r in doc['residuals'] if r['face'] == 1])
+    np.testing.assert_allclose([float(v) for v in rows[0][2:5]],
+                               np.sqrt(np.mean(face1 ** 2, axis=0)), atol=5e-4)
+    assert rows[0][1] == '14'
+
+
+def test_markdown_twin_has_the_same_tables():
+    data = report.from_calibration(calibration(synthetic_document()), full_truth())
+    text = report.render_markdown(data)
+    assert text.count('![') == 5
+    assert '| parameter | value | 1σ | unit | requirement (1σ) | verdict |' in text
+    assert len(re.findall(r'^\| (b_x|chi) \|', text, re.MULTILINE)) == 4
+
+
+def test_rejects_a_residual_on_an_unknown_face():
+    doc = synthetic_document()
+    doc['residuals'][3]['face'] = 3
+    with pytest.raises(ReportError, match=r'residuals\[3\]\.face: expected 1 or 2, got 3'):
+        report.from_calibration(calibration(doc))
+
+
+def test_rejects_a_truth_without_numbers():
+    with pytest.raises(ReportError, match=r'truth: no numeric parameter values found'):
+        report.from_calibration(calibration(synthetic_document()), {'parameters': {'b_x': 'high'}})
+
+
+def test_rejects_yaml_that_is_not_a_mapping():
+    with pytest.raises(ReportError, match=r'calibration: expected a YAML mapping, got list'):
+        report.load_yaml('- 1\n- 2\n', 'calibration')
+
+
+def write_file(path, doc):
+    params = {n: (e['value'], e['sigma']) for n, e in doc['parameters'].items()}
+    sections = {k: v for k, v in doc.items() if k not in ('format', 'parameters', 'alignment')}
+    path.write_text(format_calibration(params, np.array(doc['alignment']['C_stand_block']),
+                                       sections))
+
+
+def test_mounting_angles_are_compared_through_the_matrices():
+    doc = synthetic_document()
+    R_n = exp_so3(np.radians([0.5, -0.8, 2.0]))
+    e_true = np.array([300.0, -200.0, 450.0]) * ARCSEC
+    C_true = R_n @ exp_so3(e_true)
+    error = np.array([0.8, -0.4, 1.2])  # arcsec, as a right perturbation
+    C_est = C_true @ exp_so3(error * ARCSEC)
+    doc['alignment']['C_stand_block'] = C_est.tolist()
+    for name, e in zip(('e_x', 'e_y', 'e_z'), (7000.0, -9000.0, 3.0)):  # another nominal R_n
+        doc['parameters'][name] = {'value': e, 'sigma': 0.4, 'unit': 'arcsec'}
+    truth = {'parameters': {'e_x': {'value': 300.0}, 'e_y': {'value': -200.0},
+                            'e_z': {'value': 450.0}},
+             'alignment': {'C_stand_block': C_true.tolist()}}
+    rows = {r[0]: r for r in report.truth_rows(report.from_calibration(calibration(doc), truth))}
+    np.testing.assert_allclose([rows[n][4] for n in ('e_x', 'e_y', 'e_z')], error / 0.4,
+                               atol=1e-6)
+
+
+def test_report_tool_writes_html_and_markdown(tmp_path, capsys):
+    from bacal_core.tools import report as report_cli
+    cal = tmp_path / 'calibration.yaml'
+    write_file(cal, synthetic_document())
+    truth = tmp_path / 'truth.yaml'
+    truth.write_text(yaml.safe_dump(full_truth()))
+    out = tmp_path / 'out' / 'report.html'
+    assert report_cli.main([str(cal), '--truth', str(truth), '-o', str(out)]) == 0
+    assert len(figures(out.read_text())) == 5
+    assert out.with_suffix('.md').is_file()
+    assert f'report written: {out}' in capsys.readouterr().out
+
+
+def test_report_tool_fails_with_one_clear_line(tmp_path, capsys):
+    from bacal_core.tools import report as report_cli
+    cal = tmp_path / 'calibration.yaml'
+    write_file(cal, synthetic_document())
+    cal.write_text(cal.read_text().replace('b_x: {value: ', 'b_x: {value: 1'))
+    assert report_cli.main([str(cal), '-o', str(tmp_path / 'r.html')]) == 1
+    err = capsys.readouterr().err
+    assert err.startswith('report: calibration: checksum: mismatch') and err.count('\n') == 1
+    assert report_cli.main([str(tmp_path / 'absent.yaml'), '-o', str(tmp_path / 'r.html')]) == 1
+    assert 'does not exist' in capsys.readouterr().err
+
+
+def test_the_files_own_verdicts_are_shown():
+    doc = synthetic_document()
+    doc['diagnostics'].update({
+        'p_value': 0.0001, 'chi2_limit_99': 88.38, 'chi2_ok': False,
+        'bias_jump': {'z': {'value_ug': 2.03, 'sigma_ug': 0.30, 'z': 6.87, 'flagged': True}},
+        'harmonics': {'face1_z_3phi': {'amplitude_ug': 1.1, 'p_value': 0.02,
+                                       'significant': False}},
+        'notes': ['chi is not estimable: a bias jump was detected'],
+        'control_test': {'limit_ug': 4.9, 'source': 'calibration dwells (in-sample)'}})
+    text = report.render_html(report.from_calibration(calibration(doc)))
+    # χ² 60.9 would pass on its own; the file's verdict says it failed and is what is shown
+    assert re.search(r'<td>60.90 / 60</td><td>≤ 88.38 \(99%\)</td><td class="FAIL">', text)
+    assert re.search(r'<td>z</td><td>\+2.030</td><td>0.300</td><td>\+6.87</td>'
+                     r'<td class="FAIL">FAIL</td>', text)
+    assert '<td>face1_z_3phi</td><td>1.100</td><td>0.020</td><td class="PASS">' in text
+    assert 'Note: chi is not estimable: a bias jump was detected' in text
+    assert 'Data: calibration dwells (in-sample); limit ±4.90 μg' in text
+
+
+def test_summary_line_names_every_failed_check():
+    doc = synthetic_document()
+    doc['parameters']['m_y']['sigma'] = 5.5
+    doc['diagnostics']['consistency']['b_z'] = -3.5
+    doc['envelope']['cap_45deg']['max_ug'][1] = 10.0
+    doc['control_test'][2]['ug'][0] = 6.0
+    line = report.summary_line(report.from_calibration(calibration(doc)))
+    assert line == 'verdict FAIL: failed m_y σ, b_z, ±45° cap, control test'
+    clean = report.summary_line(report.from_calibration(calibration(synthetic_document()),
+                                                        {'parameters': {'chi': 8.0}}))
+    assert clean.startswith('verdict PASS: every check passed; largest deviation from the '
+                            'truth chi ')
+    doc = synthetic_document()
+    doc['accuracy'] = {'passed': False}
+    assert report.summary_line(report.from_calibration(calibration(doc))).startswith(
+        'verdict FAIL: the calibration file says accuracy.passed = false')
+
+
+def control_case(level_told: list[float]):
+    stand = {'gamma_deg': 45.0, 'delta_arcsec': 25.0, 'level_arcsec': [0.3, -0.4],
+             'g_local_mps2': 9.8192}
+    R_n = exp_so3(np.radians([0.5, -0.8, 2.0]))
+    e = np.array([TRUTH['e_x'], TRUTH['e_y'], TRUTH['e_z']]) * ARCSEC
+    truth = {'parameters': {n: {'value': float(v)} for n, v in TRUTH.items()},
+             'alignment': {'R_n': R_n.tolist()}, 'stand': stand}
+    params = {n: (float(v), 0.4) for n, v in TRUTH.items()}
+    told = dict(stand, level_arcsec=level_told, chi={'estimated': True, 'known_arcsec': None})
+    cal = read_calibration(format_calibration(params, R_n @ exp_so3(e), {'stand': told}))
+    rows = report.control_test_from_truth(cal, truth)
+    return {(r['face'], r['phi_deg']): np.array(r['ug']) for r in rows}
+
+
+def test_control_test_against_the_truth_vanishes_for_a_perfect_calibration():
+    rows = control_case([0.3, -0.4])
+    assert len(rows) == 28
+    np.testing.assert_allclose(np.array(list(rows.values())), 0.0, atol=1e-6)
+
+
+def test_control_test_against_the_truth_shows_a_level_error_on_its_face_only():
+    rows = control_case([1.3, -0.4])  # λ₁ told 1″ wrong
+    face1 = np.array([v for (face, _), v in rows.items() if face == 1])
+    face2 = np.array([v for (face, _), v in rows.items() if face == 2])
+    np.testing.assert_allclose(face2, 0.0, atol=1e-6)
+    # a 1″ roll about the table axis at φ = 0 moves block X by g·1″·sin(γ + the block's ≈ 2°
+    # azimuth on the face, R_n and e_z)
+    azimuth = np.radians(45.0 + 2.0) + TRUTH['e_z'] * ARCSEC
+    g_ug = 9.8192 / 9.80665 * ARCSEC / 1e-6
+    assert abs(rows[(1, 0.0)][0]) == pytest.approx(g_ug * np.sin(azimuth), rel=2e-3)
+    assert np.max(np.abs(face1[:, :2])) > 3.0

@@ -1,0 +1,1 @@
+"""The recorder and player nodes: the ROS transport over bacal_core.recording."""

@@ -1,0 +1,23 @@
+<?xml version="1.0"?>
+<?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
+<package format="3">
+  <name>bacal_recording</name>
+  <version>0.1.0</version>
+  <description>Recorder and player nodes of bacal runs: the ROS transport over bacal_core.recording (rosbag2 directories with MCAP storage).</description>
+  <maintainer email="bacal@example.org">bacal developers</maintainer>
+  <license>Apache-2.0</license>
+
+  <exec_depend>bacal_core</exec_depend>
+  <exec_depend>bacal_ros</exec_depend>
+  <exec_depend>rclpy</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
+  <exec_depend>rosgraph_msgs</exec_depend>
+  <exec_depend>diagnostic_msgs</exec_depend>
+  <exec_depend>ament_index_python</exec_depend>
+
+  <test_depend>python3-pytest</test_depend>
+
+  <export>
+    <build_type>ament_python</build_type>
+  </export>
+</package>

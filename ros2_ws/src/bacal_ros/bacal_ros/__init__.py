@@ -1,0 +1,1 @@
+"""What every bacal node shares: signal-safe main loop, spec-table parameters, QoS, topics."""
