@@ -11,9 +11,8 @@ float (``45.0``, not ``45``), as rclpy would refuse the integer.
 """
 
 from dataclasses import dataclass
-import math
 from pathlib import Path
-from typing import Any, Mapping, Optional, Union
+from typing import Any, Mapping, Union
 
 import yaml
 
@@ -21,101 +20,12 @@ from bacal_core.method.solver import EstimatorOptions
 from bacal_core.model import Stand
 from bacal_core.run.logic import RunSettings
 from bacal_core.run.plan import Plan, PLAN_NAMES, PlanError
+from bacal_core.spec import ParameterError, ParameterSpec
 from bacal_core.uncertainty.covariance import Priors
 
 NODE_NAME = 'bacal_estimator'
-TYPES = ('double', 'integer', 'bool', 'string', 'double_array')
-
-
-class StandConfigError(ValueError):
+class StandConfigError(ParameterError):
     """A stand parameter file or value that cannot be used; the message names the parameter."""
-
-
-@dataclass(frozen=True)
-class ParameterSpec:
-    """
-    One estimator parameter.
-
-    Attributes
-    ----------
-    name : str
-        Parameter name.
-    kind : str
-        One of ``TYPES``.
-    default : Any
-        Value when the file does not give one; None: no default (see ``required``).
-    description : str
-        Meaning, with the unit.
-    unit : str
-        Unit ('' when dimensionless or not a quantity).
-    low, high : float or None
-        Inclusive range (for arrays: of every element).
-    choices : tuple of str
-        Allowed strings (empty: any).
-    read_only : bool
-        False only for what may change during a run.
-    length : int or None
-        Required length of a ``double_array``.
-    required : bool
-        With no default: True when always required, False when only some settings need it.
-    """
-
-    name: str
-    kind: str
-    default: Any
-    description: str
-    unit: str = ''
-    low: Optional[float] = None
-    high: Optional[float] = None
-    choices: tuple[str, ...] = ()
-    read_only: bool = True
-    length: Optional[int] = None
-    required: bool = True
-
-    def check(self, value: Any) -> Any:
-        """Return ``value`` if it is valid for this parameter, else raise `StandConfigError`."""
-        name = self.name
-        if self.kind == 'double':
-            if isinstance(value, bool) or not isinstance(value, float):
-                raise StandConfigError(f'{name} must be a float ({self.unit}), got {value!r}'
-                                       + (f' (write {value}.0)' if isinstance(value, int)
-                                          and not isinstance(value, bool) else ''))
-            self._range(value)
-            return value
-        if self.kind == 'integer':
-            if isinstance(value, bool) or not isinstance(value, int):
-                raise StandConfigError(f'{name} must be an integer, got {value!r}')
-            self._range(value)
-            return value
-        if self.kind == 'bool':
-            if not isinstance(value, bool):
-                raise StandConfigError(f'{name} must be true or false, got {value!r}')
-            return value
-        if self.kind == 'string':
-            if not isinstance(value, str):
-                raise StandConfigError(f'{name} must be a string, got {value!r}')
-            if self.choices and value not in self.choices:
-                raise StandConfigError(f'{name} must be one of {", ".join(self.choices)}, '
-                                       f'got {value!r}')
-            return value
-        if not isinstance(value, (list, tuple)) or any(
-                isinstance(v, bool) or not isinstance(v, float) for v in value):
-            raise StandConfigError(f'{name} must be a list of floats ({self.unit}), got '
-                                   f'{value!r}')
-        if self.length is not None and len(value) != self.length:
-            raise StandConfigError(f'{name} must hold {self.length} values, got {len(value)}: '
-                                   f'{list(value)!r}')
-        for v in value:
-            self._range(v)
-        return [float(v) for v in value]
-
-    def _range(self, value: float) -> None:
-        if not math.isfinite(value):
-            raise StandConfigError(f'{self.name} must be finite, got {value!r}')
-        if (self.low is not None and value < self.low) or \
-                (self.high is not None and value > self.high):
-            raise StandConfigError(f'{self.name}={value!r} is outside [{self.low:g}, '
-                                   f'{self.high:g}] {self.unit}'.rstrip())
 
 
 def _spec(name: str, type_: str, default: Any, description: str, **kw: Any) -> ParameterSpec:
@@ -323,7 +233,10 @@ class StandConfig:
         values = {}
         for spec in PARAMETERS:
             value = given.get(spec.name)
-            values[spec.name] = spec.default if value is None else spec.check(value)
+            try:
+                values[spec.name] = spec.default if value is None else spec.check(value)
+            except ParameterError as exc:
+                raise StandConfigError(str(exc)) from None
         config = cls(values)
         try:
             config.plan()
