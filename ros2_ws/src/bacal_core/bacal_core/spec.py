@@ -65,8 +65,8 @@ class ParameterSpec:
         if self.kind == 'double':
             if isinstance(value, bool) or not isinstance(value, float):
                 raise ParameterError(f'{name} must be a float ({self.unit}), got {value!r}'
-                                       + (f' (write {value}.0)' if isinstance(value, int)
-                                          and not isinstance(value, bool) else ''))
+                                     + (f' (write {value}.0)' if isinstance(value, int)
+                                        and not isinstance(value, bool) else ''))
             self._range(value)
             return value
         if self.kind == 'integer':
@@ -83,15 +83,15 @@ class ParameterSpec:
                 raise ParameterError(f'{name} must be a string, got {value!r}')
             if self.choices and value not in self.choices:
                 raise ParameterError(f'{name} must be one of {", ".join(self.choices)}, '
-                                       f'got {value!r}')
+                                     f'got {value!r}')
             return value
         if not isinstance(value, (list, tuple)) or any(
                 isinstance(v, bool) or not isinstance(v, float) for v in value):
             raise ParameterError(f'{name} must be a list of floats ({self.unit}), got '
-                                   f'{value!r}')
+                                 f'{value!r}')
         if self.length is not None and len(value) != self.length:
             raise ParameterError(f'{name} must hold {self.length} values, got {len(value)}: '
-                                   f'{list(value)!r}')
+                                 f'{list(value)!r}')
         for v in value:
             self._range(v)
         return [float(v) for v in value]
@@ -102,6 +102,4 @@ class ParameterSpec:
         if (self.low is not None and value < self.low) or \
                 (self.high is not None and value > self.high):
             raise ParameterError(f'{self.name}={value!r} is outside [{self.low:g}, '
-                                   f'{self.high:g}] {self.unit}'.rstrip())
-
-
+                                 f'{self.high:g}] {self.unit}'.rstrip())

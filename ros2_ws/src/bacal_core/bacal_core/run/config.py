@@ -24,6 +24,8 @@ from bacal_core.spec import ParameterError, ParameterSpec
 from bacal_core.uncertainty.covariance import Priors
 
 NODE_NAME = 'bacal_estimator'
+
+
 class StandConfigError(ParameterError):
     """A stand parameter file or value that cannot be used; the message names the parameter."""
 
