@@ -1,0 +1,19 @@
+"""QoS profiles of the bacal topics (docs/DESIGN.md §5), defined once for every node."""
+
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+#: Latched state (face, status, result, next angle, face request): late joiners get the last.
+LATCHED = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL,
+                     reliability=ReliabilityPolicy.RELIABLE)
+#: Latched history (run inputs): a late joiner or a restarted node gets every message.
+HISTORY = QoSProfile(depth=1000, durability=DurabilityPolicy.TRANSIENT_LOCAL,
+                     reliability=ReliabilityPolicy.RELIABLE)
+#: Data (angle readings, specific-force windows): reliable and deep, because a message the
+#: estimator lost but the recorder kept would make a replay decide on other data than the run.
+DATA = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+#: Event streams (dwell records): reliable, a hundred deep.
+EVENTS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+#: Commands (table target): reliable, only the newest matters.
+COMMAND = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE)
+#: /diagnostics, as diagnostic_aggregator expects it.
+DIAGNOSTICS = QoSProfile(depth=10)
