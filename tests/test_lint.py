@@ -1,22 +1,19 @@
-"""Static checks: flake8 at the ament settings, pure cores free of rclpy, mypy on pure modules."""
+"""Static checks: flake8 at the ament settings, pure cores free of ROS, mypy on every module."""
 
 from pathlib import Path
-import re
 import subprocess
 import sys
 
 REPO = Path(__file__).resolve().parents[1]
-SRC = REPO / 'ros2_ws' / 'src'
-ROS_IMPORT = re.compile(r'^\s*(import rclpy|from rclpy\b)', re.MULTILINE)
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from test_layers import DRIVER_PACKAGES, MODULES  # noqa: E402, I100
 
 
-def package_modules() -> list[Path]:
-    return sorted(p for p in SRC.glob('*/*/*.py') if p.parent.name == p.parent.parent.name)
-
-
-def pure_modules() -> list[Path]:
-    """Package modules that import no rclpy themselves: the pure cores."""
-    return [p for p in package_modules() if not ROS_IMPORT.search(p.read_text())]
+def pure_modules() -> dict[str, Path]:
+    """The pure cores by package: all of bacal_core, the drivers' modules but their nodes."""
+    return {name: path for name, path in MODULES.items()
+            if name.startswith('bacal_core') or (name.split('.')[0] in DRIVER_PACKAGES
+                                                 and not name.endswith('_node'))}
 
 
 def test_flake8_at_ament_settings():
@@ -26,25 +23,26 @@ def test_flake8_at_ament_settings():
     assert result.returncode == 0, result.stdout + result.stderr
 
 
-def test_pure_modules_do_not_pull_in_rclpy():
-    names = [p.parent.name if p.stem == '__init__' else f'{p.parent.name}.{p.stem}'
-             for p in pure_modules()]
-    assert names, 'no pure module found'
+def test_pure_modules_do_not_pull_in_ros():
+    names = sorted(pure_modules())
+    assert 'bacal_core.run.logic' in names and 'bacal_core.method.solver' in names
     code = ('import importlib, sys\n'
             'bad = []\n'
             f'for name in {names!r}:\n'
             '    importlib.import_module(name)\n'
-            "    if 'rclpy' in sys.modules:\n"
-            '        bad.append(name)\n'
+            "    ros = sorted(m for m in sys.modules if m.split('.')[0] == 'rclpy'\n"
+            "                 or m.split('.')[0].endswith('_msgs'))\n"
+            '    if ros:\n'
+            "        bad.append(f'{name}: {ros[:3]}')\n"
             '        break\n'
             'print(bad)\n')
     result = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True)
     assert result.returncode == 0, result.stderr
-    assert result.stdout.strip() == '[]', f'imports rclpy transitively: {result.stdout}'
+    assert result.stdout.strip() == '[]', f'imports ROS transitively: {result.stdout}'
 
 
-def test_mypy_on_pure_modules():
-    files = [str(p.relative_to(REPO)) for p in pure_modules()]
+def test_mypy_on_every_module():
+    files = [str(path.relative_to(REPO)) for path in MODULES.values()]
     result = subprocess.run([sys.executable, '-m', 'mypy', '--config-file',
                              str(REPO / 'mypy.ini'), *files],
                             cwd=REPO, capture_output=True, text=True)
