@@ -8,8 +8,9 @@ thread while the executor or a publisher still uses it (``RCLError``: context is
 most ``SPIN_TIMEOUT_S`` at a time and returns once a signal came, so a callback in progress
 always finishes and the node can be closed and destroyed before ``rclpy.try_shutdown()``.
 
-`run_node` is the ``main()`` of every bacal node: exit status 0 after a signal, 2 with one line
-on stderr for a bad parameter, 1 when an autostarted lifecycle transition fails.
+`run_node` is the ``main()`` of every bacal node: exit status 0 after a signal (or the node's
+``signal_status``), 2 with one line on stderr for a bad parameter, 1 when an autostarted
+lifecycle transition fails; a node that ends on its own tells its status through ``status``.
 """
 
 import signal
@@ -96,7 +97,9 @@ def run_node(name: str, factory: Callable[[], N], args: list[str] | None = None,
              errors: tuple[type[Exception], ...] = (),
              start: Callable[[N], bool] | None = None,
              close: Callable[[N], None] | None = None,
-             done: Callable[[N], bool] | None = None) -> int:
+             done: Callable[[N], bool] | None = None,
+             status: Callable[[N], int] | None = None,
+             signal_status: int = 0) -> int:
     """
     Run one node from creation to a clean exit; the ``main()`` of every bacal node.
 
@@ -118,6 +121,11 @@ def run_node(name: str, factory: Callable[[], N], args: list[str] | None = None,
         Called after the spin loop, before the node is destroyed (close ports, finish files).
     done : callable, optional
         Ends the spin loop when it returns True (a node that finishes on its own).
+    status : callable, optional
+        The exit status once the spin loop ended without a signal (default 0); it may print
+        the one line that explains a non-zero status.
+    signal_status : int
+        The exit status after SIGINT or SIGTERM (130 for a tool whose work a signal cut short).
 
     Returns
     -------
@@ -138,9 +146,10 @@ def run_node(name: str, factory: Callable[[], N], args: list[str] | None = None,
         spin_until_stopped(node, stop, None if done is None else (lambda: done(current)))
         if stop:
             node.get_logger().info(f'{stop.name} received: stopping')
-        return 0
+            return signal_status
+        return 0 if status is None else status(node)
     except (KeyboardInterrupt, ExternalShutdownException):
-        return 0
+        return signal_status
     finally:
         if node is not None:
             if close is not None:
