@@ -1,0 +1,70 @@
+"""A run's dwells to its calibration file: the one path the estimator node and replay share.
+
+`calibrate_run` takes the dwell records the run logic made, the ones chosen for the estimate
+and the parameters in effect, and returns the calibration with its ``bacal-calibration/1``
+text, the provenance written the same way for a live run and a replay: where the run came
+from (given by the caller), then the dwell counts, λ (and its history), plan and noise floor.
+"""
+
+from dataclasses import dataclass
+from typing import Any, Mapping, Sequence
+
+from bacal_core.pipeline import calibrate, CalibrationResult
+from bacal_core.run.config import StandConfig
+from bacal_core.run.dwell import RunData
+from bacal_core.run.logic import DwellRecord
+
+
+@dataclass(frozen=True)
+class CalibratedRun:
+    """A calibration and its file text."""
+
+    result: CalibrationResult
+    text: str
+
+
+def calibrate_run(config: StandConfig, records: Sequence[DwellRecord],
+                  selected: Sequence[DwellRecord], source: Mapping[str, Any],
+                  level_history: Sequence[Mapping[str, Any]] | None = None,
+                  extra: Mapping[str, Any] | None = None) -> CalibratedRun:
+    """
+    Estimate the calibration from the selected dwells of a run.
+
+    Parameters
+    ----------
+    config : StandConfig
+        Parameters in effect: stand quantities, plan, model options and priors.
+    records : sequence of DwellRecord
+        Every dwell record of the run, accepted and rejected (counted in the provenance).
+    selected : sequence of DwellRecord
+        The accepted records the estimate uses, in acquisition order.
+    source : mapping
+        Provenance keys that say where the run came from (``source``, ``node``/``recording``,
+        ...); they come first in the file's ``provenance`` section.
+    level_history : sequence of mapping, optional
+        Each ``level_arcsec`` set during the run (``stamp_ns``, ``level_arcsec``).
+    extra : mapping, optional
+        Provenance keys written last (``recording_warnings``).
+
+    Returns
+    -------
+    CalibratedRun
+        The calibration and its file text.
+
+    Raises
+    ------
+    ValueError
+        The method cannot estimate from these dwells (a face without dwells, ...).
+    """
+    provenance: dict[str, Any] = {
+        **source, 'dwells_used': len(selected),
+        'dwells_rejected': sum(1 for r in records if not r.accepted),
+        'level_arcsec': list(config['level_arcsec'])}
+    if level_history is not None:
+        provenance['level_history'] = [dict(entry) for entry in level_history]
+    provenance.update({'plan': config['plan'], 'noise_floor_ug': config['noise_floor_ug'],
+                       **(extra or {})})
+    run = RunData(dwells=[r.to_dwell() for r in selected], stand=config.stand(),
+                  metadata={'plan': config['plan']})
+    result = calibrate(run, config.options(), config.priors(), provenance)
+    return CalibratedRun(result, result.to_yaml())
