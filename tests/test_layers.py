@@ -1,4 +1,4 @@
-"""The layer map of docs/DESIGN.md §2, checked on every module of every package.
+"""The layer map of docs/DESIGN.md §9, checked on every module of every package.
 
 Each package may import only the packages below it (and the third-party libraries its layer
 allows); ``bacal_core`` imports nothing of ROS. Every ``.py`` file under a package folder is
