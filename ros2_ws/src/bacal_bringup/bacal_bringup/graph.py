@@ -69,7 +69,7 @@ def stand_graph(params_file: Path, output_dir: Path, turntable_port: str | None,
     Parameters
     ----------
     params_file : Path
-        The stand parameter file (``stand.yaml`` shape, ARCHITECTURE.md §4.2), read by every
+        The stand parameter file (``stand.yaml`` shape, docs/interface.md §2), read by every
         node (``/**`` key) — the estimator takes the stand quantities and dwell times from it.
     output_dir : Path
         Run directory: ``recording/`` and ``calibration.yaml`` go there.

@@ -1,11 +1,11 @@
-# Stand parameters of the bacal estimator (ARCHITECTURE.md 4.2), read by the estimator node
+# Stand parameters of the bacal estimator (docs/interface.md §2), read by the estimator node
 # (--ros-args --params-file stand.yaml) and by `./bacal replay BAG --params-file stand.yaml`.
 # The section key is the node name; rename it to '/**' to give the same values to every node.
 # ROS 2 typing: write floats with a decimal point (45.0, not 45), or the node refuses them.
 # Values here are the virtual stand's; on the real stand enter the attested ones.
 bacal_estimator:
   ros__parameters:
-    # --- stand (must be known; METHOD.md 1.6, 3.2) ---
+    # --- stand (must be known; docs/method.md §1.6, §3.2) ---
     gamma_deg: 45.0                 # nominal angle between each face trace and the table axis, deg
     delta_arcsec: 25.0              # attested Delta: horizontal angle between faces minus 2 gamma, arcsec
     g_local_mps2: 9.8192            # local gravity from the gravimetric survey, m/s^2 (St Petersburg)
@@ -28,13 +28,13 @@ bacal_estimator:
     plan_step_deg: 15.0             # step between positions, deg
     plan_half_range_deg: 45.0       # half width of each range around 0 and 180 deg, deg
     plan_tolerance_deg: 1.0         # a dwell within this of a planned angle counts for it, deg
-    # --- model options (METHOD.md 4.3-4.6) ---
+    # --- model options (docs/method.md §4.3-§4.6) ---
     initializer: polar              # 'polar' (robust to large misalignment) or 'nominal'
     max_iterations: 10              # iteration cap of the two-step estimator
     sigma_phi_arcsec: 0.2           # table angle noise 1 sigma, arcsec
     drift: false                    # estimate per-channel linear drift (use with plan time_symmetric)
     kalman: information             # step (a): 'information' form or 'filterpy' sequential KF
-    # --- consider priors of the known quantities (METHOD.md 6.2) ---
+    # --- consider priors of the known quantities (docs/method.md §6.2) ---
     lambda_sigma_arcsec: 0.5        # 1 sigma of each level reading, arcsec
     delta_sigma_arcsec: 0.5         # 1 sigma of the attested Delta, arcsec
     g_sigma_ppm: 1.0                # 1 sigma of local gravity, ppm

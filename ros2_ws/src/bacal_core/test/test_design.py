@@ -1,4 +1,4 @@
-"""Tests of the ``design`` command-line tool (plan accuracy, METHOD.md §6.4)."""
+"""Tests of the ``design`` command-line tool (plan accuracy, docs/method.md §6.4)."""
 
 import re
 import subprocess

@@ -1,4 +1,4 @@
-"""Step (a): filterpy's Joseph-form KF in ug against the information form (METHOD.md 4.4)."""
+"""Step (a): filterpy's Joseph-form KF in ug against the information form (docs/method.md §4.4)."""
 
 import numpy as np
 import pytest

@@ -2,7 +2,7 @@
 
 The stand geometry (eq. 1.1) and the block model (eq. 2.1) are ``bacal_core.model``; this
 module adds the error sources the estimator does not model: the orientation-dependent torsion
-bending of METHOD §7.2 (eq. 7.1), white noise with a flicker floor (§6.1), linear bias drift and
+bending (docs/method.md §7.2), white noise with a flicker floor (§6.1), linear bias drift and
 turn-on repeatability per power-on, settling transients after each turn (§7.3) and the table's
 periodic angle error (§6.4). Internal units are those of the estimator: accelerations in g0,
 angles in rad, times in s.
@@ -22,7 +22,7 @@ from bacal_sim.scenario import NoiseConfig, Scenario, TorsionConfig, TransientCo
 
 Array = npt.NDArray[np.float64]
 
-#: Output (torsion) axes OA_i in the block frame O (METHOD §7.2 layout: all OA horizontal at
+#: Output (torsion) axes OA_i in the block frame O (docs/method.md §7.2: all OA horizontal at
 #: level): X has OA = +y, Y has OA = -x, Z has OA = +y.
 OUTPUT_AXES = np.array([[0.0, 1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
 #: Specific force direction of the block while the operator holds it (re-mount, power kept).
@@ -77,7 +77,7 @@ def truth_parameters(scenario: Scenario) -> Parameters:
 
 
 def torsion_shape(s: npt.ArrayLike, shape: str) -> Array:
-    """Return w(s) of METHOD §7.2 for OA loads ``s`` (dimensionless, |s| ≤ 1).
+    """Return w(s) of docs/method.md §7.2 for OA loads ``s`` (dimensionless, |s| ≤ 1).
 
     Parameters
     ----------
@@ -200,7 +200,7 @@ class BlockNoise:
 
     The flicker part is a sum of first-order Gauss-Markov processes with time constants spaced
     by √10 from band[0]/30 (but at least two samples) to band[1]·3, of equal variance scaled so
-    that the Allan variance of the total is σ²(T) = N²/T + B² (METHOD §6.1) inside the band
+    that the Allan variance of the total is σ²(T) = N²/T + B² (docs/method.md §6.1) inside the band
     (geometric mean over the band; within -5 %/+2 % across it); above the band it rolls off, so
     the floor does not turn into a bias wander over the whole run. State carries across calls,
     so consecutive batches form one stream.
@@ -276,8 +276,8 @@ class BiasProcess:
     offset(t) = d·t + o_p + Σ transient, where d is the linear drift from t = 0, o_p the turn-on
     offset of the current power-on (zero for the first one: the scenario's b is the bias of that
     power-on), and after a turn of size Δφ ending at t_k the bias settles as
-    −Δb_ss·min(1, |Δφ|/ref)·e^(−(t − t_k)/τ) (METHOD §7.3: Δb(t) = Δb_ss (1 − e^(−t/τ)) relative
-    to the value right after the turn, settling at the calibrated bias).
+    −Δb_ss·min(1, |Δφ|/ref)·e^(−(t − t_k)/τ) (docs/method.md §7.3: Δb(t) = Δb_ss (1 − e^(−t/τ))
+    relative to the value right after the turn, settling at the calibrated bias).
 
     Parameters
     ----------

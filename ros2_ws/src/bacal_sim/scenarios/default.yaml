@@ -1,6 +1,6 @@
-# Virtual-stand scenario: a thesis-like raw block (METHOD.md §7.2 base parameters) on a stand
+# Virtual-stand scenario: a thesis-like raw block (docs/method.md §7.2 base parameters) on a stand
 # with the errors of §1.6. The unmodelled systematics (drift, settling, periodic table error)
-# are kept small enough for the thesis plan without a drift model (METHOD §4.1: drift << 0.5
+# are kept small enough for the thesis plan without a drift model (docs/method.md §4.1: drift << 0.5
 # ug/h); raise them to study their effect. Every key is required except torsion, faults, plan.
 format: bacal-scenario/1            # file format id
 name: default                       # scenario name, written into the truth file
@@ -56,7 +56,7 @@ transient:                          # settling after each turn: db(t) = db_ss (1
   delta_b_ss_ug: [3.0, -2.0, 4.0]   # full settling step per channel, ug
   reference_turn_deg: 15.0          # turns this large or larger get the full step, deg
 
-torsion:                            # orientation-dependent torsion bending, METHOD §7.2 eq. 7.1
+torsion:                            # orientation-dependent torsion bending, docs/method.md §7.2
   enabled: false                    # true: apply eq. 7.1 on top of eq. 2.1
   shape: threshold                  # w(s): quad, quartic or threshold
   b1_ug: [3.0, -3.0, 3.0]           # odd bias change B1 per unit OA load, ug

@@ -54,7 +54,7 @@ transient:                          # settling after each turn: db(t) = db_ss (1
   delta_b_ss_ug: [3.0, -2.0, 4.0]   # full settling step per channel, ug
   reference_turn_deg: 15.0          # turns this large or larger get the full step, deg
 
-torsion:                            # orientation-dependent torsion bending, METHOD §7.2 eq. 7.1
+torsion:                            # orientation-dependent torsion bending, docs/method.md §7.2
   enabled: false                    # true: apply eq. 7.1 on top of eq. 2.1
   shape: threshold                  # w(s): quad, quartic or threshold
   b1_ug: [3.0, -3.0, 3.0]           # odd bias change B1 per unit OA load, ug

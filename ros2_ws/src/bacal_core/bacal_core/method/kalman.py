@@ -1,5 +1,5 @@
 """
-Step (a) of the two-step method (METHOD.md section 4.4): per-face generalized coefficients.
+Step (a) of the two-step method (docs/method.md §4.4): per-face generalized coefficients.
 
 The state of one face is the correction to its generalized coefficients, channel-major
 (x: 1, sin phi, cos phi, sin 2phi, cos 2phi; then y; then z; 15 states for degree 2), optionally

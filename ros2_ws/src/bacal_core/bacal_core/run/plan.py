@@ -1,6 +1,6 @@
 """Run plan of a two-face calibration: the positions to visit, progress and what comes next.
 
-The default is the thesis plan of METHOD.md §4.1: φ ∈ {−45°, −30°, …, +45°} ∪ {135°, …, 225°} on
+The default is the thesis plan (docs/method.md §4.1): φ ∈ {−45°, …, +45°} ∪ {135°, …, 225°} on
 face 1, then the same on face 2 (14 positions a face). The time-symmetric schedule of the same
 section visits, per face, the 0° range forward, the 180° range forward and back, then the 0° range
 back, so every angle is averaged twice, symmetrically in time (28 positions a face).
