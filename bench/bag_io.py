@@ -1,4 +1,4 @@
-"""Benchmark of bacal_core.recording.bag: can a replay read a long run quickly enough.
+"""Benchmark of bacal_core.recording: can a replay read a long run quickly enough.
 
     ./bacal env -- python bench/bag_io.py [--hours 1]
 
@@ -22,12 +22,14 @@ from rosbags.rosbag2 import Reader as RosbagsReader
 from rosbags.typesys import get_typestore, Stores
 from sensor_msgs.msg import Imu, JointState
 
-from bacal_core.recording import bag
+from bacal_core.recording.metadata import INFINITE_DURATION
+from bacal_core.recording.reader import Bag
+from bacal_core.recording.writer import BagWriter
 
 VOLATILE = {'history': 'keep_last', 'depth': 10, 'reliability': 'reliable',
-            'durability': 'volatile', 'deadline': bag.INFINITE_DURATION,
-            'lifespan': bag.INFINITE_DURATION, 'liveliness': 'automatic',
-            'liveliness_lease_duration': bag.INFINITE_DURATION,
+            'durability': 'volatile', 'deadline': INFINITE_DURATION,
+            'lifespan': INFINITE_DURATION, 'liveliness': 'automatic',
+            'liveliness_lease_duration': INFINITE_DURATION,
             'avoid_ros_namespace_conventions': False}
 
 
@@ -41,7 +43,7 @@ def write(directory: Path, seconds: int) -> int:
     blobs = {'/bacal/turntable/angle': serialize_message(angle),
              '/bacal/accel/specific_force': serialize_message(window),
              '/diagnostics': serialize_message(diag)}
-    writer = bag.BagWriter(directory)
+    writer = BagWriter(directory)
     writer.add_topic('/bacal/turntable/angle', 'sensor_msgs/msg/JointState', [VOLATILE])
     writer.add_topic('/bacal/accel/specific_force', 'sensor_msgs/msg/Imu', [VOLATILE])
     writer.add_topic('/diagnostics', 'diagnostic_msgs/msg/DiagnosticArray', [VOLATILE])
@@ -78,13 +80,13 @@ def main() -> None:
         mcap = directory / 'run_0.mcap'
         size = mcap.stat().st_size
         rows.append(('read raw (Bag.raw_messages)', *timed(
-            lambda: sum(1 for _ in bag.Bag(directory).raw_messages()))))
+            lambda: sum(1 for _ in Bag(directory).raw_messages()))))
         rows.append(('read decoded (Bag.messages)', *timed(
-            lambda: sum(1 for _ in bag.Bag(directory).messages()))))
+            lambda: sum(1 for _ in Bag(directory).messages()))))
         cut = Path(tmp) / 'cut.mcap'
         cut.write_bytes(mcap.read_bytes()[:size // 2])
         rows.append(('read decoded, file cut at half its size', *timed(
-            lambda: sum(1 for _ in bag.Bag(cut).messages()))))
+            lambda: sum(1 for _ in Bag(cut).messages()))))
 
         def rosbags_read() -> int:
             with RosbagsReader(directory) as reader:

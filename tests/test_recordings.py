@@ -15,7 +15,8 @@ from rclpy.serialization import serialize_message
 from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import String, UInt8
 
-from bacal_core.recording import bag
+from bacal_core.recording.reader import Bag
+from bacal_core.recording.writer import BagWriter
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / 'ros2_ws' / 'src' / 'bacal_core'
                        / 'test'))
@@ -29,7 +30,7 @@ CONTRACT = {'/bacal/turntable/angle': 'sensor_msgs/msg/JointState',
 
 
 def recorder(processes, executable, name: str, out: Path, *params: str):
-    return processes.start(name, [str(executable('bacal_core', 'recorder')), '--ros-args',
+    return processes.start(name, [str(executable('bacal_recording', 'recorder')), '--ros-args',
                                   '-p', f'output_dir:={out}', '-p', 'discovery_period_s:=0.2',
                                   *params])
 
@@ -60,7 +61,7 @@ def test_recording_of_the_virtual_stand_graph_opens_everywhere(processes, execut
     counts = check_with_outside_readers(out)
     assert '/clock' not in counts
     assert counts.get('/diagnostics', 0) > 0
-    with bag.Bag(out) as b:
+    with Bag(out) as b:
         for topic, type_name in CONTRACT.items():
             assert b.topics[topic].type_name == type_name
             assert b.topics[topic].message_count > 0, topic
@@ -77,7 +78,7 @@ def test_recording_of_the_virtual_stand_graph_opens_everywhere(processes, execut
 def synthetic_run(directory: Path) -> list[tuple[str, int, bytes]]:
     """Write 3 s of a run (angles 50 Hz, windows 5 Hz, latched face and result)."""
     volatile = dict(VOLATILE, depth=100)
-    writer = bag.BagWriter(directory, custom_data={'scenario': 'synthetic'})
+    writer = BagWriter(directory, custom_data={'scenario': 'synthetic'})
     for topic, type_name in CONTRACT.items():
         writer.add_topic(topic, type_name, [LATCHED if topic == '/bacal/run/face' else volatile])
     writer.add_topic('/bacal/estimator/result', 'std_msgs/msg/String', [LATCHED])
@@ -115,7 +116,7 @@ def test_play_then_record_gives_the_same_messages_on_the_same_timeline(
     copy = tmp_path / 'copy'
     rec = recorder(processes, executable, 'recorder', copy, '-p', 'use_sim_time:=true')
     wait_for(lambda: 'recording /bacal' in processes.log('recorder'), 30, what='the recorder')
-    play = processes.run('play', [str(executable('bacal_core', 'play')), str(original),
+    play = processes.run('play', [str(executable('bacal_recording', 'play')), str(original),
                                   '--speed', '2', '--delay', '0.5', '--linger', '1.5',
                                   '--wait-for-subscribers', '30'],
                          timeout=60)
@@ -123,7 +124,7 @@ def test_play_then_record_gives_the_same_messages_on_the_same_timeline(
     time.sleep(0.5)
     assert processes.stop(rec) == 0, processes.log('recorder')
     check_with_outside_readers(copy)
-    with bag.Bag(original) as a, bag.Bag(copy) as b:
+    with Bag(original) as a, Bag(copy) as b:
         assert b.topics['/bacal/run/face'].transient_local
         assert b.topics['/bacal/estimator/result'].transient_local
         for topic in [*CONTRACT, '/bacal/estimator/result']:
@@ -132,7 +133,7 @@ def test_play_then_record_gives_the_same_messages_on_the_same_timeline(
             assert [repr(m) for _, _, m in after] == [repr(m) for _, _, m in before], topic
             if topic == '/bacal/turntable/angle':
                 shifts = [(t2 - t1) / 1e9 for (_, t1, _), (_, t2, _) in zip(before, after)]
-    assert len(written) == sum(1 for _ in bag.Bag(copy).raw_messages())
+    assert len(written) == sum(1 for _ in Bag(copy).raw_messages())
     # Re-recorded under the played /clock: the copy keeps the original timeline.
     assert abs(statistics.median(shifts)) < 0.05, f'median shift {statistics.median(shifts)} s'
     assert max(abs(s) for s in shifts) < 0.5

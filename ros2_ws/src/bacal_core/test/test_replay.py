@@ -12,7 +12,7 @@ from std_msgs.msg import String, UInt8
 import yaml
 
 from bacal_core.pipeline import calibrate
-from bacal_core.recording.bag import BagWriter
+from bacal_core.recording.writer import BagWriter
 from bacal_core.run.config import load_parameter_file, StandConfig
 from bacal_core.run.logic import RunLogic
 from bacal_core.tools.replay import main

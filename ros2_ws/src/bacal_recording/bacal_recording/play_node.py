@@ -23,12 +23,14 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 
-from bacal_core.recording import bag
+from bacal_core.recording.errors import BagError
+from bacal_core.recording.metadata import TopicInfo
+from bacal_core.recording.reader import Bag
 from bacal_recording.recorder_node import message_class
 from bacal_ros import main as ros_main
 
 
-def playback_qos(info: bag.TopicInfo) -> QoSProfile:
+def playback_qos(info: TopicInfo) -> QoSProfile:
     """Return the publisher QoS that reproduces what was recorded for ``info``."""
     offered = info.offered_qos_profiles
     depths = [int(q.get('depth', 0) or 0) for q in offered]
@@ -75,7 +77,7 @@ def parse_args(argv: Optional[list[str]]) -> argparse.Namespace:
 class Player(Node):
     """Republish a recording."""
 
-    def __init__(self, recording: bag.Bag, topics: Optional[list[str]],
+    def __init__(self, recording: Bag, topics: Optional[list[str]],
                  stop: Optional[ros_main.StopRequest] = None) -> None:
         super().__init__('bacal_play')
         self.recording = recording
@@ -84,7 +86,7 @@ class Player(Node):
         if topics is not None:
             unknown = sorted(set(topics) - set(infos))
             if unknown:
-                raise bag.BagError(recording.path, 'not recorded: ' + ', '.join(unknown))
+                raise BagError(recording.path, 'not recorded: ' + ', '.join(unknown))
             infos = {t: infos[t] for t in topics}
         self.publishers_by_topic: dict[str, Any] = {}
         self.skipped: dict[str, int] = {}
@@ -167,7 +169,7 @@ def main(argv: Optional[list[str]] = None) -> int:
     stop = ros_main.init()
     node = None
     try:
-        recording = bag.Bag(args.bag)
+        recording = Bag(args.bag)
         node = Player(recording, args.topics, stop)
         deadline = time.monotonic() + args.delay
         while node.going() and time.monotonic() < deadline:
@@ -193,7 +195,7 @@ def main(argv: Optional[list[str]] = None) -> int:
             time.sleep(0.05)
     except (KeyboardInterrupt, ExternalShutdownException, NotInitializedException):
         pass
-    except bag.BagError as exc:
+    except BagError as exc:
         print(f'play: {exc}', file=sys.stderr)
         return 1
     finally:

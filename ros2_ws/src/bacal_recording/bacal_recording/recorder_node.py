@@ -3,7 +3,7 @@
 Topics are discovered periodically; each is subscribed raw (CDR bytes as received) with a QoS that
 matches its publishers (transient-local when they all offer it, so latched state such as
 ``/bacal/run/face`` is caught even when published before the recorder started). The recording is
-written by ``bacal_core.recording.bag.BagWriter``: metadata.yaml version 9 and one MCAP file, with
+written by ``bacal_core.recording.writer``: metadata.yaml version 9 and one MCAP file, with
 the stand parameters, the software version and the scenario in its metadata. The open chunk is
 closed every ``flush_period_s`` of wall time, so a recorder killed hard loses at most that much; on
 SIGINT/SIGTERM the file is finished (summary, footer, metadata.yaml).
@@ -27,7 +27,8 @@ from rclpy.node import Node
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSProfile,
                        ReliabilityPolicy)
 
-from bacal_core.recording import bag
+from bacal_core.recording.errors import BagError
+from bacal_core.recording.writer import BagWriter
 from bacal_ros import main as ros_main
 
 DEFAULT_TOPICS = ['/bacal', '/diagnostics']
@@ -52,7 +53,7 @@ def _duration_dict(duration: Duration) -> dict:
 
 
 def qos_to_dict(qos: QoSProfile) -> dict:
-    """Convert an offered QoS profile to the rosbag2 version 9 mapping (bag.TopicInfo form)."""
+    """Convert an offered QoS profile to the rosbag2 version 9 mapping (TopicInfo form)."""
     return {
         'history': HistoryPolicy(qos.history).name.lower(),
         'depth': int(qos.depth),
@@ -174,8 +175,8 @@ class RecorderNode(Node):
         if not self.output:
             stamp = datetime.datetime.now().strftime('%Y_%m_%d-%H_%M_%S')
             self.output = f'rosbag2_{stamp}'
-        self.writer = bag.BagWriter(self.output, chunk_size=chunk, custom_data=custom,
-                                    library=f'bacal-recorder {custom["software_version"]}')
+        self.writer = BagWriter(self.output, chunk_size=chunk, custom_data=custom,
+                                library=f'bacal-recorder {custom["software_version"]}')
         self.subscriptions_by_topic: dict[str, Any] = {}
         self.skipped: dict[str, str] = {}
         self.pending: list[tuple[str, bytes]] = []
@@ -301,7 +302,7 @@ def main(args: Optional[list[str]] = None) -> int:
         ros_main.spin_until_stopped(node, stop)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except (ValueError, bag.BagError) as exc:
+    except (ValueError, BagError) as exc:
         print(f'recorder: {exc}', file=sys.stderr)
         return 1
     finally:

@@ -17,7 +17,9 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String, UInt8
 import yaml
 
-from bacal_core.recording import bag
+from bacal_core.recording.metadata import INFINITE_DURATION
+from bacal_core.recording.reader import Bag
+from bacal_core.recording.writer import BagWriter
 from bacal_recording import recorder_node
 from bacal_recording.recorder_node import matching_qos, qos_to_dict
 
@@ -61,7 +63,7 @@ def test_offered_qos_converts_to_the_rosbag2_v9_form():
                          lifespan=Duration(seconds=2, nanoseconds=5))
     assert qos_to_dict(offered) == {
         'history': 'keep_last', 'depth': 1, 'reliability': 'reliable',
-        'durability': 'transient_local', 'deadline': bag.INFINITE_DURATION,
+        'durability': 'transient_local', 'deadline': INFINITE_DURATION,
         'lifespan': {'sec': 2, 'nsec': 5}, 'liveliness': 'system_default',
         'liveliness_lease_duration': {'sec': 0, 'nsec': 0},
         'avoid_ros_namespace_conventions': False}
@@ -106,7 +108,7 @@ def test_recorder_records_contract_topics_and_finishes_on_signal(
     counts = check_with_outside_readers(out)
     assert counts == {name: e['message_count'] for name, e in topics.items()}
     assert sum(counts.values()) == info['message_count'] == info['files'][0]['message_count']
-    with bag.Bag(out) as b:
+    with Bag(out) as b:
         face = [m.data for _, _, m in b.messages(['/bacal/run/face'])]
         positions = [m.position[0] for _, _, m in b.messages(['/bacal/turntable/angle'])]
         assert b.metadata['stand_parameters'] == STAND_YAML
@@ -129,7 +131,7 @@ def test_recorder_killed_hard_loses_at_most_a_few_seconds(processes, executable,
     recorder.send_signal(signal.SIGKILL)
     recorder.wait(10)
     assert not (out / 'metadata.yaml').exists()
-    with bag.Bag(out) as b:
+    with Bag(out) as b:
         angles = [m for _, _, m in b.messages(['/bacal/turntable/angle'])]
         assert len(b.warnings) == 1 and 'writer died' in b.warnings[0]
         assert b.metadata['scenario'] == 'unit-test'
@@ -201,7 +203,7 @@ def test_recorder_refuses_an_unreadable_stand_file(processes, executable, tmp_pa
 
 
 def write_playable(directory: Path, n: int = 100, step_ns: int = 20_000_000) -> int:
-    writer = bag.BagWriter(directory)
+    writer = BagWriter(directory)
     writer.add_topic('/bacal/run/face', 'std_msgs/msg/UInt8', [LATCHED])
     writer.add_topic('/bacal/estimator/result', 'std_msgs/msg/String', [LATCHED])
     writer.add_topic('/bacal/turntable/angle', 'sensor_msgs/msg/JointState', [VOLATILE])

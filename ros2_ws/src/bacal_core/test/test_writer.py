@@ -1,0 +1,128 @@
+"""Tests of the writer: rosbag2/MCAP written as rosbag2 does, open with outside readers."""
+
+import math
+from pathlib import Path
+import sys
+
+from mcap.reader import make_reader
+import pytest
+from rclpy.serialization import serialize_message
+from rosbags.interfaces import QosDurability
+from rosbags.rosbag2 import Reader as RosbagsReader
+from rosbags.serde import SerdeError
+from sensor_msgs.msg import JointState
+import yaml
+
+from bacal_core.recording.errors import BagError
+from bacal_core.recording.schema import type_description_hash
+from bacal_core.recording.writer import BagWriter
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from bag_checks import LATCHED, TYPESTORE, write_recording  # noqa: E402, I100
+
+
+@pytest.fixture(scope='module')
+def recording(tmp_path_factory) -> tuple[Path, list[tuple]]:
+    directory = tmp_path_factory.mktemp('rec') / 'run'
+    return directory, write_recording(directory)
+
+
+def test_every_message_decodes_with_rosbags(recording):
+    directory, written = recording
+    with RosbagsReader(directory) as reader:
+        decoded = [(c.topic, t, TYPESTORE.deserialize_cdr(raw, c.msgtype))
+                   for c, t, raw in reader.messages()]
+        qos = {c.topic: c.ext.offered_qos_profiles for c in reader.connections}
+    assert len(decoded) == len(written)
+    assert qos['/bacal/run/face'][0].durability == QosDurability.TRANSIENT_LOCAL
+    assert qos['/bacal/turntable/angle'][0].durability == QosDurability.VOLATILE
+
+
+def test_every_message_reads_with_mcap_crc_validation(recording):
+    directory, written = recording
+    with open(directory / f'{directory.name}_0.mcap', 'rb') as f:
+        reader = make_reader(f, validate_crcs=True)
+        header = reader.get_header()
+        summary = reader.get_summary()
+        messages = list(reader.iter_messages())
+    assert header.profile == 'ros2'
+    assert len(messages) == len(written)
+    assert summary.statistics.chunk_count > 5
+    assert all(c.compression == 'zstd' for c in summary.chunk_indexes)
+    for schema, channel, _ in messages:
+        assert schema.encoding == 'ros2msg'
+        assert channel.message_encoding == 'cdr'
+        qos = yaml.safe_load(channel.metadata['offered_qos_profiles'])
+        assert qos[0]['reliability'] == 'reliable'
+
+
+def test_metadata_yaml_is_rosbag2_version_9(recording):
+    directory, written = recording
+    info = yaml.safe_load((directory / 'metadata.yaml').read_text())
+    info = info['rosbag2_bagfile_information']
+    assert list(info) == ['version', 'storage_identifier', 'duration', 'starting_time',
+                          'message_count', 'topics_with_message_count', 'compression_format',
+                          'compression_mode', 'relative_file_paths', 'files', 'custom_data',
+                          'ros_distro']
+    assert info['version'] == 9
+    assert info['storage_identifier'] == 'mcap'
+    assert info['ros_distro'] == 'jazzy'
+    assert info['message_count'] == len(written)
+    times = [w[1] for w in written]
+    assert info['starting_time']['nanoseconds_since_epoch'] == min(times)
+    assert info['duration']['nanoseconds'] == max(times) - min(times)
+    assert info['relative_file_paths'] == [f'{directory.name}_0.mcap']
+    assert info['files'][0]['message_count'] == len(written)
+    assert info['custom_data'] == {'software_version': 'test-1', 'scenario': 'unit'}
+    counts = {e['topic_metadata']['name']: e['message_count']
+              for e in info['topics_with_message_count']}
+    assert counts == {t: sum(1 for w in written if w[0] == t) for t in counts}
+    face = next(e['topic_metadata'] for e in info['topics_with_message_count']
+                if e['topic_metadata']['name'] == '/bacal/run/face')
+    assert face['type'] == 'std_msgs/msg/UInt8'
+    assert face['serialization_format'] == 'cdr'
+    assert face['offered_qos_profiles'] == [LATCHED]
+    assert face['type_description_hash'] == type_description_hash('std_msgs/msg/UInt8')
+    assert face['type_description_hash'].startswith('RIHS01_')
+
+
+def test_writer_refuses_to_overwrite_and_bad_arguments(tmp_path):
+    (tmp_path / 'exists').mkdir()
+    with pytest.raises(BagError, match='exists already'):
+        BagWriter(tmp_path / 'exists')
+    with pytest.raises(ValueError, match='chunk_size must be at least 1024 bytes, got 10'):
+        BagWriter(tmp_path / 'small', chunk_size=10)
+    writer = BagWriter(tmp_path / 'w')
+    with pytest.raises(ValueError, match="topic '/x' is not registered"):
+        writer.write('/x', 0, b'')
+    writer.add_topic('/x', 'std_msgs/msg/UInt8')
+    with pytest.raises(ValueError, match="topic '/x' is registered already"):
+        writer.add_topic('/x', 'std_msgs/msg/UInt8')
+    with pytest.raises(ValueError, match='log_time_ns must be >= 0, got -1'):
+        writer.write('/x', -1, b'')
+    writer.close()
+
+
+@pytest.mark.parametrize('position,velocity,effort,rosbags_ok', [
+    ([0.5], [0.0], [], False),
+    ([0.5], [], [], False),
+    ([0.5], [], [1.0], False),
+    ([0.5], [0.0], [math.nan], True),
+    ([0.5], [0.0], [0.0], True),
+])
+def test_fast_cdr_empty_float64_sequence_pitfall(position, velocity, effort, rosbags_ok):
+    """Pin which JointState shapes the rosbags reader rejects (ARCHITECTURE.md 4.4).
+
+    ``rclpy.serialization.serialize_message`` (Fast-CDR) aligns an empty float64[] to 8 bytes
+    after its length; rosbags does not, so its size check fails. The same messages as received
+    from the wire are not padded and decode (test_recorder records that shape); only bags
+    written from ``serialize_message`` output need the one-element shapes.
+    """
+    data = serialize_message(JointState(name=['turntable'], position=position,
+                                        velocity=velocity, effort=effort))
+    if rosbags_ok:
+        decoded = TYPESTORE.deserialize_cdr(data, 'sensor_msgs/msg/JointState')
+        assert list(decoded.position) == position
+    else:
+        with pytest.raises(SerdeError, match='CDR message size mismatch'):
+            TYPESTORE.deserialize_cdr(data, 'sensor_msgs/msg/JointState')
