@@ -1,8 +1,8 @@
 """
-Stand geometry and forward model of the two-face method (METHOD.md sections 1 and 2).
+Stand geometry and forward model of the two-face method (docs/method.md §1-§2).
 
 Internal units: accelerations in g0, scale errors dimensionless, angles rad, k in 1/g0.
-The 24-parameter order is `bacal_core.units.PARAMETER_NAMES`.
+The 24-parameter order and the blocks are `bacal_core.parameters`.
 """
 
 from dataclasses import dataclass, field
@@ -12,9 +12,10 @@ from typing import Mapping, Optional
 import numpy as np
 import numpy.typing as npt
 
-from bacal_core.geometry import exp_so3, rot_x, rot_y, rot_z
-from bacal_core.units import (ARCSEC, from_report, G0, INDEX, N_PARAMETERS, PARAMETER_NAMES,
-                              to_report)
+from bacal_core.geometry import check_rotation, exp_so3, rot_x, rot_y, rot_z
+from bacal_core.parameters import (BLOCKS, from_report, INDEX, N_PARAMETERS, PARAMETER_NAMES,
+                                   to_report)
+from bacal_core.units import ARCSEC, G0
 
 Array = npt.NDArray[np.float64]
 
@@ -36,7 +37,7 @@ def _finite(name: str, value: float) -> float:
 @dataclass(frozen=True)
 class Stand:
     """
-    Known stand quantities of one run (METHOD.md sections 1.3, 1.6, 4.2).
+    Known stand quantities of one run (docs/method.md §1.3, §1.6, §4.2).
 
     Attributes
     ----------
@@ -90,7 +91,7 @@ class Stand:
     def from_report(cls, *, gamma_deg: float, delta_arcsec: float,
                     level_arcsec: tuple[float, float], g_local_mps2: float,
                     chi_arcsec: Optional[float] = None) -> 'Stand':
-        """Build a Stand from the stand parameters of ARCHITECTURE.md section 4.2."""
+        """Build a Stand from the stand parameters of docs/interface.md §2."""
         levels = tuple(level_arcsec)
         if len(levels) != 2:
             raise ValueError(f'level_arcsec must be [lambda_1, lambda_2], got {level_arcsec!r}')
@@ -187,61 +188,47 @@ class Parameters:
     @property
     def b(self) -> Array:
         """Biases b_x, b_y, b_z, g0."""
-        return self.vector[0:3]
+        return self.vector[BLOCKS['b']]
 
     @property
     def m(self) -> Array:
         """Scale-factor errors m_x, m_y, m_z, dimensionless."""
-        return self.vector[3:6]
+        return self.vector[BLOCKS['m']]
 
     @property
     def eta(self) -> Array:
         """Non-orthogonality angles eta_xy, eta_xz, eta_yz, rad."""
-        return self.vector[6:9]
+        return self.vector[BLOCKS['eta']]
 
     @property
     def k(self) -> Array:
         """Nonlinearities k_x, k_y, k_z, 1/g0."""
-        return self.vector[9:12]
+        return self.vector[BLOCKS['k']]
 
     @property
     def k_cross(self) -> Array:
         """Cross-couplings k_xy, k_xz, k_yx, k_yz, k_zx, k_zy, 1/g0."""
-        return self.vector[12:18]
+        return self.vector[BLOCKS['k_cross']]
 
     @property
     def e(self) -> Array:
         """Small mounting rotation e_x, e_y, e_z after R_n, rad."""
-        return self.vector[18:21]
+        return self.vector[BLOCKS['e']]
 
     @property
     def beta(self) -> Array:
         """Face-2 inter-face errors in the vertical planes beta_x, beta_y, rad."""
-        return self.vector[21:23]
+        return self.vector[BLOCKS['beta']]
 
     @property
     def chi(self) -> float:
         """Elevation of the table axis, rad."""
-        return float(self.vector[23])
+        return float(self.vector[INDEX['chi']])
 
     @property
     def C_stand_block(self) -> Array:
         """C_{O<-O_k} = R_n Exp(e): block frame to stand (face-1 realised) frame."""
         return self.R_n @ exp_so3(self.e)
-
-
-def check_rotation(name: str, R: npt.ArrayLike, tol: float = 1e-9) -> Array:
-    """Return ``R`` as an array if it is a rotation matrix, else raise ValueError naming it."""
-    m = np.array(R, dtype=float)
-    if m.shape != (3, 3):
-        raise ValueError(f'{name} must have shape (3, 3), got {m.shape}')
-    if not np.all(np.isfinite(m)):
-        raise ValueError(f'{name} must be finite, got {m.tolist()}')
-    err = float(np.max(np.abs(m @ m.T - np.eye(3))))
-    if err > tol or np.linalg.det(m) < 0:
-        raise ValueError(f'{name} must be a rotation matrix: |R R^T - I| = {err:.3g}, '
-                         f'det = {np.linalg.det(m):.9g}')
-    return m
 
 
 def _phi_array(phi: npt.ArrayLike) -> Array:
@@ -478,8 +465,9 @@ def coefficients_batch(vectors: npt.ArrayLike, R_n: npt.ArrayLike, face: int,
     v = np.asarray(vectors, dtype=float)
     if v.ndim != 2 or v.shape[1] != N_PARAMETERS:
         raise ValueError(f'vectors must have shape (P, {N_PARAMETERS}), got {v.shape}')
-    b, m, eta = v[:, 0:3], v[:, 3:6], v[:, 6:9]
-    k, kc, e, beta, chi = v[:, 9:12], v[:, 12:18], v[:, 18:21], v[:, 21:23], v[:, 23]
+    b, m, eta, k, kc, e, beta = (v[:, BLOCKS[f]]
+                                 for f in ('b', 'm', 'eta', 'k', 'k_cross', 'e', 'beta'))
+    chi = v[:, INDEX['chi']]
     k_face = np.einsum('pji,jk->pik', face_rotation(face, R_n, e, beta),
                        rot_z(stand.psi(face)).T)
     a = model_matrix(eta)

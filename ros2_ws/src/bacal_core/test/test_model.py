@@ -1,4 +1,4 @@
-"""Forward model (METHOD.md sections 1-2) against the shared test vectors and its own algebra."""
+"""Forward model (docs/method.md §1-§2) against the shared test vectors and its own algebra."""
 
 import math
 
@@ -9,7 +9,8 @@ from bacal_core.geometry import exp_so3
 from bacal_core.model import (coefficient_jacobian, coefficients_batch, generalized_coefficients,
                               harmonic_basis, harmonic_basis_derivative, Parameters, predict,
                               specific_force_block, Stand)
-from bacal_core.units import ARCSEC, G0, PARAMETER_NAMES, UG
+from bacal_core.parameters import PARAMETER_NAMES
+from bacal_core.units import ARCSEC, G0, UG
 
 
 def vector_stand(v):

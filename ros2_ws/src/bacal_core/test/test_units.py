@@ -1,47 +1,17 @@
-"""Units and the parameter order of DESIGN.md section 2."""
+"""Units: the constants and the scale of each reporting unit (docs/DESIGN.md section 2)."""
 
 import math
 
-import numpy as np
 import pytest
 
-from bacal_core.units import (ARCSEC, DRIFT_NAMES, from_report, G0, jump_names, PARAMETER_NAMES,
-                              REPORT_SCALE, report_scale_vector, REPORT_UNITS, to_report, UG)
+from bacal_core.units import ARCSEC, G0, HOUR, PPM, UG, UNIT_SCALE
 
 
-def test_parameter_order_is_the_design_order():
-    assert PARAMETER_NAMES == tuple(
-        'b_x b_y b_z m_x m_y m_z eta_xy eta_xz eta_yz k_x k_y k_z k_xy k_xz k_yx k_yz k_zx '
-        'k_zy e_x e_y e_z beta_x beta_y chi'.split())
-
-
-def test_reporting_units():
-    assert {REPORT_UNITS[n] for n in ('b_x', 'b_z')} == {'ug'}
-    assert REPORT_UNITS['m_y'] == 'ppm'
-    assert {REPORT_UNITS[n] for n in ('eta_xz', 'e_z', 'beta_y', 'chi')} == {'arcsec'}
-    assert {REPORT_UNITS[n] for n in ('k_x', 'k_zy')} == {'ug/g2'}
-    assert REPORT_UNITS['d_x'] == 'ug/h'
-    assert REPORT_UNITS['jump2_b_y'] == 'ug'
-    assert set(PARAMETER_NAMES) | set(DRIFT_NAMES) | set(jump_names(2)) <= set(REPORT_SCALE)
-
-
-def test_constants_and_round_trip():
+def test_constants():
     assert G0 == 9.80665
     assert ARCSEC == pytest.approx(4.8481368e-6, rel=1e-7)
-    assert from_report('e_x', 1.0) == ARCSEC
-    assert from_report('b_x', 250.0) == pytest.approx(250 * UG)
-    assert from_report('d_y', 3600.0) == pytest.approx(1e-6)
-    v = np.array([1.5, -2.0])
-    np.testing.assert_allclose(to_report('chi', from_report('chi', v)), v, rtol=1e-15)
-    np.testing.assert_allclose(report_scale_vector(['m_x', 'chi']), [1e-6, math.pi / 648000])
+    assert ARCSEC == math.pi / 648000
 
 
-def test_unknown_name_is_named():
-    with pytest.raises(KeyError, match="'b_w'"):
-        to_report('b_w', 1.0)
-
-
-def test_jump_names_need_a_second_face():
-    assert jump_names(2) == ('jump2_b_x', 'jump2_b_y', 'jump2_b_z')
-    with pytest.raises(ValueError, match='face must be an integer >= 2'):
-        jump_names(1)
+def test_unit_scales():
+    assert UNIT_SCALE == {'ug': UG, 'ppm': PPM, 'arcsec': ARCSEC, 'ug/g2': UG, 'ug/h': UG / HOUR}
