@@ -1,9 +1,45 @@
-"""Rotations (METHOD.md section 1.1): elementary matrices, SO(3) exponential/log, polar split."""
+"""Rotations (docs/method.md §1.1): elementary matrices, SO(3) exp/log, polar split, checks."""
 
 import numpy as np
 import numpy.typing as npt
 
 Array = npt.NDArray[np.float64]
+
+#: Default largest accepted max |R Rᵀ − I| of `check_rotation` (numerically orthonormal).
+ROTATION_TOL = 1e-9
+
+
+def check_rotation(name: str, R: npt.ArrayLike, tol: float = ROTATION_TOL) -> Array:
+    """
+    Return ``R`` as a new array if it is a rotation matrix, else raise ValueError naming it.
+
+    Parameters
+    ----------
+    name : str
+        What ``R`` is, for the message.
+    R : (3, 3) array_like
+    tol : float
+        Largest accepted max |R Rᵀ − I|.
+
+    Returns
+    -------
+    R : (3, 3) ndarray
+        A copy of the input.
+
+    """
+    m = np.array(R, dtype=float)
+    if m.shape != (3, 3):
+        raise ValueError(f'{name} must have shape (3, 3), got {m.shape}')
+    if not np.all(np.isfinite(m)):
+        raise ValueError(f'{name} must be finite, got {m.tolist()}')
+    err = float(np.max(np.abs(m @ m.T - np.eye(3))))
+    if err > tol:
+        raise ValueError(f'{name} must be a rotation matrix: not orthonormal, max |R R^T - I| '
+                         f'= {err:.3g} > {tol:g}')
+    det = float(np.linalg.det(m))
+    if det < 0:
+        raise ValueError(f'{name} must be a rotation matrix: a reflection, det = {det:.6f}')
+    return m
 
 
 def _elementary(alpha: npt.ArrayLike, axis: int) -> Array:
@@ -117,15 +153,7 @@ def log_so3(R: npt.ArrayLike) -> Array:
         Rotation vector, rad, |theta| <= pi.
 
     """
-    m = np.asarray(R, dtype=float)
-    if m.shape != (3, 3):
-        raise ValueError(f'R must have shape (3, 3), got {m.shape}')
-    if not np.all(np.isfinite(m)):
-        raise ValueError(f'R must be finite, got {m.tolist()}')
-    err = np.max(np.abs(m @ m.T - np.eye(3)))
-    if err > 1e-6 or np.linalg.det(m) < 0:
-        raise ValueError(f'R is not a rotation matrix (|R R^T - I| = {err:.3g}, '
-                         f'det = {np.linalg.det(m):.6g})')
+    m = check_rotation('R', R, tol=1e-6)
     cos = np.clip((np.trace(m) - 1.0) / 2.0, -1.0, 1.0)
     angle = float(np.arccos(cos))
     w = np.array([m[2, 1] - m[1, 2], m[0, 2] - m[2, 0], m[1, 0] - m[0, 1]])

@@ -1,4 +1,4 @@
-"""Rotation conventions of METHOD.md section 1.1."""
+"""Rotation conventions of docs/method.md §1.1."""
 
 import numpy as np
 import pytest
@@ -40,7 +40,7 @@ def test_exp_about_an_axis_is_the_elementary_rotation():
 
 
 def test_log_rejects_a_non_rotation():
-    with pytest.raises(ValueError, match='not a rotation matrix'):
+    with pytest.raises(ValueError, match='R must be a rotation matrix: a reflection'):
         log_so3(np.diag([1.0, 1.0, -1.0]))
     with pytest.raises(ValueError, match='R must be finite'):
         log_so3(np.full((3, 3), np.nan))
