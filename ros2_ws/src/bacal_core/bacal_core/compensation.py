@@ -1,4 +1,4 @@
-"""INS-side compensation (METHOD.md §8.1-§8.2): raw block outputs to stand- or G-frame force.
+"""INS-side compensation (docs/method.md §8.1-§8.2): raw block outputs to stand- or G-frame force.
 
 Per sample, with the calibrated intrinsic parameters of block k:
 
@@ -10,29 +10,17 @@ the model the estimator fits are one definition.
 """
 
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
 
 import numpy as np
 
-from bacal_core.geometry import log_so3
+from bacal_core.geometry import check_rotation, log_so3
 from bacal_core.model import block_output, model_matrix, Parameters
+from bacal_core.parameters import INTRINSIC
 from bacal_core.units import ARCSEC, G0
 
-if TYPE_CHECKING:
-    from bacal_core.files.calfile import Calibration
-
 DEFAULT_PASSES = 3
-
-
-def _rotation(C: np.ndarray, name: str) -> np.ndarray:
-    C = np.asarray(C, dtype=float)
-    if C.shape != (3, 3) or not np.all(np.isfinite(C)):
-        raise ValueError(f'{name}: expected a finite (3, 3) matrix, got shape {C.shape}')
-    err = float(np.max(np.abs(C.T @ C - np.eye(3))))
-    if err > 1e-8 or np.linalg.det(C) < 0:
-        raise ValueError(f'{name}: not a rotation matrix (max |C^T C - I| = {err:.3g}, '
-                         f'det = {np.linalg.det(C):.6f})')
-    return C
+#: Largest accepted max |C Cᵀ − I| of the alignments given (1e-8 rad ≈ 0.002″).
+ROTATION_TOL = 1e-8
 
 
 @dataclass
@@ -61,18 +49,13 @@ class Compensator:
     def __post_init__(self) -> None:
         if not isinstance(self.passes, int) or self.passes < 1:
             raise ValueError(f'passes: expected an integer >= 1, got {self.passes!r}')
-        self.C_stand_block = _rotation(self.C_stand_block, 'C_stand_block')
-        self.C_G_O = np.eye(3) if self.C_G_O is None else _rotation(self.C_G_O, 'C_G_O')
+        self.C_stand_block = check_rotation('C_stand_block', self.C_stand_block, ROTATION_TOL)
+        self.C_G_O = np.eye(3) if self.C_G_O is None \
+            else check_rotation('C_G_O', self.C_G_O, ROTATION_TOL)
         self.A = model_matrix(self.params.eta)
         self.A_inv = np.linalg.inv(self.A)
         self._intrinsic = Parameters.zeros()
-        self._intrinsic.vector[:18] = self.params.vector[:18]
-
-    @classmethod
-    def from_calibration(cls, calibration: 'Calibration', C_G_O: np.ndarray | None = None,
-                         passes: int = DEFAULT_PASSES) -> 'Compensator':
-        """Build from a ``calfile.Calibration`` (the file read back)."""
-        return cls(calibration.to_parameters(), calibration.C_stand_block, C_G_O, passes)
+        self._intrinsic.vector[INTRINSIC] = self.params.vector[INTRINSIC]
 
     @property
     def T(self) -> np.ndarray:
@@ -119,15 +102,17 @@ class Compensator:
 
 
 def factory_alignment(C_hat_G_Ok0: np.ndarray, C_k0: np.ndarray) -> np.ndarray:
-    """Return C_{G<-O} = Ĉ_{G<-O_k0} C_k0ᵀ (METHOD.md §8.1), from a master block k0, (3, 3)."""
-    return _rotation(C_hat_G_Ok0, 'C_hat_G_Ok0') @ _rotation(C_k0, 'C_k0').T
+    """Return C_{G<-O} = Ĉ_{G<-O_k0} C_k0ᵀ (docs/method.md §8.1) from a master block k0, (3, 3)."""
+    return (check_rotation('C_hat_G_Ok0', C_hat_G_Ok0, ROTATION_TOL)
+            @ check_rotation('C_k0', C_k0, ROTATION_TOL).T)
 
 
 def interchangeability_error_arcsec(C_hat_G_Ok: np.ndarray, C_G_O: np.ndarray,
                                     C_k: np.ndarray) -> float:
     """Return the angle between Ĉ_{G<-O_k} measured in the INS and C_{G<-O} C_k, in arcsec.
 
-    METHOD.md §8.2: after replacing a block it should stay within 1-2″.
+    docs/method.md §8.2: after replacing a block it should stay within 1-2″.
     """
-    D = _rotation(C_hat_G_Ok, 'C_hat_G_Ok').T @ _rotation(C_G_O, 'C_G_O') @ _rotation(C_k, 'C_k')
+    D = (check_rotation('C_hat_G_Ok', C_hat_G_Ok, ROTATION_TOL).T
+         @ check_rotation('C_G_O', C_G_O, ROTATION_TOL) @ check_rotation('C_k', C_k, ROTATION_TOL))
     return float(np.linalg.norm(log_so3(D)) / ARCSEC)

@@ -9,7 +9,8 @@ import yaml
 from bacal_core.files.calfile import (CalibrationFileError, checksum_of, format_calibration,
                                       read_calibration)
 from bacal_core.geometry import exp_so3
-from bacal_core.units import ARCSEC, PARAMETER_NAMES, REPORT_UNITS
+from bacal_core.parameters import PARAMETER_NAMES, REPORT_UNITS
+from bacal_core.units import ARCSEC
 
 TRUTH = dict(zip(PARAMETER_NAMES, [250, -180, 120, 150, -90, 210, 40, -25, 30, 12, -8, 15, 10,
                                    -6, 7, -9, 5, -4, 120, -90, 200, 15, -10, 8]))
@@ -141,14 +142,17 @@ def test_rejects_non_orthonormal_alignment():
     skewed = np.eye(3)
     skewed[0, 1] = 1e-6
     text = format_calibration(params, skewed)
-    with pytest.raises(CalibrationFileError, match=r'C_stand_block: not orthonormal: .* = 1e-06'):
+    with pytest.raises(CalibrationFileError,
+                       match=r'C_stand_block must be a rotation matrix: not orthonormal, '
+                       r'.* = 1e-06'):
         read_calibration(text)
 
 
 def test_rejects_reflection():
     params = {n: (1.0, 1.0) for n in PARAMETER_NAMES}
     text = format_calibration(params, np.diag([1.0, 1.0, -1.0]))
-    with pytest.raises(CalibrationFileError, match='a reflection, not a rotation'):
+    with pytest.raises(CalibrationFileError,
+                       match='C_stand_block must be a rotation matrix: a reflection'):
         read_calibration(text)
 
 

@@ -1,4 +1,4 @@
-"""Tests of the INS-side compensation (METHOD.md §8.1-§8.2)."""
+"""Tests of the INS-side compensation (docs/method.md §8.1-§8.2)."""
 
 import numpy as np
 import pytest
@@ -7,11 +7,12 @@ from bacal_core.compensation import Compensator, factory_alignment, interchangea
 from bacal_core.files.calfile import format_calibration, read_calibration
 from bacal_core.geometry import exp_so3
 from bacal_core.model import block_output, Parameters
-from bacal_core.units import ARCSEC, G0, PARAMETER_NAMES
+from bacal_core.parameters import PARAMETER_NAMES
+from bacal_core.units import ARCSEC, G0
 
 
 def raw_block(seed: int = 5) -> Parameters:
-    """Draw parameters of a realistic raw block (METHOD.md §7.2), degrees of misalignment."""
+    """Draw parameters of a realistic raw block (docs/method.md §7.2), degrees of misalignment."""
     rng = np.random.default_rng(seed)
     report = dict.fromkeys(PARAMETER_NAMES, 0.0)
     for n in PARAMETER_NAMES:
@@ -63,11 +64,11 @@ def test_linear_part_is_T():
     np.testing.assert_allclose(comp.g_frame(y * G0) / G0, u @ comp.T.T, rtol=0, atol=1e-15)
 
 
-def test_from_calibration_file_matches_parameters():
+def test_calibration_file_compensator_matches_parameters():
     params = raw_block()
     report = params.report()
     text = format_calibration({n: (v, 1.0) for n, v in report.items()}, params.C_stand_block)
-    comp = Compensator.from_calibration(read_calibration(text))
+    comp = read_calibration(text).compensator()
     f_stand = unit_forces(20)
     y = block_output(f_stand @ params.C_stand_block, params) * G0
     np.testing.assert_allclose(comp.stand_frame(y), f_stand * G0, rtol=0, atol=1e-11)
@@ -84,7 +85,7 @@ def test_factory_alignment_and_interchangeability():
 
 
 def test_rejects_non_rotation_alignment():
-    with pytest.raises(ValueError, match='C_stand_block: not a rotation matrix'):
+    with pytest.raises(ValueError, match='C_stand_block must be a rotation matrix'):
         Compensator(raw_block(), np.diag([1.0, 1.0, 1.001]))
 
 

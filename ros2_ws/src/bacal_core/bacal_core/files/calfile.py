@@ -1,20 +1,21 @@
 """Writer and strict reader of the calibration file ``bacal-calibration/1``.
 
-The file is YAML (ARCHITECTURE.md §4.3). Required top-level keys, in this order:
+The file is YAML (docs/interface.md §3). Required top-level keys, in this order:
 
 ``format``
     the literal ``bacal-calibration/1``.
 ``parameters``
-    a flat map ``name: {value, sigma, unit}`` in reporting units (METHOD.md §1.1); ``sigma`` is
-    the total 1σ including the consider terms of METHOD.md §6.2.
+    flat map ``name: {value, sigma, unit}`` in reporting units (docs/method.md §1.1); ``sigma`` is
+    the total 1σ including the consider terms of docs/method.md §6.2.
 ``alignment``
     ``{C_stand_block: 3x3}``: C_{O<-O_k}, v_stand = C v_block.
 ``checksum``
     the last line, ``checksum: sha256:<hex>``: SHA-256 of the UTF-8 bytes of everything before
     that line. Any edit of the file above it invalidates the file.
 
-Optional sections (METHOD.md §8.3), in this order when present: ``model`` (A, A⁻¹, C_k A⁻¹),
-``stand``, ``run``, ``estimator``, ``covariance``, ``accuracy`` (requirements pass/fail),
+Optional sections (docs/method.md §8.3), in this order when present: ``model`` (A, A⁻¹, C_k A⁻¹),
+``stand``, ``run``, ``estimator``, ``covariance``, ``accuracy`` (requirements and the one
+verdict of the calibration: ``checks`` label -> bool, ``failed`` labels, ``passed``),
 ``envelope`` (``cap_10deg``/``cap_45deg``: max_ug, rms_ug per axis), ``diagnostics``,
 ``residuals`` (per dwell: face, phi_deg, ug), ``control_test`` (same shape), ``provenance``.
 """
@@ -24,22 +25,21 @@ import hashlib
 import math
 from pathlib import Path
 import re
-from typing import Any, Mapping, TYPE_CHECKING
+from typing import Any, Mapping
 
 import numpy as np
 import yaml
 
-from bacal_core.units import PARAMETER_NAMES, REPORT_UNITS
-
-if TYPE_CHECKING:
-    from bacal_core.model import Parameters
-    from bacal_core.pipeline import CalibrationResult
+from bacal_core.compensation import Compensator, DEFAULT_PASSES
+from bacal_core.geometry import check_rotation
+from bacal_core.model import Parameters
+from bacal_core.parameters import FAMILY, PARAMETER_NAMES, REPORT_UNITS
 
 FORMAT = 'bacal-calibration/1'
 OPTIONAL_SECTIONS = ('model', 'stand', 'run', 'estimator', 'covariance', 'accuracy',
                      'envelope', 'diagnostics', 'residuals', 'control_test', 'provenance')
+#: Largest accepted max |C Cᵀ − I| of ``C_stand_block`` (1e-8 rad ≈ 0.002″).
 ORTHONORMAL_TOL = 1e-8
-"""Largest accepted max |CᵀC − I| of ``C_stand_block`` (1e-8 rad ≈ 0.002″)."""
 
 _CHECKSUM_LINE = re.compile(r'^checksum: *(\S*) *$')
 
@@ -78,17 +78,29 @@ class Calibration:
         """Return the parameter names in file order."""
         return list(self.values)
 
-    def to_parameters(self) -> 'Parameters':
+    def to_parameters(self) -> Parameters:
         """Return model parameters equivalent to the file for ``model.predict``.
 
         The mounting rotation is carried entirely by ``R_n = C_stand_block`` and ``e`` is zero,
         which gives the same ``C_{F1<-O} = R_n Exp(e)`` as the estimator's pair.
         """
-        from bacal_core.model import Parameters
         report = {name: self.values[name] for name in PARAMETER_NAMES}
-        for name in ('e_x', 'e_y', 'e_z'):
+        for name in FAMILY['e'].names:
             report[name] = 0.0
         return Parameters.from_report(report, R_n=self.C_stand_block.copy())
+
+    def compensator(self, C_G_O: np.ndarray | None = None,
+                    passes: int = DEFAULT_PASSES) -> Compensator:
+        """Return the INS-side compensation of this calibration (`compensation.Compensator`).
+
+        Parameters
+        ----------
+        C_G_O : (3, 3) ndarray, optional
+            C_{G<-O}, the factory stand-to-gyro-unit alignment; identity if not given.
+        passes : int
+            Fixed-point passes for the nonlinearity.
+        """
+        return Compensator(self.to_parameters(), self.C_stand_block, C_G_O, passes)
 
 
 def _plain(value: Any, where: str) -> Any:
@@ -166,13 +178,6 @@ def format_calibration(parameters: Mapping[str, tuple[float, float]],
     body += yaml.safe_dump(doc, sort_keys=False, default_flow_style=None, allow_unicode=True,
                            width=99)
     return body + f'checksum: {checksum_of(body)}\n'
-
-
-def write_calibration(result: 'CalibrationResult') -> str:
-    """Return the calibration file text of a calibration result (``calibrate()``)."""
-    parameters = {name: (float(v), float(s))
-                  for name, v, s in zip(result.names, result.value, result.sigma)}
-    return format_calibration(parameters, result.C_stand_block, result.file_sections())
 
 
 def _fail(key: str, problem: str) -> CalibrationFileError:
@@ -286,10 +291,7 @@ def _read_alignment(alignment: Any) -> np.ndarray:
         raise _fail(key, f'expected a 3x3 list of lists, got {rows!r}')
     C = np.array([[_finite_number(v, f'{key}[{i}][{j}]') for j, v in enumerate(r)]
                   for i, r in enumerate(rows)])
-    err = float(np.max(np.abs(C.T @ C - np.eye(3))))
-    if err > ORTHONORMAL_TOL:
-        raise _fail(key, f'not orthonormal: max |C^T C - I| = {err:.3g} > {ORTHONORMAL_TOL:g}')
-    det = float(np.linalg.det(C))
-    if det < 0:
-        raise _fail(key, f'a reflection, not a rotation: det = {det:.6f}')
-    return C
+    try:
+        return check_rotation(key, C, ORTHONORMAL_TOL)
+    except ValueError as exc:
+        raise CalibrationFileError(str(exc)) from None
