@@ -1,17 +1,21 @@
-"""The two-step estimator and its LM cross-check (METHOD.md sections 3.2, 4, 6.5)."""
+"""The two-step estimator and its LM cross-check (docs/method.md §3.2, §4, §6.5)."""
 
 import dataclasses
 import math
 
 import numpy as np
+import numpy.typing as npt
 import pytest
 
 from bacal_core.geometry import exp_so3, log_so3
-from bacal_core.method.solver import (estimate, estimate_lm, EstimationError, EstimatorOptions,
-                                      first_order_solution, normal_covariance)
+from bacal_core.method.crosscheck import estimate_lm
+from bacal_core.method.solver import (estimate, EstimationError, EstimatorOptions,
+                                      normal_covariance)
 from bacal_core.model import generalized_coefficients, Parameters, predict, Stand
+from bacal_core.parameters import (DRIFT_NAMES, INDEX, jump_names, N_PARAMETERS,
+                                   PARAMETER_NAMES)
 from bacal_core.run.dwell import Dwell, RunData
-from bacal_core.units import ARCSEC, DRIFT_NAMES, G0, jump_names, PARAMETER_NAMES, UG
+from bacal_core.units import ARCSEC, G0, UG
 
 LOW = np.arange(-45.0, 45.0 + 1e-9, 15.0)
 HIGH = LOW + 180.0
@@ -134,7 +138,8 @@ def random_axis(seed):
 def test_converges_from_nominal_within_five_iterations(method_vectors, angle_deg, seed):
     R = exp_so3(random_axis(seed) * math.radians(angle_deg))
     truth = vector_truth(method_vectors, R_n=R)
-    est = estimate(simulate(truth, vector_stand(method_vectors), seed))
+    est = estimate(simulate(truth, vector_stand(method_vectors), seed),
+                   EstimatorOptions(initializer='nominal'))
     assert est.converged and not est.restarted
     assert len(est.iterations) <= 5
     z = (est.value[:18] - truth_report(method_vectors)[:18]) / est.sigma[:18]
@@ -162,17 +167,17 @@ def test_divergence_falls_back_to_the_polar_initializer(method_vectors):
     R = exp_so3(random_axis(100) * math.radians(90.0))
     truth = vector_truth(method_vectors, R_n=R)
     run = simulate(truth, vector_stand(method_vectors), 0)
-    est = estimate(run)
+    est = estimate(run, EstimatorOptions(initializer='nominal'))
     assert est.restarted and est.initializer == 'polar' and est.converged
     chi2 = [it['chi2'] for it in est.iterations]
     assert any(b > a for a, b in zip(chi2, chi2[1:]))
-    stuck = estimate(run, EstimatorOptions(fallback=False))
+    stuck = estimate(run, EstimatorOptions(initializer='nominal', fallback=False))
     assert not stuck.converged and not stuck.restarted
 
 
 @pytest.mark.parametrize('seed, options', [
     (21, {}),
-    (22, {'kalman': 'information'}),
+    (22, {'kalman': 'filterpy', 'initializer': 'nominal'}),
     (23, {'drift': True}),
     (24, {'chi_mode': 'fixed'}),
 ])
@@ -332,9 +337,10 @@ def test_error_nan_option(good_run):
 def test_error_singular_design_gamma_zero(method_vectors):
     stand = Stand(gamma=0.0, delta=0.0, g_ratio=method_vectors['G_local_over_g0'])
     run = simulate(vector_truth(method_vectors), stand, 42)
+    # From nominal: the polar initializer already fails on the singular gain matrix.
     with pytest.raises(EstimationError, match=r'singular design: rank 1[0-9] of 24 unknowns; the '
                        r'data carry no information on m_x, k_x, k_xy, k_xz, k_yx, k_zx'):
-        estimate(run, EstimatorOptions(kalman='information'))
+        estimate(run, EstimatorOptions(initializer='nominal'))
 
 
 def test_error_singular_design_names_the_combination(method_vectors):
@@ -387,6 +393,84 @@ def test_noise_only_nees_over_random_truths():
         nees.append(err @ np.linalg.solve(est.covariance, err))
     # mean of chi^2(24): 24 +- 3 standard errors sqrt(2 * 24 / runs)
     assert abs(np.mean(nees) - 24.0) < 3.0 * math.sqrt(48.0 / runs)
+
+
+def first_order_solution(coefficients: dict[int, npt.ArrayLike], stand: Stand) -> Parameters:
+    """
+    Solve step (b) in closed form to first order (section 4.5, b1), for R_n = I.
+
+    Each redundant pair is averaged with equal weight. The result is accurate to second order
+    in the small quantities (about 1 ppm / 0.1" / 0.1 ug for raw-block sizes); production uses
+    the weighted exact solve of `estimate`. Here it cross-checks the exact map (2.2).
+
+    Parameters
+    ----------
+    coefficients : dict int -> (3, 5) array_like
+        Generalized coefficients C^j of faces 1 and 2, g0 units, rows x, y, z, columns
+        1, sin phi, cos phi, sin 2phi, cos 2phi.
+    stand : Stand
+        gamma, Delta, lambdas and G are used.
+
+    Returns
+    -------
+    params : Parameters
+        First-order solution, with R_n = I.
+
+    """
+    try:
+        C1, C2 = (np.asarray(coefficients[j], dtype=float) for j in (1, 2))
+    except KeyError as exc:
+        raise EstimationError(f'coefficients of face {exc.args[0]} are missing') from None
+    for j, cj in ((1, C1), (2, C2)):
+        if cj.shape != (3, 5) or not np.all(np.isfinite(cj)):
+            raise EstimationError(f'coefficients[{j}] must be finite with shape (3, 5), '
+                                  f'got {cj.tolist()}')
+    g, s, c = stand.g_ratio, math.sin(stand.gamma), math.cos(stand.gamma)
+    if s * c < 1e-9:
+        raise EstimationError(f'singular design: gamma = {stand.gamma!r} rad leaves X or Y '
+                              'without gravity')
+    delta, (l1, l2) = stand.delta, stand.lambdas
+    x, y, z = 0, 1, 2
+    const, sin1, cos1, sin2, cos2 = range(5)
+    v = np.zeros(N_PARAMETERS)
+
+    def put(name: str, value: float) -> float:
+        v[INDEX[name]] = value
+        return value
+
+    put('m_z', (C1[z, cos1] + C2[z, cos1]) / (2 * g) - 1)
+    put('k_z', (C1[z, cos2] + C2[z, cos2]) / g ** 2)
+    put('b_z', 0.5 * (C1[z, const] - C1[z, cos2] + C2[z, const] - C2[z, cos2]))
+    put('k_zx', (C1[z, sin2] - C2[z, sin2]) / (g * g * s))
+    put('k_zy', (C1[z, sin2] + C2[z, sin2]) / (g * g * c))
+    put('k_xz', (C1[x, sin2] - C2[x, sin2]) / (g * g * s))
+    put('k_yz', (C1[y, sin2] + C2[y, sin2]) / (g * g * c))
+    put('k_x', -(C1[x, cos2] + C2[x, cos2]) / (g * g * s * s))
+    put('k_xy', -(C1[x, cos2] - C2[x, cos2]) / (g * g * s * c))
+    put('k_y', -(C1[y, cos2] + C2[y, cos2]) / (g * g * c * c))
+    put('k_yx', -(C1[y, cos2] - C2[y, cos2]) / (g * g * s * c))
+    d1, d2 = C1[y, const] + C1[y, cos2], C2[y, const] + C2[y, cos2]
+    put('b_y', (d1 + d2) / 2)
+    chi = put('chi', (d2 - d1) / (2 * g * s))
+    put('b_x', 0.5 * (C1[x, const] + C1[x, cos2] + C2[x, const] + C2[x, cos2]) - g * c * chi)
+    s1x, s2x, s1y, s2y = C1[x, sin1], C2[x, sin1], C1[y, sin1], C2[y, sin1]
+    alpha = (s1x + s2x) / (2 * g * c) + delta / 2
+    zeta = (s2y - s1y) / (2 * g * s) + delta / 2
+    put('e_z', (alpha + zeta) / 2)
+    put('eta_xy', zeta - alpha)
+    put('m_x', (s1x - s2x - g * c * delta) / (2 * g * s) - 1)
+    put('m_y', (s1y + s2y + g * s * delta) / (2 * g * c) - 1)
+    u, w = C1[x, cos1] / g - s * l1, C1[y, cos1] / g - c * l1
+    u2, w2 = C2[x, cos1] / g + s * l2, C2[y, cos1] / g - c * l2
+    one = -(C1[z, sin1] / g + l1) - c * w - s * u
+    two = C2[z, sin1] / g + l2 + c * w2 - s * u2
+    eta_xz = put('eta_xz', (one + two) / (2 * s))
+    eta_yz = put('eta_yz', (one - two) / (2 * c))
+    e_y = put('e_y', -u - eta_xz / 2)
+    e_x = put('e_x', w + eta_yz / 2)
+    put('beta_y', -u2 - eta_xz / 2 - e_y)
+    put('beta_x', w2 + eta_yz / 2 - e_x)
+    return Parameters(v)
 
 
 def test_first_order_closed_form_agrees_to_second_order(method_vectors):

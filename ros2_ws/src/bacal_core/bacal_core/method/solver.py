@@ -1,48 +1,53 @@
 """
-The two-step iterative estimator (METHOD.md sections 4.3-4.6) and its LM cross-check (4.7).
+The two-step iterative estimator (docs/method.md §4.3-§4.6).
 
 Step (a) fits, per face, corrections to the generalized coefficients with a linear Kalman
 filter (`bacal_core.method.kalman`); step (b) solves the weighted linear system over both faces
 with the Jacobian of the exact coefficient map (2.2); the mounting rotation is re-based after
-every step. `estimate_lm` minimises the same weighted residuals of the raw averaged outputs in a
-single Levenberg-Marquardt problem.
+every step. The problem of one run (unknowns, prediction, noise) is `problem.RunModel`; the
+single-step LM cross-check (section 4.7) is `crosscheck.estimate_lm`, built from the steps here
+(`prepare`, `starting_point`, `rebase`, `apply_step`, `step_a`, `finish`).
 
 Unknowns are the 24 parameters of `PARAMETER_NAMES`, plus, when enabled, a per-channel linear
 drift d_x, d_y, d_z (continuous over both faces, ug/h, reference time = mean dwell time) and,
 with ``chi_mode='fixed'``, the face-2 bias jumps jump2_b_x, jump2_b_y, jump2_b_z (ug); then chi
-is held at ``stand.chi_known`` (METHOD.md section 3.1: with chi known all three jumps are
+is held at ``stand.chi_known`` (docs/method.md §3.1: with chi known all three jumps are
 identifiable).
+
+`EstimatorOptions()` holds the production defaults: the estimator node, replay, the pipeline
+and the Monte Carlo acceptance all run with them (the stand parameter table reads them).
+
+The module is somewhat over 500 lines because the option and input checks, both initializers
+and the guarded normal-equation solve belong to this one iteration and are used nowhere else.
 """
 
 from dataclasses import dataclass, field
 import math
-from typing import Any, Callable, Optional
+from typing import Any, Optional
 
 import numpy as np
 import numpy.typing as npt
-from scipy.optimize import least_squares
 
-from bacal_core.geometry import exp_so3, log_so3, polar, rot_x, rot_y, rot_z
+from bacal_core.geometry import check_rotation, exp_so3, log_so3, polar, rot_x, rot_y, rot_z
 from bacal_core.method import kalman
-from bacal_core.model import (check_rotation, coefficient_jacobian, coefficients_batch,
-                              harmonic_basis_derivative, INDEX, Parameters, predict, Stand)
+from bacal_core.method.problem import DEGREE, RunModel
+from bacal_core.model import Parameters, Stand
+from bacal_core.parameters import (BLOCKS, DRIFT_NAMES, INDEX, jump_names, N_PARAMETERS,
+                                   PARAMETER_NAMES)
 from bacal_core.run.dwell import RunData
-from bacal_core.units import (ARCSEC, DRIFT_NAMES, G0, HOUR, jump_names, N_PARAMETERS,
-                              PARAMETER_NAMES, report_scale_vector, UG)
+from bacal_core.units import ARCSEC, UG
 
 Array = npt.NDArray[np.float64]
 
 INITIALIZERS = ('nominal', 'polar')
 CHI_MODES = ('estimate', 'fixed')
-#: Harmonic degree of the exact model (section 2.2).
-DEGREE = 2
 #: Fewest distinct table angles per face: a degree-2 trigonometric polynomial has 5 terms.
 MIN_DISTINCT_ANGLES = 2 * DEGREE + 1
 #: Angles closer than this are the same position when counting distinct angles, rad (0.2").
 DISTINCT_ANGLE_TOL = 1e-6
 #: Relative eigenvalue below which the normal matrix of step (b) is singular.
 SINGULAR_RTOL = 1e-10
-_E = slice(INDEX['e_x'], INDEX['e_z'] + 1)
+_E = BLOCKS['e']
 
 
 class EstimationError(ValueError):
@@ -52,7 +57,7 @@ class EstimationError(ValueError):
 @dataclass
 class EstimatorOptions:
     """
-    Options of `estimate` and `estimate_lm`.
+    Options of `estimate` and `crosscheck.estimate_lm`; the defaults are production's.
 
     Attributes
     ----------
@@ -79,14 +84,14 @@ class EstimatorOptions:
 
     """
 
-    initializer: str = 'nominal'
+    initializer: str = 'polar'
     max_iterations: int = 10
     step_tol: float = 1e-3
     chi2_rel_tol: float = 1e-6
     sigma_phi_arcsec: float = 0.2
     drift: bool = False
     chi_mode: str = 'estimate'
-    kalman: str = 'filterpy'
+    kalman: str = 'information'
     R_n: Optional[Any] = None
     fallback: bool = True
 
@@ -94,7 +99,7 @@ class EstimatorOptions:
 @dataclass
 class Estimate:
     """
-    Result of `estimate` or `estimate_lm`.
+    Result of `estimate` or `crosscheck.estimate_lm`.
 
     Attributes
     ----------
@@ -188,97 +193,8 @@ class Estimate:
         h : (N, 3) ndarray
 
         """
-        model = _Model(run, stand or run.stand, self.names, self.t_ref)
+        model = RunModel(run, stand or run.stand, self.names, self.t_ref)
         return model.predict_direct(self.params, self.extensions)
-
-
-class _Model:
-    """Indexing and prediction of one run for a fixed set of unknowns."""
-
-    def __init__(self, run: RunData, stand: Stand, names: list[str], t_ref: float) -> None:
-        self.run = run
-        self.stand = stand
-        self.names = names
-        self.n = len(names)
-        self.scale = report_scale_vector(names)
-        self.t_ref = t_ref
-        self.drift = [names.index(n) for n in DRIFT_NAMES] if DRIFT_NAMES[0] in names else []
-        jn = jump_names(2)
-        self.jumps = [names.index(n) for n in jn] if jn[0] in names else []
-        self.faces = stand.faces
-        self.index = {j: run.face_indices(j) for j in self.faces}
-        dwells = run.dwells
-        self.phi = {j: np.array([dwells[i].phi for i in self.index[j]]) for j in self.faces}
-        self.t = {j: np.array([dwells[i].t_mid for i in self.index[j]]) for j in self.faces}
-        self.t_face = {j: float(np.mean(self.t[j])) for j in self.faces}
-        self.y_ug = {j: np.array([dwells[i].y for i in self.index[j]]) / (G0 * UG)
-                     for j in self.faces}
-        self.cov_ug = {j: np.array([dwells[i].cov for i in self.index[j]]) / (G0 * UG) ** 2
-                       for j in self.faces}
-        self.H = {j: kalman.face_design(self.phi[j], self.t[j] if self.drift else None,
-                                        self.t_face[j], DEGREE) for j in self.faces}
-        self.dF = {j: harmonic_basis_derivative(self.phi[j], DEGREE) for j in self.faces}
-        self._last: dict[int, tuple[tuple[int, bytes, bytes], Array]] = {}
-
-    def base_coefficients(self, j: int, params: Parameters) -> Array:
-        """Return the (3, 5) coefficients of face j, ug, remembering the last point per face."""
-        key = (j, params.vector.tobytes(), params.R_n.tobytes())
-        cached = self._last.get(j)
-        if cached is not None and cached[0] == key:
-            return cached[1]
-        c = coefficients_batch(params.vector[None, :], params.R_n, j, self.stand)[0] / UG
-        c.setflags(write=False)
-        self._last[j] = (key, c)
-        return c
-
-    def coefficients(self, j: int, params: Parameters, ext: Array) -> Array:
-        """Return the extended coefficient vector of face j, ug (drift slopes ug/h)."""
-        return self._extend(j, self.base_coefficients(j, params).ravel(), ext)
-
-    def _extend(self, j: int, c15: Array, ext: Array) -> Array:
-        c = c15.copy()
-        nb = 2 * DEGREE + 1
-        const = [0, nb, 2 * nb]
-        if self.drift:
-            d = ext[[i - N_PARAMETERS for i in self.drift]] / UG  # ug/s
-            c[const] += d * (self.t_face[j] - self.t_ref)
-            c = np.concatenate([c, d * HOUR])
-        if self.jumps and j == 2:
-            c[const] += ext[[i - N_PARAMETERS for i in self.jumps]] / UG
-        return c
-
-    def jacobian(self, j: int, params: Parameters) -> Array:
-        """Return d c_j / d unknowns, ug (or ug/h) per reporting unit, (15 [+3], n)."""
-        base = coefficient_jacobian(j, params, self.stand) / UG * self.scale[:N_PARAMETERS]
-        nb = 2 * DEGREE + 1
-        rows = base.shape[0] + (3 if self.drift else 0)
-        J = np.zeros((rows, self.n))
-        J[:base.shape[0], :N_PARAMETERS] = base
-        for ch, col in enumerate(self.drift):
-            J[ch * nb, col] = (self.t_face[j] - self.t_ref) / HOUR
-            J[3 * nb + ch, col] = 1.0
-        if j == 2:
-            for ch, col in enumerate(self.jumps):
-                J[ch * nb, col] = 1.0
-        return J
-
-    def noise(self, j: int, params: Parameters, sigma_phi: float) -> Array:
-        """Return R_k = cov_k + sigma_phi^2 dy/dphi dy/dphi^T per dwell of face j, ug^2."""
-        dy = self.dF[j] @ self.base_coefficients(j, params).T
-        return self.cov_ug[j] + sigma_phi ** 2 * np.einsum('ka,kb->kab', dy, dy)
-
-    def predict_direct(self, params: Parameters, ext: Array) -> Array:
-        """Return h per dwell from eqs. (1.1)+(2.1) plus extensions, ug, run.dwells order."""
-        out = np.zeros((len(self.run.dwells), 3))
-        for j in self.faces:
-            h = predict(self.phi[j], j, params, self.stand) / UG
-            if self.drift:
-                d = ext[[i - N_PARAMETERS for i in self.drift]] / UG
-                h = h + np.outer(self.t[j] - self.t_ref, d)
-            if self.jumps and j == 2:
-                h = h + ext[[i - N_PARAMETERS for i in self.jumps]] / UG
-            out[self.index[j]] = h
-        return out
 
 
 def _unknown_names(options: EstimatorOptions) -> list[str]:
@@ -361,7 +277,7 @@ def _nominal_R(options: EstimatorOptions) -> Array:
     return np.eye(3) if options.R_n is None else check_rotation('options.R_n', options.R_n, 1e-6)
 
 
-def _polar_start(model: _Model, chi0: float) -> Parameters:
+def _polar_start(model: RunModel, chi0: float) -> Parameters:
     """Start from option 1 (section 4.3): fit y = b + G_m f_F, split G_m = P U, R_n = U^T."""
     stand = model.stand
     rows, ys = [], []
@@ -380,8 +296,8 @@ def _polar_start(model: _Model, chi0: float) -> Parameters:
         raise EstimationError(f'polar initializer failed: the fitted gain matrix is not a '
                               f'scaled rotation ({exc})') from None
     v = np.zeros(N_PARAMETERS)
-    v[0:3] = coef[0]
-    v[3:6] = np.diag(P) - 1.0
+    v[BLOCKS['b']] = coef[0]
+    v[BLOCKS['m']] = np.diag(P) - 1.0
     v[INDEX['eta_xy']] = -(P[0, 1] + P[1, 0])
     v[INDEX['eta_xz']] = -(P[0, 2] + P[2, 0])
     v[INDEX['eta_yz']] = -(P[1, 2] + P[2, 1])
@@ -389,7 +305,8 @@ def _polar_start(model: _Model, chi0: float) -> Parameters:
     return Parameters(v, U.T)
 
 
-def _start(model: _Model, options: EstimatorOptions, initializer: str) -> Parameters:
+def starting_point(model: RunModel, options: EstimatorOptions, initializer: str) -> Parameters:
+    """Return the start of the iteration: option 0 ('nominal') or 1 ('polar'), section 4.3."""
     chi0 = model.stand.chi_known if model.stand.chi_known is not None \
         and options.chi_mode == 'fixed' else 0.0
     if initializer == 'polar':
@@ -399,7 +316,8 @@ def _start(model: _Model, options: EstimatorOptions, initializer: str) -> Parame
     return p
 
 
-def _rebase(params: Parameters) -> Parameters:
+def rebase(params: Parameters) -> Parameters:
+    """Return the same orientation with R_n = R_n Exp(e) (re-orthonormalised) and e = 0."""
     R = params.R_n @ exp_so3(params.e)
     u, _, vt = np.linalg.svd(R)
     v = params.vector.copy()
@@ -414,8 +332,9 @@ def _free_mask(names: list[str], options: EstimatorOptions) -> Array:
     return free
 
 
-def _apply(params: Parameters, ext: Array, step_report: Array, model: _Model,
-           free: Array) -> tuple[Parameters, Array]:
+def apply_step(params: Parameters, ext: Array, step_report: Array, model: RunModel,
+               free: Array) -> tuple[Parameters, Array]:
+    """Return parameters and extensions moved by a step of the free unknowns, reporting units."""
     full = np.zeros(model.n)
     full[free] = step_report
     full *= model.scale
@@ -491,8 +410,21 @@ def normal_covariance(jacobian: npt.ArrayLike, noise_weights: npt.ArrayLike,
     return _solve_normal(0.5 * (A + A.T), np.zeros(len(names)), names)[1]
 
 
-def _step_a(model: _Model, params: Parameters, ext: Array, sigma_phi: float,
-            method: str) -> tuple[dict[int, kalman.CoefficientFit], dict[int, Array], float]:
+def step_a(model: RunModel, params: Parameters, ext: Array, sigma_phi: float,
+           method: str) -> tuple[dict[int, kalman.CoefficientFit], dict[int, Array], float]:
+    """
+    Fit the per-face coefficient corrections at ``params`` (step (a), section 4.4).
+
+    Returns
+    -------
+    fits : dict face -> kalman.CoefficientFit
+        Corrections and their information, ug.
+    coefficients : dict face -> (15,) or (18,) ndarray
+        The coefficients at ``params`` the corrections refer to, ug.
+    chi2 : float
+        Sum of r^T R^-1 r at ``params``.
+
+    """
     fits, coeffs = {}, {}
     chi2 = 0.0
     for j in model.faces:
@@ -508,7 +440,7 @@ def _step_a(model: _Model, params: Parameters, ext: Array, sigma_phi: float,
     return fits, coeffs, chi2
 
 
-def _chi2(model: _Model, params: Parameters, ext: Array, sigma_phi: float) -> float:
+def _chi2(model: RunModel, params: Parameters, ext: Array, sigma_phi: float) -> float:
     total = 0.0
     for j in model.faces:
         z = model.y_ug[j] - model.H[j] @ model.coefficients(j, params, ext)
@@ -517,19 +449,19 @@ def _chi2(model: _Model, params: Parameters, ext: Array, sigma_phi: float) -> fl
     return total
 
 
-def _two_step(model: _Model, options: EstimatorOptions, start: Parameters,
+def _two_step(model: RunModel, options: EstimatorOptions, start: Parameters,
               free: Array) -> tuple[Parameters, Array, list[dict[str, Any]], bool, bool,
                                     dict[int, kalman.CoefficientFit], dict[int, Array]]:
     """Iterate steps (a) and (b); return params, ext, iterations, converged, diverged, ..."""
     sigma_phi = options.sigma_phi_arcsec * ARCSEC
     names = [n for n, f in zip(model.names, free) if f]
-    params, ext = _rebase(start), np.zeros(model.n - N_PARAMETERS)
+    params, ext = rebase(start), np.zeros(model.n - N_PARAMETERS)
     iterations: list[dict[str, Any]] = []
     increases = 0
     fits: dict[int, kalman.CoefficientFit] = {}
     coeffs: dict[int, Array] = {}
     for it in range(1, options.max_iterations + 1):
-        fits, coeffs, chi2_before = _step_a(model, params, ext, sigma_phi, options.kalman)
+        fits, coeffs, chi2_before = step_a(model, params, ext, sigma_phi, options.kalman)
         A = np.zeros((len(names), len(names)))
         g = np.zeros(len(names))
         for j in model.faces:
@@ -538,8 +470,8 @@ def _two_step(model: _Model, options: EstimatorOptions, start: Parameters,
             A += J.T @ WJ
             g += WJ.T @ fits[j].x
         step, cov = _solve_normal(0.5 * (A + A.T), g, names)
-        params, ext = _apply(params, ext, step, model, free)
-        params = _rebase(params)
+        params, ext = apply_step(params, ext, step, model, free)
+        params = rebase(params)
         chi2 = _chi2(model, params, ext, sigma_phi)
         ratio = float(np.max(np.abs(step) / np.sqrt(np.diag(cov))))
         iterations.append({'iteration': it, 'max_step_over_sigma': ratio, 'chi2': chi2})
@@ -552,10 +484,11 @@ def _two_step(model: _Model, options: EstimatorOptions, start: Parameters,
     return params, ext, iterations, False, False, fits, coeffs
 
 
-def _finish(model: _Model, options: EstimatorOptions, params: Parameters, ext: Array,
-            free: Array, iterations: list[dict[str, Any]], converged: bool,
-            fits: dict[int, kalman.CoefficientFit], coeffs: dict[int, Array], method: str,
-            initializer: str, restarted: bool) -> Estimate:
+def finish(model: RunModel, options: EstimatorOptions, params: Parameters, ext: Array,
+           free: Array, iterations: list[dict[str, Any]], converged: bool,
+           fits: dict[int, kalman.CoefficientFit], coeffs: dict[int, Array], method: str,
+           initializer: str, restarted: bool) -> Estimate:
+    """Return the `Estimate` at a solution: residuals, Jacobian, weights and covariance."""
     sigma_phi = options.sigma_phi_arcsec * ARCSEC
     n_dwell = len(model.run.dwells)
     jac = np.zeros((n_dwell, 3, model.n))
@@ -593,12 +526,13 @@ def _finish(model: _Model, options: EstimatorOptions, params: Parameters, ext: A
         initializer=initializer, restarted=restarted, extensions=ext.copy())
 
 
-def _prepare(run: RunData, options: EstimatorOptions) -> tuple[_Model, Array]:
+def prepare(run: RunData, options: EstimatorOptions) -> tuple[RunModel, Array]:
+    """Check the options and the run; return the run's problem and the free-unknown mask."""
     _check_options(options)
     stand = _check_run(run, options)
     names = _unknown_names(options)
     t_ref = float(np.mean([d.t_mid for d in run.dwells]))
-    model = _Model(run, stand, names, t_ref)
+    model = RunModel(run, stand, names, t_ref)
     return model, _free_mask(names, options)
 
 
@@ -624,177 +558,17 @@ def estimate(run: RunData, options: Optional[EstimatorOptions] = None) -> Estima
 
     """
     options = options or EstimatorOptions()
-    model, free = _prepare(run, options)
+    model, free = prepare(run, options)
     initializer = options.initializer
-    start = _start(model, options, initializer)
+    start = starting_point(model, options, initializer)
     params, ext, iterations, converged, diverged, fits, coeffs = \
         _two_step(model, options, start, free)
     restarted = False
     if diverged and options.fallback and initializer != 'polar':
         initializer, restarted = 'polar', True
-        start = _start(model, options, initializer)
+        start = starting_point(model, options, initializer)
         params, ext, more, converged, diverged, fits, coeffs = \
             _two_step(model, options, start, free)
         iterations = iterations + more
-    return _finish(model, options, params, ext, free, iterations, converged, fits, coeffs,
-                   'two-step', initializer, restarted)
-
-
-def estimate_lm(run: RunData, options: Optional[EstimatorOptions] = None,
-                tol: float = 1e-14, max_passes: int = 4) -> Estimate:
-    """
-    Estimate by single-step Levenberg-Marquardt on the raw averaged data (section 4.7).
-
-    Minimises sum_k r_k^T R_k^-1 r_k over the unknowns in reporting units (scipy
-    ``least_squares(method='lm')`` on whitened residuals of eqs. (1.1)+(2.1)). R_k carries the
-    table-angle term evaluated at the current solution, so it is refreshed in up to
-    ``max_passes`` outer passes until the solution stops moving.
-
-    Parameters
-    ----------
-    run : RunData
-    options : EstimatorOptions, optional
-        initializer, sigma_phi_arcsec, drift, chi_mode and R_n are used.
-    tol : float
-        xtol, ftol and gtol of the LM solver.
-    max_passes : int
-        Outer passes refreshing R_k.
-
-    Returns
-    -------
-    Estimate
-        ``iterations`` holds one entry per pass (function evaluations as 'nfev').
-
-    """
-    options = options or EstimatorOptions()
-    model, free = _prepare(run, options)
-    start = _rebase(_start(model, options, options.initializer))
-    sigma_phi = options.sigma_phi_arcsec * ARCSEC
-    n_dwell = len(run.dwells)
-    y = np.zeros((n_dwell, 3))
-    for j in model.faces:
-        y[model.index[j]] = model.y_ug[j]
-    names = [n for n, f in zip(model.names, free) if f]
-
-    def unpack(x: Array) -> tuple[Parameters, Array]:
-        return _apply(start, np.zeros(model.n - N_PARAMETERS), x, model, free)
-
-    params, ext = start, np.zeros(model.n - N_PARAMETERS)
-    x = np.zeros(len(names))
-    iterations: list[dict[str, Any]] = []
-    converged = False
-    for npass in range(1, max_passes + 1):
-        chol_inv = np.zeros((n_dwell, 3, 3))
-        for j in model.faces:
-            L = np.linalg.cholesky(model.noise(j, params, sigma_phi))
-            chol_inv[model.index[j]] = np.linalg.inv(L)
-
-        def residual(xv: Array, ci: Array = chol_inv) -> Array:
-            p, e = unpack(xv)
-            return np.einsum('kab,kb->ka', ci, y - model.predict_direct(p, e)).ravel()
-
-        def jacobian(xv: Array, ci: Array = chol_inv) -> Array:
-            p, _ = unpack(xv)
-            out = np.zeros((n_dwell, 3, len(names)))
-            for j in model.faces:
-                Jc = model.jacobian(j, p)[:, free]
-                out[model.index[j]] = -np.einsum('kab,kbi,in->kan', ci[model.index[j]],
-                                                 model.H[j], Jc)
-            return out.reshape(3 * n_dwell, len(names))
-
-        fun: Callable[[Array], Array] = residual
-        sol = least_squares(fun, x, jac=jacobian, method='lm', xtol=tol, ftol=tol, gtol=tol,
-                            max_nfev=200 * (len(names) + 1))
-        moved = np.abs(sol.x - x)
-        x = sol.x
-        params, ext = unpack(x)
-        cov = np.linalg.pinv(sol.jac.T @ sol.jac)
-        ratio = float(np.max(moved / np.sqrt(np.diag(cov))))
-        iterations.append({'iteration': npass, 'max_step_over_sigma': ratio,
-                           'chi2': float(2.0 * sol.cost), 'nfev': int(sol.nfev),
-                           'status': int(sol.status)})
-        if npass > 1 and ratio < 1e-6:
-            converged = sol.status > 0
-            break
-    params = _rebase(params)
-    fits, coeffs, _ = _step_a(model, params, ext, sigma_phi, 'information')
-    return _finish(model, options, params, ext, free, iterations, converged, fits, coeffs,
-                   'lm', options.initializer, False)
-
-
-def first_order_solution(coefficients: dict[int, npt.ArrayLike], stand: Stand) -> Parameters:
-    """
-    Solve step (b) in closed form to first order (section 4.5, b1), for R_n = I.
-
-    Each redundant pair is averaged with equal weight. The result is accurate to second order
-    in the small quantities (about 1 ppm / 0.1" / 0.1 ug for raw-block sizes); production uses
-    the weighted exact solve of `estimate`. Useful to understand and cross-check the map.
-
-    Parameters
-    ----------
-    coefficients : dict int -> (3, 5) array_like
-        Generalized coefficients C^j of faces 1 and 2, g0 units, rows x, y, z, columns
-        1, sin phi, cos phi, sin 2phi, cos 2phi.
-    stand : Stand
-        gamma, Delta, lambdas and G are used.
-
-    Returns
-    -------
-    params : Parameters
-        First-order solution, with R_n = I.
-
-    """
-    try:
-        C1, C2 = (np.asarray(coefficients[j], dtype=float) for j in (1, 2))
-    except KeyError as exc:
-        raise EstimationError(f'coefficients of face {exc.args[0]} are missing') from None
-    for j, cj in ((1, C1), (2, C2)):
-        if cj.shape != (3, 5) or not np.all(np.isfinite(cj)):
-            raise EstimationError(f'coefficients[{j}] must be finite with shape (3, 5), '
-                                  f'got {cj.tolist()}')
-    g, s, c = stand.g_ratio, math.sin(stand.gamma), math.cos(stand.gamma)
-    if s * c < 1e-9:
-        raise EstimationError(f'singular design: gamma = {stand.gamma!r} rad leaves X or Y '
-                              'without gravity')
-    delta, (l1, l2) = stand.delta, stand.lambdas
-    x, y, z = 0, 1, 2
-    const, sin1, cos1, sin2, cos2 = range(5)
-    v = np.zeros(N_PARAMETERS)
-
-    def put(name: str, value: float) -> float:
-        v[INDEX[name]] = value
-        return value
-
-    put('m_z', (C1[z, cos1] + C2[z, cos1]) / (2 * g) - 1)
-    put('k_z', (C1[z, cos2] + C2[z, cos2]) / g ** 2)
-    put('b_z', 0.5 * (C1[z, const] - C1[z, cos2] + C2[z, const] - C2[z, cos2]))
-    put('k_zx', (C1[z, sin2] - C2[z, sin2]) / (g * g * s))
-    put('k_zy', (C1[z, sin2] + C2[z, sin2]) / (g * g * c))
-    put('k_xz', (C1[x, sin2] - C2[x, sin2]) / (g * g * s))
-    put('k_yz', (C1[y, sin2] + C2[y, sin2]) / (g * g * c))
-    put('k_x', -(C1[x, cos2] + C2[x, cos2]) / (g * g * s * s))
-    put('k_xy', -(C1[x, cos2] - C2[x, cos2]) / (g * g * s * c))
-    put('k_y', -(C1[y, cos2] + C2[y, cos2]) / (g * g * c * c))
-    put('k_yx', -(C1[y, cos2] - C2[y, cos2]) / (g * g * s * c))
-    d1, d2 = C1[y, const] + C1[y, cos2], C2[y, const] + C2[y, cos2]
-    put('b_y', (d1 + d2) / 2)
-    chi = put('chi', (d2 - d1) / (2 * g * s))
-    put('b_x', 0.5 * (C1[x, const] + C1[x, cos2] + C2[x, const] + C2[x, cos2]) - g * c * chi)
-    s1x, s2x, s1y, s2y = C1[x, sin1], C2[x, sin1], C1[y, sin1], C2[y, sin1]
-    alpha = (s1x + s2x) / (2 * g * c) + delta / 2
-    zeta = (s2y - s1y) / (2 * g * s) + delta / 2
-    put('e_z', (alpha + zeta) / 2)
-    put('eta_xy', zeta - alpha)
-    put('m_x', (s1x - s2x - g * c * delta) / (2 * g * s) - 1)
-    put('m_y', (s1y + s2y + g * s * delta) / (2 * g * c) - 1)
-    u, w = C1[x, cos1] / g - s * l1, C1[y, cos1] / g - c * l1
-    u2, w2 = C2[x, cos1] / g + s * l2, C2[y, cos1] / g - c * l2
-    one = -(C1[z, sin1] / g + l1) - c * w - s * u
-    two = C2[z, sin1] / g + l2 + c * w2 - s * u2
-    eta_xz = put('eta_xz', (one + two) / (2 * s))
-    eta_yz = put('eta_yz', (one - two) / (2 * c))
-    e_y = put('e_y', -u - eta_xz / 2)
-    e_x = put('e_x', w + eta_yz / 2)
-    put('beta_y', -u2 - eta_xz / 2 - e_y)
-    put('beta_x', w2 + eta_yz / 2 - e_x)
-    return Parameters(v)
+    return finish(model, options, params, ext, free, iterations, converged, fits, coeffs,
+                  'two-step', initializer, restarted)
