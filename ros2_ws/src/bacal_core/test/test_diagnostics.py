@@ -1,4 +1,4 @@
-"""Tests of the acceptance diagnostics of METHOD.md §4.8 on seeded synthetic runs."""
+"""Tests of the acceptance diagnostics of docs/method.md §4.8 on seeded synthetic runs."""
 
 import dataclasses
 import math
@@ -12,19 +12,20 @@ from bacal_core.method.solver import estimate, EstimatorOptions
 from bacal_core.model import predict
 from bacal_core.run.dwell import Dwell, RunData
 from bacal_core.run.plan import Plan
+from bacal_core.uncertainty.covariance import NoiseModel
 from bacal_core.units import ARCSEC, G0, UG
-from bacal_core.validation.montecarlo import draw_truth, Protocol, synthesize_run
+from bacal_core.validation.montecarlo import draw_truth, MonteCarloSetup, synthesize_run
 
 PLAN = Plan.build('thesis')
 
 
-def make(seed, protocol=Protocol(), jump=(0.0, 0.0, 0.0), edit=None):
+def make(seed, setup=MonteCarloSetup(), jump=(0.0, 0.0, 0.0), edit=None):
     rng = np.random.default_rng(seed)
-    truth = draw_truth(rng, protocol)
-    run = synthesize_run(truth, PLAN, rng, protocol, bias_jump_ug=jump)
+    truth = draw_truth(rng, setup)
+    run = synthesize_run(truth, PLAN, rng, setup, bias_jump_ug=jump)
     if edit is not None:
         run = RunData([edit(d) for d in run.dwells], run.stand, run.metadata)
-    est = estimate(run, EstimatorOptions(sigma_phi_arcsec=protocol.sigma_phi_arcsec))
+    est = estimate(run, setup.options())
     return truth, run, est
 
 
@@ -57,8 +58,8 @@ def test_residuals_are_those_of_the_estimate(clean):
 
 
 def test_bias_jump_sigmas_are_method_3_1():
-    protocol = Protocol(sigma_phi_arcsec=0.0)
-    _, run, est = make(2, protocol)
+    setup = MonteCarloSetup(noise=NoiseModel(sigma_ug=1.0), sigma_phi_arcsec=0.0)  # σ_a = 1 μg
+    _, run, est = make(2, setup)
     jumps = bias_jump_test(run, est)
     assert jumps['x']['sigma_ug'] == pytest.approx(0.60, abs=0.01)
     assert jumps['z']['sigma_ug'] == pytest.approx(0.38, abs=0.01)

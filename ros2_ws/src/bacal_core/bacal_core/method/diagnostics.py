@@ -1,4 +1,4 @@
-"""Diagnostics and acceptance tests of an estimate (METHOD.md §4.8).
+"""Diagnostics and acceptance tests of an estimate (docs/method.md §4.8).
 
 - residuals per dwell and channel (the thesis's Fig. 3 "невязки") and their RMS per face;
 - χ² against its degrees of freedom, with the p-value and the 99 % limit;
@@ -15,32 +15,32 @@ the estimated parameters (`extended_fit`), so the parameters cannot absorb part 
 
 from dataclasses import dataclass, field
 import math
-from typing import Any, Sequence, TYPE_CHECKING
+from typing import Any, Sequence
 
 import numpy as np
 import numpy.typing as npt
 from scipy import stats
 
 from bacal_core.method import kalman
+from bacal_core.method.solver import Estimate
+from bacal_core.model import Stand
+from bacal_core.parameters import DRIFT_NAMES, jump_names
 from bacal_core.run.dwell import Dwell, RunData
-from bacal_core.units import ARCSEC, DRIFT_NAMES, G0, jump_names, UG
-
-if TYPE_CHECKING:
-    from bacal_core.method.solver import Estimate
+from bacal_core.units import ARCSEC, G0, UG
 
 Array = npt.NDArray[np.float64]
 
 CHANNELS = ('x', 'y', 'z')
-#: χ² acceptance level of METHOD.md §4.8 item 1.
+#: χ² acceptance level of docs/method.md §4.8 item 1.
 CHI2_LEVEL = 0.99
-#: |z| above which a redundant pair or a bias jump is flagged (METHOD.md §4.8 item 3: 3σ).
+#: |z| above which a redundant pair or a bias jump is flagged (docs/method.md §4.8 item 3: 3σ).
 Z_LIMIT = 3.0
 #: p-value below which a residual harmonic is significant.
 HARMONIC_ALPHA = 0.01
-#: Control-test tilts of METHOD.md §4.8 item 5, deg (each face).
+#: Control-test tilts of docs/method.md §4.8 item 5, deg (each face).
 CONTROL_ANGLES_DEG: tuple[float, ...] = (-15.0, -10.0, -5.0, 0.0, 5.0, 10.0, 15.0,
                                          165.0, 170.0, 175.0, 180.0, 185.0, 190.0, 195.0)
-#: Control-test limit in arcsec of tilt times g (METHOD.md §4.8 item 5).
+#: Control-test limit in arcsec of tilt times g (docs/method.md §4.8 item 5).
 CONTROL_LIMIT_ARCSEC = 1.0
 _NB = 5  # columns of the degree-2 basis per channel: 1, sin, cos, sin 2, cos 2
 
@@ -132,7 +132,7 @@ class HarmonicTest:
 
 @dataclass
 class ControlTest:
-    """Residuals at the control tilts with the final parameters (METHOD.md §4.8 item 5).
+    """Residuals at the control tilts with the final parameters (docs/method.md §4.8 item 5).
 
     Attributes
     ----------
@@ -257,7 +257,7 @@ class Diagnostics:
         return out
 
 
-def _noise(estimate: 'Estimate', n: int) -> Array:
+def _noise(estimate: Estimate, n: int) -> Array:
     W = np.asarray(estimate.noise_weights, dtype=float)
     if W.shape != (n, 3, 3):
         raise DiagnosticsError(f'estimate.noise_weights has shape {W.shape}, the run has {n} '
@@ -270,7 +270,7 @@ def _face_fit(phi: Array, r: Array, R: Array, degree: int) -> kalman.Coefficient
 
 
 def _pair_weights(g: float, s: float, c: float) -> dict[str, tuple[str, dict[int, Array]]]:
-    """Return name -> (unit, per-face weights on the 15 coefficients), METHOD.md §4.5 (b1)."""
+    """Return name -> (unit, per-face weights on the 15 coefficients), docs/method.md §4.5 (b1)."""
     def w(entries: dict[int, float]) -> Array:
         v = np.zeros(3 * _NB)
         for i, x in entries.items():
@@ -287,9 +287,9 @@ def _pair_weights(g: float, s: float, c: float) -> dict[str, tuple[str, dict[int
     }
 
 
-def evaluate(run: RunData, estimate: 'Estimate', control: Sequence[Dwell] | None = None,
+def evaluate(run: RunData, estimate: Estimate, control: Sequence[Dwell] | None = None,
              control_source: str = 'control dwells') -> Diagnostics:
-    """Run every diagnostic of METHOD.md §4.8 on an estimate of ``run``.
+    """Run every diagnostic of docs/method.md §4.8 on an estimate of ``run``.
 
     Parameters
     ----------
@@ -316,10 +316,29 @@ def evaluate(run: RunData, estimate: 'Estimate', control: Sequence[Dwell] | None
     R = _noise(estimate, n)
     face = np.array([d.face for d in run.dwells])
     phi = np.array([d.phi for d in run.dwells])
-    normalized = r / np.sqrt(np.einsum('kii->ki', R))
-    stand = run.stand
     notes: list[str] = []
+    pairs = redundant_pair_tests(run, estimate, R, notes)
+    jumps = bias_jump_test(run, estimate, R)
+    harmonics = harmonic_tests(run, estimate, R, notes)
+    if control is None:
+        control_result = _in_sample_control(run, estimate)
+    else:
+        control_result = control_test(control, estimate, run.stand, control_source)
+    normalized = r / np.sqrt(np.einsum('kii->ki', R))
+    return Diagnostics(face, phi, r, normalized, float(estimate.chi2), int(estimate.dof), pairs,
+                       jumps, harmonics, control_result, notes)
 
+
+def redundant_pair_tests(run: RunData, estimate: Estimate, R: Array,
+                         notes: list[str]) -> dict[str, PairTest]:
+    """Return the redundant pairs of the residual coefficients (docs/method.md §4.8 item 3).
+
+    Pairs that an estimated extension absorbs are skipped, and ``notes`` says so.
+    """
+    face = np.array([d.face for d in run.dwells])
+    phi = np.array([d.phi for d in run.dwells])
+    r = np.asarray(estimate.residuals_ug, dtype=float)
+    stand = run.stand
     fits = {j: _face_fit(phi[face == j], r[face == j], R[face == j], 2) for j in stand.faces}
     weights = _pair_weights(stand.g_ratio, math.sin(stand.gamma), math.cos(stand.gamma))
     absorbed = set()
@@ -338,11 +357,20 @@ def evaluate(run: RunData, estimate: 'Estimate', control: Sequence[Dwell] | None
         d = float(w[2] @ fits[2].x - w[1] @ fits[1].x)
         var = float(w[1] @ fits[1].P @ w[1] + w[2] @ fits[2].P @ w[2])
         pairs[name] = PairTest(name, unit, d, math.sqrt(var))
+    return pairs
 
-    jumps = bias_jump_test(run, estimate, R)
 
+def harmonic_tests(run: RunData, estimate: Estimate, R: Array,
+                   notes: list[str]) -> list[HarmonicTest]:
+    """Return the 3φ and 4φ residual harmonics per face and channel (`extended_fit`).
+
+    A harmonic that the angles cannot separate from the parameters is skipped with a note.
+    """
+    n = len(run.dwells)
+    face = np.array([d.face for d in run.dwells])
+    phi = np.array([d.phi for d in run.dwells])
     harmonics = []
-    for j in stand.faces:
+    for j in run.stand.faces:
         sel = face == j
         for order in (3, 4):
             cols = np.zeros((n, 3, 6))
@@ -361,21 +389,19 @@ def evaluate(run: RunData, estimate: 'Estimate', control: Sequence[Dwell] | None
                 stat = float(xc @ np.linalg.solve(P[np.ix_(idx, idx)], xc))
                 harmonics.append(HarmonicTest(j, order, channel, float(xc[0]), float(xc[1]),
                                               stat))
-
-    if control is None:
-        near = [d for d in run.dwells
-                if min(abs(_wrap_deg(math.degrees(d.phi) - c)) for c in (0.0, 180.0)) <= 15.0
-                + 1e-6]
-        control_result = control_test(near, estimate, stand, 'calibration dwells (in-sample)') \
-            if near else None
-    else:
-        control_result = control_test(control, estimate, stand, control_source)
-
-    return Diagnostics(face, phi, r, normalized, float(estimate.chi2), int(estimate.dof), pairs,
-                       jumps, harmonics, control_result, notes)
+    return harmonics
 
 
-def extended_fit(run: RunData, estimate: 'Estimate', extra: Array,
+def _in_sample_control(run: RunData, estimate: Estimate) -> ControlTest | None:
+    """Return the control test on the calibration dwells within ±15° of 0° and 180°."""
+    near = [d for d in run.dwells
+            if min(abs(_wrap_deg(math.degrees(d.phi) - c)) for c in (0.0, 180.0)) <= 15.0 + 1e-6]
+    if not near:
+        return None
+    return control_test(near, estimate, run.stand, 'calibration dwells (in-sample)')
+
+
+def extended_fit(run: RunData, estimate: Estimate, extra: Array,
                  R: Array | None = None) -> tuple[Array, Array]:
     """Fit extra columns jointly with the estimate's unknowns, from the solution.
 
@@ -417,9 +443,9 @@ def extended_fit(run: RunData, estimate: 'Estimate', extra: Array,
     return (P @ grad)[-m:], P[-m:, -m:]
 
 
-def bias_jump_test(run: RunData, estimate: 'Estimate',
+def bias_jump_test(run: RunData, estimate: Estimate,
                    R: Array | None = None) -> dict[str, dict[str, Any]]:
-    """Return the X/Z face-2 bias-jump estimates and their z-scores (METHOD.md §3.1, §3.2).
+    """Return the X/Z face-2 bias-jump estimates and their z-scores (docs/method.md §3.1, §3.2).
 
     The estimate's problem is extended by a bias jump on X and Z for the face-2 dwells
     (`extended_fit`). When the estimate already has face-2 bias jumps (χ fixed), those are
@@ -457,9 +483,9 @@ def _wrap_deg(a: float) -> float:
     return (a + 180.0) % 360.0 - 180.0
 
 
-def control_test(dwells: Sequence[Dwell], estimate: 'Estimate', stand: Any,
+def control_test(dwells: Sequence[Dwell], estimate: Estimate, stand: Stand,
                  source: str = 'control dwells') -> ControlTest:
-    """Return the residuals of ``dwells`` with the final parameters (METHOD.md §4.8 item 5).
+    """Return the residuals of ``dwells`` with the final parameters (docs/method.md §4.8 item 5).
 
     Parameters
     ----------
