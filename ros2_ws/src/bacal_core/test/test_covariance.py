@@ -1,7 +1,7 @@
-"""Tests of the covariance, consider terms, working-envelope mapping and the plan design tool.
+"""Tests of the covariance and consider terms, mostly through the plan design tool.
 
-The reference numbers are METHOD.md §6.4 (thesis design) and §1.5 (γ = 45° row); the
-sensitivities are METHOD.md §3.2 and §6.5 tests (i), (ii).
+The reference numbers are docs/method.md §6.4 (thesis design) and §1.5 (γ = 45° row); the
+sensitivities are docs/method.md §3.2 and §6.5 tests (i), (ii).
 """
 
 import math
@@ -10,12 +10,11 @@ import numpy as np
 import pytest
 
 from bacal_core.model import Parameters, Stand
+from bacal_core.parameters import INDEX, PARAMETER_NAMES
 from bacal_core.run.plan import Plan, PlanPosition
 from bacal_core.uncertainty.covariance import (consider_jacobian, covariance_at, CovarianceError,
-                                               NoiseModel, observation_jacobian,
-                                               predict_plan_accuracy, Priors, Systematics, Timing,
-                                               working_envelope_error)
-from bacal_core.units import INDEX, PARAMETER_NAMES
+                                               NoiseModel, observation_jacobian, Priors)
+from bacal_core.uncertainty.design import predict_plan_accuracy, Systematics, Timing
 
 
 @pytest.fixture(scope='module')
@@ -23,7 +22,7 @@ def thesis():
     return predict_plan_accuracy(Plan.build('thesis'))
 
 
-# label -> (max ±10°, max ±45°) in μg, METHOD.md §6.4.
+# label -> (max ±10°, max ±45°) in μg, docs/method.md §6.4.
 SECTION_6_4 = {'noise only': (0.68, 1.10), '+ lambda': (1.84, 1.87), '+ Delta': (0.73, 1.52),
                '+ G': (1.07, 1.31), 'all': (1.85, 2.05)}
 
@@ -60,7 +59,7 @@ def test_rms_never_exceeds_max(thesis):
             assert np.all(cap.rms_ug <= cap.max_ug + 1e-12)
 
 
-# (plan kwargs, design kwargs) -> (max ±10°, max ±45°), METHOD.md §6.4 design scans.
+# (plan kwargs, design kwargs) -> (max ±10°, max ±45°), docs/method.md §6.4 design scans.
 SCANS = [
     ({'step_deg': 5.0}, {}, (1.77, 1.92)),
     ({'step_deg': 45.0}, {}, (2.06, 2.19)),
@@ -124,7 +123,7 @@ def test_fixed_chi_becomes_a_consider_quantity():
     assert acc.covariance.consider_names[-1] == 'chi'
     cov = acc.covariance
     s = dict(zip(cov.names, cov.sensitivity[:, cov.consider_names.index('chi')]))
-    # χ puts g c χ on X on both faces (METHOD.md §3.2): b_x absorbs it; b_y sees ∓g s χ, odd
+    # χ puts g c χ on X on both faces (docs/method.md §3.2): b_x absorbs it; b_y sees ∓g s χ, odd
     # across faces, which b_y cannot absorb (k_yx takes a share, the rest stays in residuals).
     assert s['b_x'] == pytest.approx(-4.8481 * math.cos(math.pi / 4), rel=1e-3)
     assert abs(s['b_y']) < 1e-3
@@ -173,20 +172,6 @@ def test_jacobians_match_a_direct_perturbation():
     np.testing.assert_allclose(Hc[2::3, 0], np.cos(phi) * 1.0012 * (1 + 0) * 1.0, rtol=1e-3)
 
 
-def test_envelope_of_a_pure_bias_is_flat():
-    cov = np.zeros((24, 24))
-    cov[INDEX['b_x'], INDEX['b_x']] = 4.0
-    env = working_envelope_error(cov, Parameters.zeros())
-    for cap in env.values():
-        np.testing.assert_allclose(cap.max_ug, [2.0, 0.0, 0.0], atol=1e-6)
-        np.testing.assert_allclose(cap.rms_ug, [2.0, 0.0, 0.0], atol=1e-6)
-
-
-def test_envelope_rejects_shape_mismatch():
-    with pytest.raises(CovarianceError, match=r"covariance 'covariance' has shape \(3, 3\)"):
-        working_envelope_error(np.eye(3), Parameters.zeros())
-
-
 def test_table_text_lists_every_contribution(thesis):
     text = thesis.table()
     for label in SECTION_6_4:
@@ -201,7 +186,7 @@ def test_time_symmetric_schedule_noise_only_is_method_6_4():
 
 
 def test_drift_model_needs_the_time_symmetric_schedule():
-    # METHOD.md §3.2: σ(drift) ≤ 0.23 μg/h time-symmetric; σ(d_y) = 4.8 μg/h monotonic.
+    # docs/method.md §3.2: σ(drift) ≤ 0.23 μg/h time-symmetric; σ(d_y) = 4.8 μg/h monotonic.
     sym = predict_plan_accuracy(Plan.build('time_symmetric'), sigma_phi_arcsec=0.0, drift=True)
     mono = predict_plan_accuracy(Plan.build('thesis'), sigma_phi_arcsec=0.0, drift=True)
     assert sym.covariance.names[24:] == ['d_x', 'd_y', 'd_z']
@@ -228,7 +213,7 @@ def test_timing_places_the_faces_apart():
     assert t[14] - t[13] == pytest.approx(600.0 + 260.0)
 
 
-# γ deg -> (max ±10° x/y/z, max ±45° x/y/z, σm_x, σm_y, σk_x, σk_y), METHOD.md §1.5 table.
+# γ deg -> (max ±10° x/y/z, max ±45° x/y/z, σm_x, σm_y, σk_x, σk_y), docs/method.md §1.5 table.
 GAMMA_TABLE = {
     15.0: ((1.9, 2.4, 1.2), (8.2, 2.5, 2.1), 4.9, 1.2, 15.1, 1.3),
     30.0: ((1.5, 2.2, 1.1), (2.8, 2.2, 2.0), 2.5, 1.3, 4.2, 1.6),
@@ -250,7 +235,7 @@ def test_reproduces_method_1_5_gamma_table(gamma_deg):
 
 @pytest.mark.parametrize('gamma_deg', [0.0, 90.0])
 def test_gamma_0_and_90_are_unobservable(gamma_deg):
-    # METHOD.md §1.5: X or Y never sees gravity. At the nominal point the rank is 15 / 16
-    # (METHOD quotes 16 / 17, presumably away from nominal, where second-order terms add one).
+    # docs/method.md §1.5: X or Y never sees gravity. At the nominal point the rank is 15 / 16
+    # (the source quotes 16 / 17, presumably away from nominal, where second-order terms add one).
     with pytest.raises(CovarianceError, match=r'not observable.*rank 1[5-7] of 24'):
         predict_plan_accuracy(Plan.build('thesis'), stand=Stand(gamma=math.radians(gamma_deg)))

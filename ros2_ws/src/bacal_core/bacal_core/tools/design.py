@@ -1,9 +1,9 @@
-"""Command-line design tool: predicted calibration accuracy of a plan (METHOD.md §6.3-§6.4).
+"""Command-line design tool: predicted calibration accuracy of a plan (docs/method.md §6.3-§6.4).
 
 ``ros2 run bacal_estimator design --step-deg 15 --averaging-s 200`` (or ``./bacal design ...``)
 prints the 1σ calibration-induced stand-frame specific-force error over the tilt caps, per axis,
 for the noise alone and with each consider term, and the per-parameter 1σ against the
-requirements of METHOD.md §5.4, so an engineer can choose the step and the averaging time.
+requirements of docs/method.md §5.4, so an engineer can choose the step and the averaging time.
 """
 
 import argparse
@@ -11,13 +11,13 @@ import math
 import sys
 from typing import Sequence
 
+from bacal_core.method.solver import EstimatorOptions
 from bacal_core.model import Stand
-from bacal_core.pipeline import REQUIREMENTS
+from bacal_core.parameters import REPORT_UNITS, REQUIREMENTS
 from bacal_core.run.plan import Plan, PLAN_NAMES, PlanError
-from bacal_core.uncertainty.covariance import (CONSIDER_UNITS, CovarianceError, NoiseModel,
-                                               PlanAccuracy, predict_plan_accuracy, Priors,
-                                               Systematics, Timing)
-from bacal_core.units import REPORT_UNITS
+from bacal_core.uncertainty.covariance import CONSIDER_UNITS, CovarianceError, NoiseModel, Priors
+from bacal_core.uncertainty.design import PlanAccuracy, predict_plan_accuracy, Systematics, Timing
+from bacal_core.uncertainty.envelope import DEFAULT_CAPS_DEG
 
 
 def parser() -> argparse.ArgumentParser:
@@ -32,27 +32,29 @@ def parser() -> argparse.ArgumentParser:
                    help='thesis: each angle once; time_symmetric: each angle twice')
     p.add_argument('--averaging-s', type=float, default=200.0,
                    help='averaging time per position, s')
-    p.add_argument('--noise-density', type=float, default=10.0,
+    p.add_argument('--noise-density', type=float, default=NoiseModel.density_ug_rt_s,
                    help='white-noise density N of one output, ug*sqrt(s)')
-    p.add_argument('--noise-floor', type=float, default=0.5,
+    p.add_argument('--noise-floor', type=float, default=NoiseModel.floor_ug,
                    help='flicker floor B, ug (sigma^2 = N^2/T + B^2)')
     p.add_argument('--sigma-a-ug', type=float, default=None,
                    help='sigma of one averaged output, ug (overrides N and B; 1 in METHOD 6.4)')
-    p.add_argument('--table-noise-arcsec', type=float, default=0.2,
+    p.add_argument('--table-noise-arcsec', type=float,
+                   default=EstimatorOptions.sigma_phi_arcsec,
                    help='table-angle noise 1 sigma, arcsec')
-    p.add_argument('--lambda-sigma-arcsec', type=float, default=0.5,
+    p.add_argument('--lambda-sigma-arcsec', type=float, default=Priors.lambda_sigma_arcsec,
                    help='level readings lambda_1, lambda_2: 1 sigma each, arcsec')
-    p.add_argument('--delta-sigma-arcsec', type=float, default=0.5,
+    p.add_argument('--delta-sigma-arcsec', type=float, default=Priors.delta_sigma_arcsec,
                    help='attested inter-face angle Delta: 1 sigma, arcsec')
-    p.add_argument('--g-sigma-ppm', type=float, default=1.0, help='local gravity: 1 sigma, ppm')
+    p.add_argument('--g-sigma-ppm', type=float, default=Priors.g_sigma_ppm,
+                   help='local gravity: 1 sigma, ppm')
     p.add_argument('--chi-fixed-sigma-arcsec', type=float, default=None,
                    help='hold chi at its attested value with this 1 sigma instead of '
                    'estimating it')
     p.add_argument('--drift', action='store_true',
                    help='estimate a per-channel linear drift (use with --schedule time_symmetric)')
-    p.add_argument('--settle-s', type=float, default=60.0,
+    p.add_argument('--settle-s', type=float, default=Timing.settle_s,
                    help='still time before each average, s (places dwells in time for drift)')
-    p.add_argument('--remount-s', type=float, default=600.0,
+    p.add_argument('--remount-s', type=float, default=Timing.remount_s,
                    help='time between the faces, s (places dwells in time for drift)')
     p.add_argument('--unmodelled-drift', type=float, default=0.0,
                    help='systematic: linear drift on every channel not modelled, ug/h')
@@ -62,7 +64,7 @@ def parser() -> argparse.ArgumentParser:
                    help='systematic: table-encoder error at 2 phi, amplitude, arcsec')
     p.add_argument('--gamma-deg', type=float, default=45.0,
                    help='angle between each face trace and the table axis, deg')
-    p.add_argument('--caps-deg', type=float, nargs='+', default=[10.0, 45.0],
+    p.add_argument('--caps-deg', type=float, nargs='+', default=list(DEFAULT_CAPS_DEG),
                    help='tilt caps of the working envelope, deg')
     return p
 
