@@ -3,15 +3,16 @@
 ``calibrate(run, options, priors, provenance)`` is what the estimator node, replay and the demo
 call. Its `CalibrationResult` carries everything the calibration file and the report need:
 
-- the estimate (two-step, METHOD.md §4) and, optionally, the LM cross-check difference (§4.7);
+- the estimate (two-step, docs/method.md §4) and, optionally, the LM cross-check difference (§4.7);
 - noise-only and total covariance with the consider terms of λ, Δ, G (and χ when fixed), §6.2;
-- per-parameter pass/fail against the proposed requirements of §5.4;
+- per-parameter pass/fail against the proposed requirements of §5.4 and the one overall
+  `Verdict` of the calibration (written into the file's ``accuracy`` section);
 - the working-envelope accuracy over the ±10° and ±45° tilt caps (max and RMS per axis), §6.3;
 - residuals, χ², redundant-pair z-scores, the bias-jump test, 3φ/4φ harmonics and the control
   test (§4.8), and the iterations.
 
-``CalibrationResult.to_yaml()`` gives the ``bacal-calibration/1`` file text (ARCHITECTURE.md
-§4.3, `calfile`).
+``CalibrationResult.to_yaml()`` gives the ``bacal-calibration/1`` file text (docs/interface.md
+§3, `calfile.format_calibration`).
 """
 
 from dataclasses import dataclass, field
@@ -21,38 +22,69 @@ from typing import Any, Sequence
 import numpy as np
 import numpy.typing as npt
 
-from bacal_core.files.calfile import write_calibration
+from bacal_core.files.calfile import format_calibration
 from bacal_core.geometry import log_so3
+from bacal_core.method.crosscheck import estimate_lm
 from bacal_core.method.diagnostics import Diagnostics, evaluate
-from bacal_core.method.solver import Estimate, estimate, estimate_lm, EstimatorOptions
+from bacal_core.method.solver import Estimate, estimate, EstimatorOptions
 from bacal_core.model import model_matrix
+from bacal_core.parameters import ENVELOPE_TARGETS_UG, REPORT_UNITS, REQUIREMENTS
+from bacal_core.provenance import software_version
 from bacal_core.run.dwell import Dwell, RunData
-from bacal_core.uncertainty.covariance import (consider_covariance, ConsiderCovariance,
-                                               DEFAULT_CAPS_DEG, EnvelopeAccuracy, Priors,
-                                               working_envelope_errors)
-from bacal_core.units import ARCSEC, G0, REPORT_UNITS, UG
+from bacal_core.uncertainty.covariance import consider_covariance, ConsiderCovariance, Priors
+from bacal_core.uncertainty.envelope import (DEFAULT_CAPS_DEG, EnvelopeAccuracy,
+                                             working_envelope_errors)
+from bacal_core.units import ARCSEC, G0
 
 Array = npt.NDArray[np.float64]
-
-#: Proposed 1σ requirements of METHOD.md §5.4, reporting units.
-REQUIREMENTS: dict[str, float] = {
-    'b_x': 2.0, 'b_y': 2.0, 'b_z': 3.0,
-    'm_x': 5.0, 'm_y': 5.0, 'm_z': 5.0,
-    'eta_xy': 1.0, 'eta_xz': 1.0, 'eta_yz': 1.0,
-    'k_x': 5.0, 'k_y': 5.0, 'k_z': 5.0,
-    'k_xy': 10.0, 'k_xz': 5.0, 'k_yx': 10.0, 'k_yz': 5.0, 'k_zx': 5.0, 'k_zy': 5.0,
-    'e_x': 0.5, 'e_y': 0.5, 'e_z': 1.5,
-    'beta_x': 1.0, 'beta_y': 1.0, 'chi': 1.0,
-}
-#: Design target per horizontal channel, 1σ (METHOD.md §5.4): 1″·g₀ in the ±10° cap, 2″·g₀ in
-#: the ±45° cap, μg.
-ENVELOPE_TARGETS_UG: dict[float, float] = {10.0: ARCSEC / UG, 45.0: 2.0 * ARCSEC / UG}
-SOFTWARE = 'bacal_estimator'
-VERSION = '0.1.0'
 
 
 class CalibrationError(ValueError):
     """The pipeline cannot produce a calibration (bad inputs; the message names them)."""
+
+
+@dataclass(frozen=True)
+class Verdict:
+    """The one pass/fail of a calibration: every acceptance check by label, and the result.
+
+    Written into the calibration file's ``accuracy`` section (``checks``, ``failed``,
+    ``passed``); the report displays it and does not judge again.
+
+    Attributes
+    ----------
+    checks : dict label -> bool
+        In this order: each §5.4 requirement (``'<name> σ'``), each working-envelope target
+        (``'±<cap>° cap'``), ``'χ²'`` (below its 99 % limit), ``'convergence'``, each redundant
+        pair (its name) and bias jump (``'jump_b_<channel>'``) within 3σ, and the control test
+        (``'control test'``) when there is one.
+    """
+
+    checks: dict[str, bool]
+
+    @classmethod
+    def of(cls, requirements: dict[str, dict[str, Any]], envelope_passed: dict[float, bool],
+           diagnostics: Diagnostics, converged: bool) -> 'Verdict':
+        """Collect the checks of one calibration (see `CalibrationResult`)."""
+        checks = {f'{name} σ': bool(r['passed']) for name, r in requirements.items()}
+        checks.update({f'±{cap:g}° cap': bool(ok) for cap, ok in envelope_passed.items()})
+        checks['χ²'] = bool(diagnostics.chi2_ok)
+        checks['convergence'] = bool(converged)
+        checks.update({name: bool(p.ok) for name, p in diagnostics.redundant_pairs.items()})
+        checks.update({f'jump_b_{ch}': not j['flagged']
+                       for ch, j in diagnostics.bias_jump.items()})
+        if diagnostics.control is not None:
+            checks['control test'] = bool(diagnostics.control.passed)
+        return cls(checks)
+
+    @property
+    def passed(self) -> bool:
+        """Return whether every check passed."""
+        return all(self.checks.values())
+
+    @property
+    def failed(self) -> list[str]:
+        """Return the labels of the failed checks, in check order."""
+        return [label for label, ok in self.checks.items() if not ok]
 
 
 @dataclass
@@ -125,17 +157,10 @@ class CalibrationResult:
                 for cap, acc in self.envelope.items() if cap in ENVELOPE_TARGETS_UG}
 
     @property
-    def passed(self) -> bool:
-        """Return whether every requirement, envelope target and acceptance test passed."""
-        d = self.diagnostics
-        checks = [r['passed'] for r in self.requirements.values()]
-        checks += list(self.envelope_passed.values())
-        checks += [d.chi2_ok, self.estimate.converged]
-        checks += [p.ok for p in d.redundant_pairs.values()]
-        checks += [not j['flagged'] for j in d.bias_jump.values()]
-        if d.control is not None:
-            checks.append(d.control.passed)
-        return bool(all(checks))
+    def verdict(self) -> Verdict:
+        """Return the one pass/fail of this calibration."""
+        return Verdict.of(self.requirements, self.envelope_passed, self.diagnostics,
+                          self.estimate.converged)
 
     def report(self) -> dict[str, tuple[float, float]]:
         """Return name -> (value, total sigma), reporting units."""
@@ -150,6 +175,7 @@ class CalibrationResult:
         durations = [d.t_end - d.t_start for d in run.dwells]
         chi_held = not bool(est.free[est.names.index('chi')])
         d = self.diagnostics
+        verdict = self.verdict
         return {
             'model': {'A': A, 'A_inv': A_inv, 'T_k_without_CGO': self.C_stand_block @ A_inv,
                       'C_k_rotvec_arcsec': log_so3(self.C_stand_block) / ARCSEC,
@@ -192,19 +218,21 @@ class CalibrationResult:
                                              for c, p in self.envelope_passed.items()},
                          'envelope_noise_only': {f'cap_{c:g}deg': a.as_dict()
                                                  for c, a in self.envelope_noise.items()},
-                         'passed': self.passed},
+                         'checks': verdict.checks, 'failed': verdict.failed,
+                         'passed': verdict.passed},
             'envelope': {f'cap_{c:g}deg': a.as_dict() for c, a in self.envelope.items()},
             'diagnostics': {'iterations': [dict(it) for it in est.iterations], **d.as_dict()},
             'residuals': [{'face': int(f), 'phi_deg': math.degrees(float(p)),
                            'ug': [float(v) for v in r], 'normalized': [float(v) for v in z]}
                           for f, p, r, z in zip(d.face, d.phi, d.residuals_ug, d.normalized)],
             **({'control_test': d.control.as_list()} if d.control is not None else {}),
-            'provenance': {'software': SOFTWARE, 'version': VERSION, **self.provenance},
+            'provenance': {'software': 'bacal_core', 'version': software_version(),
+                           **self.provenance},
         }
 
     def to_yaml(self) -> str:
         """Return the ``bacal-calibration/1`` file text."""
-        return write_calibration(self)
+        return format_calibration(self.report(), self.C_stand_block, self.file_sections())
 
 
 def _embed(names: list[str], free: Array, cov: Array, held_var: dict[str, float]) -> Array:

@@ -5,23 +5,28 @@ import dataclasses
 import numpy as np
 import pytest
 
-from bacal_core.compensation import Compensator
 from bacal_core.files.calfile import read_calibration
 from bacal_core.method.solver import EstimatorOptions
 from bacal_core.model import block_output
-from bacal_core.pipeline import calibrate, CalibrationError, REQUIREMENTS
+from bacal_core.parameters import PARAMETER_NAMES, REQUIREMENTS
+from bacal_core.pipeline import calibrate, CalibrationError
 from bacal_core.report import report
 from bacal_core.run.plan import Plan
-from bacal_core.uncertainty.covariance import cap_directions, Priors
-from bacal_core.units import G0, PARAMETER_NAMES
-from bacal_core.validation.montecarlo import draw_truth, estimation_error, synthesize_run
+from bacal_core.uncertainty.covariance import NoiseModel, Priors
+from bacal_core.uncertainty.envelope import cap_directions
+from bacal_core.units import G0
+from bacal_core.validation.montecarlo import (draw_truth, estimation_error, MonteCarloSetup,
+                                              synthesize_run)
+
+#: The thesis design of docs/method.md §6.4: σ_a = 1 μg per averaged output.
+SETUP = MonteCarloSetup(noise=NoiseModel(sigma_ug=1.0))
 
 
 @pytest.fixture(scope='module')
 def case():
     rng = np.random.default_rng(21)
-    truth = draw_truth(rng)
-    run = synthesize_run(truth, Plan.build('thesis'), rng)
+    truth = draw_truth(rng, SETUP)
+    run = synthesize_run(truth, Plan.build('thesis'), rng, SETUP)
     result = calibrate(run, EstimatorOptions(), Priors(), {'run_id': 'seed-21'}, lm_check=True)
     return truth, run, result
 
@@ -37,7 +42,7 @@ def test_total_covariance_adds_the_consider_terms(case):
     _, _, result = case
     assert np.all(result.sigma >= result.sigma_noise - 1e-12)
     i = result.names.index('e_x')
-    assert result.sigma[i] > 2.0 * result.sigma_noise[i]    # λ-limited (METHOD.md §5.4)
+    assert result.sigma[i] > 2.0 * result.sigma_noise[i]    # λ-limited (docs/method.md §5.4)
     np.testing.assert_allclose(result.noise_covariance, result.estimate.covariance,
                                rtol=1e-6, atol=1e-9)
 
@@ -50,6 +55,28 @@ def test_accuracy_at_the_thesis_design(case):
     assert set(result.requirements) == set(REQUIREMENTS)
     assert all(r['passed'] for r in result.requirements.values())
     assert result.envelope_passed == {10.0: True, 45.0: True}
+
+
+def test_verdict_is_written_into_the_file(case):
+    _, _, result = case
+    verdict = result.verdict
+    assert verdict.passed and verdict.failed == []
+    assert {'b_x σ', '±10° cap', 'χ²', 'convergence', 'm_z', 'jump_b_x'} <= set(verdict.checks)
+    accuracy = read_calibration(result.to_yaml()).sections['accuracy']
+    assert accuracy['passed'] is True and accuracy['failed'] == []
+    assert accuracy['checks'] == verdict.checks
+
+
+def test_verdict_fails_on_any_check(case):
+    _, _, result = case
+    d = result.diagnostics
+    pair = next(iter(d.redundant_pairs.values()))
+    bad = dataclasses.replace(d, redundant_pairs={
+        **d.redundant_pairs, pair.name: dataclasses.replace(pair, difference=10 * pair.sigma)})
+    verdict = dataclasses.replace(result, diagnostics=bad).verdict
+    assert not verdict.passed and verdict.failed == [pair.name]
+    stuck = dataclasses.replace(result.estimate, converged=False)
+    assert dataclasses.replace(result, estimate=stuck).verdict.failed == ['convergence']
 
 
 def test_two_step_equals_lm(case):
@@ -82,7 +109,7 @@ def test_report_reads_everything_it_needs_from_the_file(case):
 
 def test_compensated_force_error_is_within_the_predicted_envelope(case):
     truth, _, result = case
-    comp = Compensator.from_calibration(read_calibration(result.to_yaml()))
+    comp = read_calibration(result.to_yaml()).compensator()
     up, _ = cap_directions(10.0)
     f = up * truth.stand.g_ratio
     y = block_output(f @ truth.params.C_stand_block, truth.params) * G0
@@ -113,11 +140,11 @@ def test_fixed_chi_reports_the_attested_value(case):
 
 def test_drift_extension_is_carried_through():
     rng = np.random.default_rng(22)
-    truth = draw_truth(rng)
-    run = synthesize_run(truth, Plan.build('time_symmetric'), rng)
+    truth = draw_truth(rng, SETUP)
+    run = synthesize_run(truth, Plan.build('time_symmetric'), rng, SETUP)
     result = calibrate(run, EstimatorOptions(drift=True))
     assert result.names[24:] == ['d_x', 'd_y', 'd_z']
-    # METHOD.md §3.2: σ(drift) ≤ 0.23 μg/h with the time-symmetric schedule (σ_a = 1 μg).
+    # docs/method.md §3.2: σ(drift) ≤ 0.23 μg/h with the time-symmetric schedule (σ_a = 1 μg).
     assert np.all(result.sigma[24:] < 0.3)
     assert any('drift is estimated' in n for n in result.diagnostics.notes)
     cal = read_calibration(result.to_yaml())
