@@ -11,6 +11,7 @@ from typing import Any, Iterable
 
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 ParameterType)
+from rclpy.exceptions import ParameterUninitializedException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
@@ -81,7 +82,10 @@ def declare(node: Node, specs: Iterable[ParameterSpec], check: bool = True) -> d
     for spec in specs:
         initial = UNSET_TYPES[spec.kind] if spec.default is None else spec.default
         node.declare_parameter(spec.name, initial, descriptor(spec))
-        value = ros_value(node.get_parameter(spec.name).value)
+        try:
+            value = ros_value(node.get_parameter(spec.name).value)
+        except ParameterUninitializedException:
+            value = None
         if check:
             if value is None:
                 if spec.required:
