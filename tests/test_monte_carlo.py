@@ -1,21 +1,27 @@
-"""Monte Carlo validation of the estimator and its error bars (METHOD.md §6.5).
+"""Monte Carlo validation of the estimator and its error bars (docs/method.md §6.5).
 
 Per run a truth is drawn (b ~ 1 mg, m ~ 1e-3, η ~ 300″, k ~ 30 μg/g², β, χ ~ 20″, Δ ~ 30″,
 misalignment up to 5°), the estimator is told λ = 0 (true λ ~ 0.5″), Δ with a 0.5″ error and
-G with a 1 ppm error; σ_a = 1 μg and the table noise is 0.2″. The averaged dwells come straight
-from ``model.predict`` with seeded noise. The estimate must be unbiased, its total (consider)
-covariance must describe the spread, and the two-step iteration must equal the LM cross-check.
+G with a 1 ppm error; the table noise is 0.2″. The run is the production configuration: each
+averaged output has the noise of the production dwell (N = 10 μg·√s over 200 s plus the floor
+B = 0.5 μg the node adds: σ_a = 0.87 μg) and the estimator runs with `EstimatorOptions()`, the
+options of the estimator node and replay (polar initializer, information-form step (a)). The
+averaged dwells come straight from ``model.predict`` with seeded noise. The estimate must be
+unbiased, its total (consider) covariance must describe the spread, and the two-step iteration
+must equal the LM cross-check.
 """
 
 import numpy as np
 import pytest
 
-from bacal_core.method.solver import estimate, estimate_lm, EstimatorOptions
+from bacal_core.method.crosscheck import estimate_lm
+from bacal_core.method.solver import estimate, EstimatorOptions
+from bacal_core.parameters import INDEX, PARAMETER_NAMES
 from bacal_core.run.plan import Plan
-from bacal_core.uncertainty.covariance import Priors
-from bacal_core.units import ARCSEC, INDEX, PARAMETER_NAMES
-from bacal_core.validation.montecarlo import (draw_truth, estimation_error, Protocol, run_trial,
-                                              summarize, synthesize_run)
+from bacal_core.uncertainty.covariance import NoiseModel, Priors
+from bacal_core.units import ARCSEC
+from bacal_core.validation.montecarlo import (draw_truth, estimation_error, MonteCarloSetup,
+                                              run_trial, summarize, synthesize_run)
 
 N_RUNS = 500
 N_LM = 20
@@ -54,12 +60,12 @@ def test_spread_matches_the_predicted_total_sigma(summary):
 
 
 def test_nees_is_consistent_with_24(summary):
-    # Mean of N_RUNS chi2(24) draws: 24 ± sqrt(48 / N_RUNS) = 24 ± 0.31; the band is METHOD's.
+    # Mean of N_RUNS chi2(24) draws: 24 ± sqrt(48 / N_RUNS) = 24 ± 0.31; band: docs/method.md §6.5.
     assert 23.0 <= summary.nees.mean() <= 25.0
 
 
 def test_noise_only_covariance_is_overconfident(summary):
-    # METHOD.md §6.5: NEES ≈ 167 without the consider terms.
+    # docs/method.md §6.5: NEES ≈ 167 without the consider terms.
     assert summary.nees_noise_only.mean() > 100.0
 
 
@@ -75,15 +81,15 @@ def test_two_step_equals_lm(trials):
 def told_error_shift(seed, **told):
     """Estimate a noise-free run twice: told the truth, and told it with an error.
 
-    A block close to nominal, so that the first-order relations of METHOD.md §3.2 hold to
+    A block close to nominal, so that the first-order relations of docs/method.md §3.2 hold to
     better than 1 % (with 5° of misalignment and 300″ of η their products reach 2 %).
     """
-    protocol = Protocol(sigma_a_ug=1e-6, sigma_phi_arcsec=0.0, lambda_sigma_arcsec=0.0,
-                        delta_told_sigma_arcsec=0.0, g_sigma_ppm=0.0, eta_arcsec=10.0,
-                        m_ppm=100.0, misalignment_max_deg=0.05)
+    setup = MonteCarloSetup(noise=NoiseModel(sigma_ug=1e-6), sigma_phi_arcsec=0.0,
+                            lambda_sigma_arcsec=0.0, delta_told_sigma_arcsec=0.0, g_sigma_ppm=0.0,
+                            eta_arcsec=10.0, m_ppm=100.0, misalignment_max_deg=0.05)
     rng = np.random.default_rng(seed)
-    truth = draw_truth(rng, protocol)
-    run = synthesize_run(truth, Plan.build('thesis'), rng, protocol)
+    truth = draw_truth(rng, setup)
+    run = synthesize_run(truth, Plan.build('thesis'), rng, setup)
     options = EstimatorOptions(sigma_phi_arcsec=0.0)
     exact = estimation_error(estimate(run, options), truth)
     stand = run.stand
@@ -114,8 +120,8 @@ def test_lambda_error_moves_only_mounting_angles():
 
 
 def test_priors_of_the_protocol_are_those_of_method_6_5():
-    assert Protocol().priors == Priors(lambda_sigma_arcsec=0.5, delta_sigma_arcsec=0.5,
-                                       g_sigma_ppm=1.0)
+    assert MonteCarloSetup().priors == Priors(lambda_sigma_arcsec=0.5, delta_sigma_arcsec=0.5,
+                                              g_sigma_ppm=1.0)
 
 
 def torsion_run(shape, seed=7):
@@ -124,9 +130,9 @@ def torsion_run(shape, seed=7):
     from bacal_sim.physics import torsion_output
     from bacal_sim.scenario import TorsionConfig
     rng = np.random.default_rng(seed)
-    protocol = Protocol(sigma_a_ug=0.01, sigma_phi_arcsec=0.0, lambda_sigma_arcsec=0.0,
-                        delta_told_sigma_arcsec=0.0, g_sigma_ppm=0.0)
-    truth = draw_truth(rng, protocol)
+    setup = MonteCarloSetup(noise=NoiseModel(sigma_ug=0.01), sigma_phi_arcsec=0.0,
+                            lambda_sigma_arcsec=0.0, delta_told_sigma_arcsec=0.0, g_sigma_ppm=0.0)
+    truth = draw_truth(rng, setup)
     signs = np.array([1.0, -1.0, 1.0])
     torsion = TorsionConfig(True, shape, tuple(3.0 * signs), tuple(10.0 * signs),
                             tuple(10.0 * signs), tuple(2.0 * signs))
@@ -136,13 +142,13 @@ def torsion_run(shape, seed=7):
         f = specific_force_block(phi, face, stand, p.R_n, p.e, p.beta, p.chi)
         return torsion_output(f, p, torsion, stand.g_ratio)
 
-    run = synthesize_run(truth, Plan.build('thesis'), rng, protocol, output=output)
+    run = synthesize_run(truth, Plan.build('thesis'), rng, setup, output=output)
     est = estimate(run, EstimatorOptions(sigma_phi_arcsec=0.0))
     return run, est
 
 
 def test_orientation_dependent_truth_leaves_residual_third_harmonic():
-    # METHOD.md §6.5 (iv) and §7.4: the quad torsion shape leaves 3φ residual power (up to
+    # docs/method.md §6.5 (iv) and §7.4: the quad torsion shape leaves 3φ residual power (up to
     # ≈ 1 μg on Z); the threshold shape is zero on the stand (all OA loads ≤ 0.5) and leaves
     # none: only the Ξ cocking remains, which is of degree 2 in φ (residual RMS 0.04-0.5 μg).
     from bacal_core.method.diagnostics import evaluate
@@ -159,7 +165,7 @@ def test_orientation_dependent_truth_leaves_residual_third_harmonic():
 def envelope_rms_error(params_hat, C_hat, output_of_stand_force, cap_deg, g_ratio):
     """Return the solid-angle RMS per axis of the compensated stand-frame force error, μg."""
     from bacal_core.compensation import Compensator
-    from bacal_core.uncertainty.covariance import cap_directions
+    from bacal_core.uncertainty.envelope import cap_directions
     from bacal_core.units import G0
     up, w = cap_directions(cap_deg)
     f = up * g_ratio
@@ -177,9 +183,10 @@ def tumble_vs_restricted(enabled):
     from bacal_sim.physics import torsion_output
     from bacal_sim.scenario import TorsionConfig
     rng = np.random.default_rng(12)
-    protocol = Protocol(sigma_a_ug=1e-6, sigma_phi_arcsec=0.0, lambda_sigma_arcsec=0.0,
-                        delta_told_sigma_arcsec=0.0, g_sigma_ppm=0.0, misalignment_max_deg=1.0)
-    truth = draw_truth(rng, protocol)
+    setup = MonteCarloSetup(noise=NoiseModel(sigma_ug=1e-6), sigma_phi_arcsec=0.0,
+                            lambda_sigma_arcsec=0.0, delta_told_sigma_arcsec=0.0, g_sigma_ppm=0.0,
+                            misalignment_max_deg=1.0)
+    truth = draw_truth(rng, setup)
     p, stand, g = truth.params, truth.stand, truth.stand.g_ratio
     torsion = TorsionConfig(enabled, 'threshold', (3.0, -3.0, 3.0), (10.0, -10.0, 10.0),
                             (10.0, -10.0, 10.0), (2.0, -2.0, 2.0))
@@ -192,7 +199,7 @@ def tumble_vs_restricted(enabled):
         f = specific_force_block(phi, face, stand, p.R_n, p.e, p.beta, p.chi)
         return torsion_output(f, p, torsion, g)
 
-    run = synthesize_run(truth, Plan.build('thesis'), rng, protocol, output=output)
+    run = synthesize_run(truth, Plan.build('thesis'), rng, setup, output=output)
     est = estimate(run, EstimatorOptions(sigma_phi_arcsec=0.0))
     restricted = envelope_rms_error(est.params, est.C_stand_block, truth_of_stand_force, 10.0, g)
 
@@ -216,7 +223,7 @@ def tumble_vs_restricted(enabled):
 
 
 def test_restricted_method_beats_the_classical_tumble_in_the_working_cap():
-    # METHOD.md §7.4: with the threshold torsion truth the classical 360° tumble (block x, y, z
+    # docs/method.md §7.4: with threshold torsion the classical 360° tumble (block x, y, z
     # in turn along a horizontal axis, 15° steps, error-free stand, 18 parameters + C_k by LM)
     # leaves ≈ 8 μg RMS on the horizontal channels in the ±10° cap; the restricted method
     # leaves ≈ 0.1 μg. Noise-free, one truth.

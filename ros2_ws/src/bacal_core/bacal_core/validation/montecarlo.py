@@ -1,12 +1,17 @@
-"""Monte Carlo validation of the estimator and its error bars (METHOD.md §6.5).
+"""Monte Carlo validation of the estimator and its error bars (docs/method.md §6.5).
 
 Averaged dwells are made directly from ``model.predict`` with seeded noise (no virtual stand):
 per run a truth is drawn, the stand quantities the estimator is told carry their prior errors
 (λ assumed 0, Δ and G with errors), the table reading carries its noise, and the estimate is
 compared with the truth in units of its predicted total σ.
+
+The set-up defaults are the production configuration: the estimator runs with
+`EstimatorOptions()` (what the estimator node and replay use), each averaged output has the
+noise of `NoiseModel()` at the production dwell time (σ² = N²/T + B², the floor B that the node
+adds to every dwell covariance), and the priors are `Priors()`.
 """
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 import math
 from typing import Callable, Sequence
 
@@ -16,21 +21,23 @@ import numpy.typing as npt
 from bacal_core.geometry import log_so3
 from bacal_core.method.solver import Estimate, estimate, EstimatorOptions
 from bacal_core.model import Parameters, predict, Stand
+from bacal_core.parameters import BLOCKS, PARAMETER_NAMES, PARAMETERS
 from bacal_core.run.dwell import Dwell, RunData
+from bacal_core.run.logic import RunSettings
 from bacal_core.run.plan import Plan
-from bacal_core.uncertainty.covariance import consider_covariance, Priors
-from bacal_core.units import ARCSEC, G0, INDEX, PARAMETER_NAMES, PPM, UG
+from bacal_core.uncertainty.covariance import consider_covariance, NoiseModel, Priors
+from bacal_core.units import ARCSEC, G0, PPM, UG
 
 Array = npt.NDArray[np.float64]
 
-_E = slice(INDEX['e_x'], INDEX['e_z'] + 1)
-#: G of St Petersburg (METHOD.md §1.1).
+_E = BLOCKS['e']
+#: G of St Petersburg (docs/method.md §1.1).
 G_ST_PETERSBURG = 9.8192 / G0
 
 
 @dataclass(frozen=True)
-class Protocol:
-    """Draws and errors of one Monte Carlo run (defaults: METHOD.md §6.5).
+class MonteCarloSetup:
+    """Draws and errors of one Monte Carlo run (truth spread: docs/method.md §6.5).
 
     Attributes
     ----------
@@ -39,13 +46,16 @@ class Protocol:
     misalignment_max_deg : float
         Block misalignment uniform in [0, this] about a random axis.
     lambda_sigma_arcsec, delta_told_sigma_arcsec, g_sigma_ppm : float
-        Errors of what the estimator is told: λ (true λ drawn, told 0), Δ, G.
-    sigma_a_ug : float
-        White noise of each averaged output, μg.
+        Errors of what the estimator is told: λ (true λ drawn, told 0), Δ, G; the defaults are
+        those of `Priors`.
+    noise : NoiseModel
+        Noise of each averaged output over ``averaging_s`` (drawn and told alike).
     sigma_phi_arcsec : float
-        Table-reading noise, arcsec.
+        Table-reading noise, arcsec; the default is the one the estimator assumes.
     averaging_s, settle_s : float
-        Dwell timing (times only label the dwells here).
+        Dwell timing, s; the defaults are the run logic's.
+    g_ratio : float
+        Local gravity over g0.
     """
 
     b_ug: float = 1000.0
@@ -56,21 +66,30 @@ class Protocol:
     chi_arcsec: float = 20.0
     delta_arcsec: float = 30.0
     misalignment_max_deg: float = 5.0
-    lambda_sigma_arcsec: float = 0.5
-    delta_told_sigma_arcsec: float = 0.5
-    g_sigma_ppm: float = 1.0
-    sigma_a_ug: float = 1.0
-    sigma_phi_arcsec: float = 0.2
-    averaging_s: float = 200.0
-    settle_s: float = 60.0
+    lambda_sigma_arcsec: float = Priors.lambda_sigma_arcsec
+    delta_told_sigma_arcsec: float = Priors.delta_sigma_arcsec
+    g_sigma_ppm: float = Priors.g_sigma_ppm
+    noise: NoiseModel = NoiseModel()
+    sigma_phi_arcsec: float = EstimatorOptions.sigma_phi_arcsec
+    averaging_s: float = RunSettings.dwell_s
+    settle_s: float = RunSettings.settle_s
     g_ratio: float = G_ST_PETERSBURG
 
     @property
+    def sigma_a_ug(self) -> float:
+        """Return σ of one averaged output, μg."""
+        return self.noise.sigma(self.averaging_s)
+
+    @property
     def priors(self) -> Priors:
-        """Return the priors that describe the told-value errors of this protocol."""
+        """Return the priors that describe the told-value errors of this set-up."""
         return Priors(lambda_sigma_arcsec=self.lambda_sigma_arcsec,
                       delta_sigma_arcsec=self.delta_told_sigma_arcsec,
                       g_sigma_ppm=self.g_sigma_ppm)
+
+    def options(self) -> EstimatorOptions:
+        """Return the production estimator options, told this set-up's table noise."""
+        return replace(EstimatorOptions(), sigma_phi_arcsec=self.sigma_phi_arcsec)
 
 
 @dataclass
@@ -82,30 +101,27 @@ class Truth:
     told: Stand
 
 
-def draw_truth(rng: np.random.Generator, protocol: Protocol = Protocol()) -> Truth:
-    """Draw a block and stand truth per ``protocol`` (METHOD.md §6.5)."""
-    sig = {'b': protocol.b_ug, 'm': protocol.m_ppm, 'eta': protocol.eta_arcsec,
-           'k': protocol.k_ug_g2, 'beta': protocol.beta_arcsec, 'chi': protocol.chi_arcsec}
-    report = {}
-    for name in PARAMETER_NAMES:
-        family = name.split('_')[0]
-        report[name] = sig.get(family, 0.0) * rng.standard_normal()
+def draw_truth(rng: np.random.Generator, setup: MonteCarloSetup = MonteCarloSetup()) -> Truth:
+    """Draw a block and stand truth per ``setup`` (docs/method.md §6.5)."""
+    sig = {'b': setup.b_ug, 'm': setup.m_ppm, 'eta': setup.eta_arcsec, 'k': setup.k_ug_g2,
+           'k_cross': setup.k_ug_g2, 'beta': setup.beta_arcsec, 'chi': setup.chi_arcsec}
+    report = {p.name: sig.get(p.family, 0.0) * rng.standard_normal() for p in PARAMETERS}
     params = Parameters.from_report(report)
     axis = rng.standard_normal(3)
-    angle = math.radians(protocol.misalignment_max_deg) * rng.random()
+    angle = math.radians(setup.misalignment_max_deg) * rng.random()
     params.vector[_E] = axis / np.linalg.norm(axis) * angle
-    delta = protocol.delta_arcsec * rng.standard_normal() * ARCSEC
-    lambdas = tuple(protocol.lambda_sigma_arcsec * rng.standard_normal(2) * ARCSEC)
-    stand = Stand(delta=delta, lambdas=lambdas, g_ratio=protocol.g_ratio)
-    told = Stand(delta=delta + protocol.delta_told_sigma_arcsec * ARCSEC * rng.standard_normal(),
+    delta = setup.delta_arcsec * rng.standard_normal() * ARCSEC
+    lambdas = tuple(setup.lambda_sigma_arcsec * rng.standard_normal(2) * ARCSEC)
+    stand = Stand(delta=delta, lambdas=lambdas, g_ratio=setup.g_ratio)
+    told = Stand(delta=delta + setup.delta_told_sigma_arcsec * ARCSEC * rng.standard_normal(),
                  lambdas=(0.0, 0.0),
-                 g_ratio=protocol.g_ratio * (1.0 + protocol.g_sigma_ppm * PPM
-                                             * rng.standard_normal()))
+                 g_ratio=setup.g_ratio * (1.0 + setup.g_sigma_ppm * PPM
+                                          * rng.standard_normal()))
     return Truth(params, stand, told)
 
 
 def synthesize_run(truth: Truth, plan: Plan, rng: np.random.Generator,
-                   protocol: Protocol = Protocol(),
+                   setup: MonteCarloSetup = MonteCarloSetup(),
                    bias_jump_ug: Sequence[float] = (0.0, 0.0, 0.0),
                    output: Callable[[Array, int], Array] | None = None) -> RunData:
     """Return the averaged dwells of ``plan`` for ``truth``, as the estimator would get them.
@@ -116,13 +132,13 @@ def synthesize_run(truth: Truth, plan: Plan, rng: np.random.Generator,
     plan : Plan
     rng : numpy.random.Generator
         Noise source (seed it).
-    protocol : Protocol
+    setup : MonteCarloSetup
         Noise levels and timing.
     bias_jump_ug : sequence of 3 float
         Bias change x, y, z added to every face-2 output (a discontinuity between set-ups), μg.
     output : callable (phi (N,) rad, face) -> (N, 3) g0, optional
         Noise-free truth output at true table angles; default ``model.predict`` with the
-        truth (another truth model, e.g. the torsion bending of METHOD.md §7, plugs in here).
+        truth (another truth model, e.g. the torsion bending of docs/method.md §7, plugs in here).
 
     Returns
     -------
@@ -132,12 +148,12 @@ def synthesize_run(truth: Truth, plan: Plan, rng: np.random.Generator,
     jump = np.asarray(bias_jump_ug, dtype=float) * UG
     if jump.shape != (3,):
         raise ValueError(f'bias_jump_ug must hold 3 values, got {bias_jump_ug!r}')
-    sigma_y = protocol.sigma_a_ug * UG * G0
+    sigma_y = setup.sigma_a_ug * UG * G0
     cov = np.eye(3) * sigma_y ** 2
     dwells = []
     t = 0.0
     for pos in plan.positions:
-        phi_true = pos.phi + protocol.sigma_phi_arcsec * ARCSEC * rng.standard_normal()
+        phi_true = pos.phi + setup.sigma_phi_arcsec * ARCSEC * rng.standard_normal()
         if output is None:
             y = predict(np.array([phi_true]), pos.face, truth.params, truth.stand)[0]
         else:
@@ -145,10 +161,10 @@ def synthesize_run(truth: Truth, plan: Plan, rng: np.random.Generator,
         if pos.face == 2:
             y = y + jump
         y = y * G0 + sigma_y * rng.standard_normal(3)
-        t += protocol.settle_s
+        t += setup.settle_s
         dwells.append(Dwell(face=pos.face, phi=pos.phi, y=y, cov=cov, t_start=t,
-                            t_end=t + protocol.averaging_s, n_samples=int(protocol.averaging_s)))
-        t += protocol.averaging_s
+                            t_end=t + setup.averaging_s, n_samples=int(setup.averaging_s)))
+        t += setup.averaging_s
     return RunData(dwells, truth.told, {'source': 'bacal_core.validation.montecarlo'})
 
 
@@ -179,17 +195,19 @@ class Trial:
     truth: Truth = field(repr=False)
 
 
-def run_trial(seed: int, plan: Plan | None = None, protocol: Protocol = Protocol(),
+def run_trial(seed: int, plan: Plan | None = None, setup: MonteCarloSetup = MonteCarloSetup(),
               options: EstimatorOptions | None = None) -> Trial:
-    """Draw, synthesize, estimate and compare one run (seeded by ``seed``)."""
+    """Draw, synthesize, estimate and compare one run (seeded by ``seed``).
+
+    ``options`` default to the production ones (`MonteCarloSetup.options`).
+    """
     rng = np.random.default_rng(seed)
     plan = plan or Plan.build('thesis')
-    truth = draw_truth(rng, protocol)
-    run = synthesize_run(truth, plan, rng, protocol)
-    options = options or EstimatorOptions(max_iterations=10,
-                                          sigma_phi_arcsec=protocol.sigma_phi_arcsec)
+    truth = draw_truth(rng, setup)
+    run = synthesize_run(truth, plan, rng, setup)
+    options = options or setup.options()
     est = estimate(run, options)
-    cov = consider_covariance(run, est, protocol.priors)
+    cov = consider_covariance(run, est, setup.priors)
     if cov.names != list(PARAMETER_NAMES):
         raise ValueError(f'Monte Carlo expects the 24 parameters, the estimate has {cov.names}')
     return Trial(estimation_error(est, truth), cov.total, cov.noise, len(est.iterations),
@@ -198,7 +216,7 @@ def run_trial(seed: int, plan: Plan | None = None, protocol: Protocol = Protocol
 
 @dataclass
 class Summary:
-    """Statistics of many trials (METHOD.md §6.5 acceptance quantities).
+    """Statistics of many trials (docs/method.md §6.5 acceptance quantities).
 
     Attributes
     ----------
