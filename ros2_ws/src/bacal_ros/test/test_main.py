@@ -12,7 +12,7 @@ import pytest
 pytestmark = pytest.mark.ros
 
 #: A node for each case; its first stdout line, ``ready``, says it spins.
-SCRIPT = textwrap.dedent('''
+SCRIPT = textwrap.dedent("""
     import sys
 
     from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
@@ -55,7 +55,7 @@ SCRIPT = textwrap.dedent('''
         sys.exit(run_node('ticker', Ticker, argv, done=lambda node: node.ticks >= 3,
                           status=lambda node: 3))
     sys.exit(run_node('ticker', Ticker, argv, signal_status=int(case)))
-''')
+""")
 
 
 @pytest.fixture
@@ -102,7 +102,7 @@ def test_a_node_that_finishes_exits_with_its_status(script, ros_env):
     ('mode:=fly', "mode must be one of spin, finish, got 'fly'"),
 ])
 def test_a_bad_parameter_is_status_2_and_one_line_naming_it(script, ros_env, override,
-                                                             problem):
+                                                            problem):
     result = _run(script, ros_env, '0', '-p', override)
     assert result.returncode == 2, result.stderr
     assert result.stderr.count('\n') == 1 and result.stderr.startswith('ticker: '), \

@@ -92,7 +92,7 @@ def test_without_check_an_unset_parameter_is_none(context):
     ({'level_arcsec': [0.0]}, ParameterError, r'^level_arcsec must hold 2 values, got 1'),
 ])
 def test_a_value_out_of_range_is_refused_with_a_message_naming_it(context, given, error,
-                                                                   message):
+                                                                  message):
     with pytest.raises(error, match=message):
         _declare(context, port='/dev/null', **given)
 
