@@ -1,13 +1,15 @@
-"""Benchmark of one full estimate on this machine, and the Monte Carlo statistics of METHOD §6.5.
+"""Benchmark of one full estimate on this machine, and the Monte Carlo of docs/method.md §6.5.
 
 Run inside the bacal environment (workspace sourced):
 
     ./bacal env -- python bench/estimator/run_bench.py --repeat 20 --monte-carlo 500 \
         --output bench/estimator/RESULTS.md
 
-Seeded synthetic runs of the thesis plan (28 averaged positions, σ_a = 1 μg, table 0.2″) are
-made directly from the model. Reported: wall time per call (median and max over the repeats)
-and iterations of each stage of the pipeline.
+Seeded synthetic runs of the thesis plan (28 averaged positions, the production dwell noise
+σ_a = 0.87 μg, table 0.2″) are made directly from the model, estimated with the production
+options `EstimatorOptions()` (polar initializer, information form) unless a row says
+otherwise. Reported: wall time per call (median and max over the repeats) and iterations of each
+stage of the pipeline.
 """
 
 import argparse
@@ -20,12 +22,14 @@ import time
 
 import numpy as np
 
+from bacal_core.method.crosscheck import estimate_lm
 from bacal_core.method.diagnostics import evaluate
-from bacal_core.method.solver import estimate, estimate_lm, EstimatorOptions
+from bacal_core.method.solver import estimate, EstimatorOptions
 from bacal_core.pipeline import calibrate
 from bacal_core.run.plan import Plan
-from bacal_core.uncertainty.covariance import consider_covariance, predict_plan_accuracy, Priors
-from bacal_core.validation.montecarlo import (draw_truth, Protocol, run_trial, summarize,
+from bacal_core.uncertainty.covariance import consider_covariance, Priors
+from bacal_core.uncertainty.design import predict_plan_accuracy
+from bacal_core.validation.montecarlo import (draw_truth, MonteCarloSetup, run_trial, summarize,
                                               synthesize_run)
 
 
@@ -39,12 +43,12 @@ def timed(fn, repeat):
     return statistics.median(times), max(times), result
 
 
-def runs(repeat, protocol=Protocol(), seed0=1000):
+def runs(repeat, setup=MonteCarloSetup(), seed0=1000):
     out = []
     for i in range(repeat):
         rng = np.random.default_rng(seed0 + i)
-        truth = draw_truth(rng, protocol)
-        out.append(synthesize_run(truth, Plan.build('thesis'), rng, protocol))
+        truth = draw_truth(rng, setup)
+        out.append(synthesize_run(truth, Plan.build('thesis'), rng, setup))
     return out
 
 
@@ -56,8 +60,8 @@ def main(argv=None):
     args = p.parse_args(argv)
 
     data = runs(args.repeat)
-    far = runs(args.repeat, Protocol(misalignment_max_deg=20.0), seed0=2000)
-    wide = runs(args.repeat, Protocol(misalignment_max_deg=60.0), seed0=3000)
+    far = runs(args.repeat, MonteCarloSetup(misalignment_max_deg=20.0), seed0=2000)
+    wide = runs(args.repeat, MonteCarloSetup(misalignment_max_deg=60.0), seed0=3000)
     rows = []
 
     def row(label, fn, iterations=None):
@@ -71,16 +75,16 @@ def main(argv=None):
         return result
 
     opts = EstimatorOptions()
-    row('estimate, two-step, filterpy KF, from nominal (≤5°)',
+    nominal = EstimatorOptions(initializer='nominal')
+    row('estimate, two-step, production options (polar, information form, ≤5°)',
         lambda i: estimate(data[i], opts), lambda e: len(e.iterations))
-    row('estimate, two-step, information form, from nominal (≤5°)',
-        lambda i: estimate(data[i], EstimatorOptions(kalman='information')),
+    row('estimate, two-step, filterpy KF, from nominal (≤5°)',
+        lambda i: estimate(data[i], EstimatorOptions(initializer='nominal', kalman='filterpy')),
         lambda e: len(e.iterations))
     row('estimate, two-step, from nominal, misalignment ≤20°',
-        lambda i: estimate(far[i], opts), lambda e: len(e.iterations))
-    row('estimate, two-step, polar initializer, misalignment ≤60°',
-        lambda i: estimate(wide[i], EstimatorOptions(initializer='polar')),
-        lambda e: len(e.iterations))
+        lambda i: estimate(far[i], nominal), lambda e: len(e.iterations))
+    row('estimate, two-step, production options, misalignment ≤60°',
+        lambda i: estimate(wide[i], opts), lambda e: len(e.iterations))
     row('estimate_lm (single-step LM cross-check)',
         lambda i: estimate_lm(data[i], opts), lambda e: sum(x['nfev'] for x in e.iterations))
     ests = [estimate(d, opts) for d in data]
@@ -114,12 +118,13 @@ def main(argv=None):
              f'Machine: {platform.machine()}, {os.cpu_count()} CPUs, Python '
              f'{platform.python_version()}, numpy {np.__version__}; other jobs may have been '
              'running (shared 2-core machine), so times are upper bounds.', '',
-             f'Thesis plan (28 averaged positions, 84 outputs), σ_a = 1 μg, table 0.2″, '
-             f'{args.repeat} seeded runs per row. Iterations: max over the runs (LM: function '
-             'evaluations over all passes).', '',
+             f'Thesis plan (28 averaged positions, 84 outputs), σ_a = '
+             f'{MonteCarloSetup().sigma_a_ug:.2f} μg (production dwell noise), table 0.2″, '
+             f'production options unless stated, {args.repeat} seeded runs per row. '
+             'Iterations: max over the runs (LM: function evaluations over all passes).', '',
              '| stage | median ms | max ms | iterations |', '|---|---|---|---|']
     lines += [f'| {label} | {med:.1f} | {worst:.1f} | {its} |' for label, med, worst, its in rows]
-    lines += ['', f'## Monte Carlo (METHOD.md §6.5), {args.monte_carlo} runs, '
+    lines += ['', f'## Monte Carlo (docs/method.md §6.5), {args.monte_carlo} runs, '
               f'{mc_s:.1f} s', '',
               f'- NEES mean with the total (consider) covariance: {s.nees.mean():.2f} '
               '(METHOD: 24.17, band 23.0–25.0)',
