@@ -5,7 +5,6 @@ reliability so that transient-local topics (``/bacal/run/face``, the result) are
 """
 
 import argparse
-import importlib
 import sys
 import time
 from typing import Any
@@ -16,6 +15,7 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 import yaml
 
 from bacal_ros import main as ros_main
+from bacal_ros.msgtypes import message_class
 
 
 def to_plain(value: Any) -> Any:
@@ -30,11 +30,6 @@ def to_plain(value: Any) -> Any:
     if hasattr(value, 'item'):
         return value.item()
     return value
-
-
-def message_class(type_name: str) -> type:
-    package, kind, name = type_name.split('/')
-    return getattr(importlib.import_module(f'{package}.{kind}'), name)
 
 
 def parse_args(argv: list[str]) -> argparse.Namespace:
@@ -56,7 +51,7 @@ def main(argv: list[str] | None = None) -> int:
     received = 0
     try:
         deadline = time.monotonic() + args.timeout if args.timeout > 0 else float('inf')
-        infos = []
+        infos: list[Any] = []
         while not infos:
             if stop:
                 return 0
@@ -78,7 +73,12 @@ def main(argv: list[str] | None = None) -> int:
             sys.stdout.write(yaml.safe_dump(to_plain(msg), sort_keys=False) + '---\n')
             sys.stdout.flush()
 
-        node.create_subscription(message_class(infos[0].topic_type), args.topic, on_message, qos)
+        try:
+            cls = message_class(infos[0].topic_type)
+        except ValueError as exc:
+            print(f'echo: {args.topic}: {exc}', file=sys.stderr)
+            return 1
+        node.create_subscription(cls, args.topic, on_message, qos)
 
         def done() -> bool:
             return (args.count > 0 and received >= args.count) or time.monotonic() > deadline

@@ -26,8 +26,8 @@ from rosgraph_msgs.msg import Clock
 from bacal_core.recording.errors import BagError
 from bacal_core.recording.metadata import TopicInfo
 from bacal_core.recording.reader import Bag
-from bacal_recording.recorder_node import message_class
 from bacal_ros import main as ros_main
+from bacal_ros.msgtypes import message_class
 
 
 def playback_qos(info: TopicInfo) -> QoSProfile:

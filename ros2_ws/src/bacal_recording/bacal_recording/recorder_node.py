@@ -10,9 +10,8 @@ SIGINT/SIGTERM the file is finished (summary, footer, metadata.yaml).
 """
 
 import datetime
-import importlib
+import functools
 from pathlib import Path
-import subprocess
 import sys
 from typing import Any, Iterable, Optional
 
@@ -27,24 +26,14 @@ from rclpy.node import Node
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSProfile,
                        ReliabilityPolicy)
 
+from bacal_core.provenance import software_version
 from bacal_core.recording.errors import BagError
 from bacal_core.recording.writer import BagWriter
 from bacal_ros import main as ros_main
+from bacal_ros.msgtypes import message_class
 
 DEFAULT_TOPICS = ['/bacal', '/diagnostics']
 MAX_PENDING = 10000
-
-
-def message_class(type_name: str) -> Any:
-    """Return the Python message class of ``pkg/msg/Type``; ValueError naming it otherwise."""
-    parts = type_name.split('/')
-    if len(parts) != 3 or parts[1] != 'msg':
-        raise ValueError(f'type {type_name!r} is not pkg/msg/Type')
-    try:
-        module = importlib.import_module(f'{parts[0]}.msg')
-        return getattr(module, parts[2])
-    except (ImportError, AttributeError):
-        raise ValueError(f'type {type_name!r} is not installed here') from None
 
 
 def _duration_dict(duration: Duration) -> dict:
@@ -80,23 +69,6 @@ def matching_qos(offered: Iterable[dict], depth: int) -> QoSProfile:
         history=HistoryPolicy.KEEP_LAST, depth=depth,
         reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
         durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
-
-
-def software_version() -> str:
-    """Return ``git describe`` of the source tree this runs from, else the package version."""
-    here = Path(__file__).resolve().parent
-    try:
-        out = subprocess.run(['git', 'describe', '--always', '--dirty', '--tags'], cwd=here,
-                             capture_output=True, text=True, timeout=5)
-        if out.returncode == 0 and out.stdout.strip():
-            return f'git {out.stdout.strip()}'
-    except (OSError, subprocess.TimeoutExpired):
-        pass
-    from importlib.metadata import PackageNotFoundError, version
-    try:
-        return f'bacal_core {version("bacal_core")}'
-    except PackageNotFoundError:
-        return 'unknown (no git checkout, no package metadata)'
 
 
 def params_files_from_args(argv: list[str]) -> list[str]:
@@ -225,7 +197,7 @@ class RecorderNode(Node):
                 self._skip(name, str(exc))
                 continue
             sub = self.create_subscription(
-                cls, name, lambda data, topic=name: self.on_message(topic, data),
+                cls, name, functools.partial(self.on_message, name),
                 matching_qos(offered, self.depth), raw=True)
             self.subscriptions_by_topic[name] = sub
             self.get_logger().info(f'recording {name} ({type_name}, '

@@ -77,8 +77,6 @@ def test_recorder_topic_selection_and_params_file_lookup():
     argv = ['recorder', '--params-file', 'not-ros.yaml', '--ros-args', '--params-file',
             'a.yaml', '-p', 'x:=1', '--params-file', 'b.yaml', '--', '--params-file', 'c']
     assert recorder_node.params_files_from_args(argv) == ['a.yaml', 'b.yaml']
-    with pytest.raises(ValueError, match="type 'nope_msgs/msg/X' is not installed"):
-        recorder_node.message_class('nope_msgs/msg/X')
 
 
 @pytest.mark.parametrize('stop_signal', [signal.SIGINT, signal.SIGTERM])
