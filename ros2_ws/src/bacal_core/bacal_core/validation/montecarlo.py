@@ -23,8 +23,8 @@ from bacal_core.method.solver import Estimate, estimate, EstimatorOptions
 from bacal_core.model import Parameters, predict, Stand
 from bacal_core.parameters import BLOCKS, PARAMETER_NAMES, PARAMETERS
 from bacal_core.run.dwell import Dwell, RunData
-from bacal_core.run.logic import RunSettings
 from bacal_core.run.plan import Plan
+from bacal_core.run.settings import RunSettings
 from bacal_core.uncertainty.covariance import consider_covariance, NoiseModel, Priors
 from bacal_core.units import ARCSEC, G0, PPM, UG
 
