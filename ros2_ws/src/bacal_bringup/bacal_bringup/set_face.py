@@ -9,16 +9,18 @@ import argparse
 import sys
 import time
 
-import rclpy
-from rclpy.executors import ExternalShutdownException
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.duration import Duration
+from rclpy.node import Node
 from std_msgs.msg import UInt8
 
-from bacal_ros import main as ros_main
+from bacal_core.run import topics
+from bacal_ros.main import run_node
+from bacal_ros.qos import LATCHED
 
-FACE_TOPIC = '/bacal/run/face'
-FACE_QOS = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL,
-                      reliability=ReliabilityPolicy.RELIABLE)
+#: Exit status when a signal ends the wait before the face was delivered.
+EXIT_INTERRUPTED = 130
+#: How often the node looks at the subscriber count and the acknowledgements, s.
+POLL_S = 0.05
 
 
 def parse_args(argv: list[str]) -> argparse.Namespace:
@@ -32,39 +34,71 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     return parser.parse_args(argv)
 
 
+class FaceSetter(Node):
+    """Publishes the face once enough subscribers matched, then waits for their acknowledgement.
+
+    Parameters
+    ----------
+    face : int
+        0, 1 or 2.
+    wait : float
+        Wall seconds for the whole exchange.
+    min_subscribers : int
+        Subscribers that must be matched before publishing.
+    """
+
+    def __init__(self, face: int, wait: float, min_subscribers: int) -> None:
+        super().__init__('bacal_set_face')
+        self.face = face
+        self.wait = wait
+        self.min_subscribers = min_subscribers
+        self.publisher = self.create_publisher(UInt8, topics.FACE, LATCHED)
+        self.deadline = time.monotonic() + wait
+        self.matched = 0
+        self.status: int | None = None
+        self.create_timer(POLL_S, self._step)
+
+    def _step(self) -> None:
+        if self.status is not None:
+            return
+        now = time.monotonic()
+        if not self.matched:
+            count = self.publisher.get_subscription_count()
+            if count >= self.min_subscribers:
+                self.matched = count
+                self.publisher.publish(UInt8(data=self.face))
+                self.deadline = max(self.deadline, now + 0.1)
+            elif now > self.deadline:
+                self._fail(f'no subscriber on {topics.FACE} within {self.wait:g} s ({count} of '
+                           f'{self.min_subscribers}); is the estimator running on this '
+                           'ROS_DOMAIN_ID?')
+            return
+        if self.publisher.wait_for_all_acked(Duration(seconds=0)):
+            print(f'face {self.face} delivered to {self.matched} subscriber(s)')
+            self.status = 0
+        elif now > self.deadline:
+            self._fail(f'face {self.face} published but not acknowledged within '
+                       f'{self.wait:g} s')
+
+    def _fail(self, message: str) -> None:
+        print(f'set_face: {message}', file=sys.stderr)
+        self.status = 1
+
+    def done(self) -> bool:
+        """Tell whether the face was delivered or the wait is over."""
+        return self.status is not None
+
+    def exit_status(self) -> int:
+        """Return 0 when delivered, 1 when not within the wait."""
+        return EXIT_INTERRUPTED if self.status is None else self.status
+
+
 def main(argv: list[str] | None = None) -> int:
+    """Deliver the face: status 0, 1 when nobody acknowledged it, 130 after a signal."""
     args = parse_args(sys.argv[1:] if argv is None else argv)
-    stop = ros_main.init()
-    node = rclpy.create_node('bacal_set_face')
-    try:
-        publisher = node.create_publisher(UInt8, FACE_TOPIC, FACE_QOS)
-        deadline = time.monotonic() + args.wait
-        while publisher.get_subscription_count() < args.min_subscribers:
-            if stop:
-                return 130
-            if time.monotonic() > deadline:
-                print(f'set_face: no subscriber on {FACE_TOPIC} within {args.wait:g} s '
-                      f'({publisher.get_subscription_count()} of {args.min_subscribers}); '
-                      'is the estimator running on this ROS_DOMAIN_ID?', file=sys.stderr)
-                return 1
-            rclpy.spin_once(node, timeout_sec=0.05)
-        matched = publisher.get_subscription_count()
-        publisher.publish(UInt8(data=args.face))
-        remaining = max(0.1, deadline - time.monotonic())
-        acked = publisher.wait_for_all_acked(rclpy.duration.Duration(seconds=remaining))
-        if not acked and stop:
-            return 130
-        if not acked:
-            print(f'set_face: face {args.face} published but not acknowledged within '
-                  f'{args.wait:g} s', file=sys.stderr)
-            return 1
-        print(f'face {args.face} delivered to {matched} subscriber(s)')
-        return 0
-    except (KeyboardInterrupt, ExternalShutdownException):
-        return 130
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
+    return run_node('set_face', lambda: FaceSetter(args.face, args.wait, args.min_subscribers),
+                    done=FaceSetter.done, status=FaceSetter.exit_status,
+                    signal_status=EXIT_INTERRUPTED)
 
 
 if __name__ == '__main__':
