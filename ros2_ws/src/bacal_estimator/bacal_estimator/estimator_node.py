@@ -15,126 +15,40 @@ which dwells each estimate used, so a replay of the recording reproduces the liv
 bit.
 """
 
-import array
+from dataclasses import replace
 import math
-import os
 from pathlib import Path
 import sys
-import tempfile
-from typing import Any, Optional
+from typing import Any
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
-                                ParameterType, SetParametersResult)
-import rclpy
-from rclpy.exceptions import ParameterException, ParameterUninitializedException
-from rclpy.executors import ExternalShutdownException
+from diagnostic_msgs.msg import DiagnosticArray
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import Float64, String, UInt8
 from std_srvs.srv import Trigger
-import yaml
 
-from bacal_core.pipeline import calibrate
+from bacal_core.files.yamlio import write_atomically
+from bacal_core.run import topics
 from bacal_core.run.config import PARAMETERS, SPECS, StandConfig, StandConfigError
-from bacal_core.run.logic import (ACCEL_TOPIC, ANGLE_TOPIC, DwellClosed, FACE_TOPIC, FaceChanged,
-                                  InputRejected, PlanComplete, RUN_INPUTS_TOPIC, RunLogic,
-                                  stamp_to_ns)
-from bacal_ros import main as ros_main
-
-RESULT_TOPIC = '/bacal/estimator/result'
-STATUS_TOPIC = '/bacal/run/status'
-NEXT_ANGLE_TOPIC = '/bacal/run/next_angle'
-FACE_REQUEST_TOPIC = '/bacal/run/face_request'
-DWELLS_TOPIC = '/bacal/estimator/dwells'
-TARGET_TOPIC = '/bacal/turntable/target'
-
-LATCHED = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL,
-                     reliability=ReliabilityPolicy.RELIABLE)
-HISTORY = QoSProfile(depth=1000, durability=DurabilityPolicy.TRANSIENT_LOCAL,
-                     reliability=ReliabilityPolicy.RELIABLE)
-# Reliable and deep: a message lost here but recorded would make live and replay differ.
-DATA_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
-
-ROS_TYPES = {'double': ParameterType.PARAMETER_DOUBLE,
-             'integer': ParameterType.PARAMETER_INTEGER,
-             'bool': ParameterType.PARAMETER_BOOL,
-             'string': ParameterType.PARAMETER_STRING,
-             'double_array': ParameterType.PARAMETER_DOUBLE_ARRAY}
-UNSET_TYPES = {'double': Parameter.Type.DOUBLE, 'integer': Parameter.Type.INTEGER,
-               'bool': Parameter.Type.BOOL, 'string': Parameter.Type.STRING,
-               'double_array': Parameter.Type.DOUBLE_ARRAY}
-
-
-def descriptor(spec: Any) -> ParameterDescriptor:
-    """Return the ROS parameter descriptor of a `stand_config.ParameterSpec`."""
-    constraints = []
-    if spec.unit:
-        constraints.append(f'unit: {spec.unit}')
-    if spec.choices:
-        constraints.append(f'one of: {", ".join(spec.choices)}')
-    if spec.length:
-        constraints.append(f'{spec.length} values')
-    if spec.low is not None and spec.kind == 'double_array':
-        constraints.append(f'each in [{spec.low:g}, {spec.high:g}]')
-    desc = ParameterDescriptor(type=ROS_TYPES[spec.kind], description=spec.description,
-                               additional_constraints='; '.join(constraints),
-                               read_only=spec.read_only)
-    if spec.kind == 'double' and spec.low is not None:
-        desc.floating_point_range = [FloatingPointRange(from_value=float(spec.low),
-                                                        to_value=float(spec.high), step=0.0)]
-    if spec.kind == 'integer' and spec.low is not None:
-        desc.integer_range = [IntegerRange(from_value=int(spec.low), to_value=int(spec.high),
-                                           step=1)]
-    return desc
-
-
-def ros_value(value: Any) -> Any:
-    """Return a ROS parameter value with arrays (``array('d')``) as lists."""
-    if isinstance(value, (array.array, tuple)):
-        return list(value)
-    return value
-
-
-def plain(value: Any) -> Any:
-    """Return ``value`` with numpy scalars and tuples turned into YAML-safe types."""
-    if isinstance(value, dict):
-        return {str(k) if not isinstance(k, int) else k: plain(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [plain(v) for v in value]
-    if hasattr(value, 'item'):
-        return value.item()
-    return value
-
-
-def write_atomically(path: Path, text: str) -> None:
-    """Write ``text`` to ``path`` through a temporary file, so no reader sees half a file."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f'.{path.name}.', dir=path.parent)
-    try:
-        os.fchmod(fd, 0o644)
-        with os.fdopen(fd, 'w') as handle:
-            handle.write(text)
-            handle.flush()
-            os.fsync(handle.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+from bacal_core.run.inputs import add_imu, add_joint_state, stamp_to_ns
+from bacal_core.run.logic import DwellClosed, FaceChanged, InputRejected, PlanComplete, RunLogic
+from bacal_core.run.records import RunInput
+from bacal_core.run.session import calibrate_run
+from bacal_core.run.status import RunStatus
+from bacal_ros import diagnostics
+from bacal_ros.main import run_node
+from bacal_ros.params import declare, ros_value
+from bacal_ros.qos import COMMAND, DATA, DIAGNOSTICS, EVENTS, HISTORY, LATCHED
 
 
 class EstimatorNode(Node):
-    """Thin ROS shell around `RunLogic` and `calibration.calibrate`."""
+    """Thin ROS shell around `RunLogic` and `run.session.calibrate_run`."""
 
     def __init__(self) -> None:
         super().__init__('bacal_estimator')
-        for spec in PARAMETERS:
-            initial = UNSET_TYPES[spec.kind] if spec.default is None else spec.default
-            self.declare_parameter(spec.name, initial, descriptor(spec))
-        given = {spec.name: self._value(spec.name) for spec in PARAMETERS}
-        self.config = StandConfig.from_values(given)
+        self.config = StandConfig.from_values(declare(self, PARAMETERS, check=False))
         self.logic = RunLogic(self.config.run_settings(), self.config.plan())
         self.estimates = 0
         self.last_error = ''
@@ -142,41 +56,31 @@ class EstimatorNode(Node):
         self._last_published: dict[str, Any] = {}
         self._first_seen: set[str] = set()
 
-        self.status_pub = self.create_publisher(String, STATUS_TOPIC, LATCHED)
-        self.next_pub = self.create_publisher(Float64, NEXT_ANGLE_TOPIC, LATCHED)
-        self.face_req_pub = self.create_publisher(UInt8, FACE_REQUEST_TOPIC, LATCHED)
-        self.dwells_pub = self.create_publisher(String, DWELLS_TOPIC,
-                                                QoSProfile(depth=100,
-                                                           reliability=ReliabilityPolicy.RELIABLE))
-        self.result_pub = self.create_publisher(String, RESULT_TOPIC, LATCHED)
-        self.inputs_pub = self.create_publisher(String, RUN_INPUTS_TOPIC, HISTORY)
-        self.target_pub = self.create_publisher(Float64, TARGET_TOPIC,
-                                                QoSProfile(depth=1,
-                                                           reliability=ReliabilityPolicy.RELIABLE))
-        self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self.status_pub = self.create_publisher(String, topics.STATUS, LATCHED)
+        self.next_pub = self.create_publisher(Float64, topics.NEXT_ANGLE, LATCHED)
+        self.face_req_pub = self.create_publisher(UInt8, topics.FACE_REQUEST, LATCHED)
+        self.dwells_pub = self.create_publisher(String, topics.DWELLS, EVENTS)
+        self.result_pub = self.create_publisher(String, topics.RESULT, LATCHED)
+        self.inputs_pub = self.create_publisher(String, topics.RUN_INPUTS, HISTORY)
+        self.target_pub = self.create_publisher(Float64, topics.TARGET, COMMAND)
+        self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, DIAGNOSTICS)
 
         self.add_on_set_parameters_callback(self._on_set_parameters)
-        self.create_subscription(JointState, ANGLE_TOPIC, self._on_angle, DATA_QOS)
-        self.create_subscription(Imu, ACCEL_TOPIC, self._on_accel, DATA_QOS)
-        self.create_subscription(UInt8, FACE_TOPIC, self._on_face, LATCHED)
+        self.create_subscription(JointState, topics.ANGLE, self._on_angle, DATA)
+        self.create_subscription(Imu, topics.SPECIFIC_FORCE, self._on_accel, DATA)
+        self.create_subscription(UInt8, topics.FACE, self._on_face, LATCHED)
         self.create_service(Trigger, '~/estimate', self._srv_estimate)
         self.create_service(Trigger, '~/reset', self._srv_reset)
         self.create_timer(self.config['status_period_s'], self._on_timer)
 
-        self._publish_inputs({'kind': 'parameters', 'stamp_ns': self._now_ns(),
-                              'parameters': plain(dict(self.config.values))})
+        self._publish_inputs(RunInput('parameters', self._now_ns(),
+                                      parameters=dict(self.config.values)))
         self._publish_progress(force=True)
         out = self.config['output_dir'] or '(none: result topic only)'
         self.get_logger().info(
             f'estimator ready: plan {self.config["plan"]} ({len(self.logic.plan.positions)} '
             f'positions), settle {self.config["settle_s"]:g} s, dwell {self.config["dwell_s"]:g}'
             f' s, output_dir {out}')
-
-    def _value(self, name: str) -> Any:
-        try:
-            return ros_value(self.get_parameter(name).value)
-        except ParameterUninitializedException:
-            return None
 
     # ------------------------------------------------------------------ inputs
 
@@ -187,22 +91,22 @@ class EstimatorNode(Node):
         if stream in self._first_seen:
             return
         self._first_seen.add(stream)
-        self._publish_inputs({'kind': 'first_data', 'stream': stream,
-                              'stamp_ns': stamp_to_ns(msg.header.stamp)})
+        self._publish_inputs(RunInput('first_data', stamp_to_ns(msg.header.stamp),
+                                      stream=stream))
 
     def _on_angle(self, msg: JointState) -> None:
         self._first('angle', msg)
-        self._handle(self.logic.add_joint_state(msg))
+        self._handle(add_joint_state(self.logic, msg))
 
     def _on_accel(self, msg: Imu) -> None:
         self._first('accel', msg)
-        self._handle(self.logic.add_imu(msg))
+        self._handle(add_imu(self.logic, msg))
 
     def _on_face(self, msg: UInt8) -> None:
         stamp = self._now_ns()
         if self.logic.processed_ns is not None and stamp < self.logic.processed_ns:
             stamp = self.logic.processed_ns
-        self._publish_inputs({'kind': 'face', 'stamp_ns': stamp, 'face': int(msg.data)})
+        self._publish_inputs(RunInput('face', stamp, face=int(msg.data)))
         self.get_logger().info(f'face {msg.data} received (takes effect at '
                                f'{stamp / 1e9:.3f} s)')
         self._handle(self.logic.add_face(stamp, int(msg.data)))
@@ -224,8 +128,7 @@ class EstimatorNode(Node):
             self.level_history.append(entry)
             self.get_logger().info(f'level_arcsec set to {config["level_arcsec"]} at '
                                    f'{stamp / 1e9:.3f} s')
-        self._publish_inputs({'kind': 'parameters', 'stamp_ns': stamp,
-                              'parameters': plain(dict(config.values))})
+        self._publish_inputs(RunInput('parameters', stamp, parameters=dict(config.values)))
         return SetParametersResult(successful=True)
 
     # ------------------------------------------------------------------ events
@@ -236,8 +139,7 @@ class EstimatorNode(Node):
         for event in events:
             if isinstance(event, DwellClosed):
                 rec = event.record
-                self.dwells_pub.publish(String(data=yaml.safe_dump(plain(rec.to_dict()),
-                                                                   sort_keys=False)))
+                self.dwells_pub.publish(String(data=rec.to_yaml()))
                 if rec.accepted:
                     self.get_logger().info(
                         f'dwell {rec.index} accepted: face {rec.face}, phi '
@@ -256,22 +158,14 @@ class EstimatorNode(Node):
         self._publish_progress()
 
     def _estimate(self, why: str) -> tuple[bool, str]:
-        records = self.logic.accepted
-        stamp = self._now_ns()
-        used = [r.index for r in records]
-        self._publish_inputs({'kind': 'estimate', 'stamp_ns': stamp, 'reason': why,
-                              'dwells': used})
-        provenance = {'source': 'live', 'node': self.get_fully_qualified_name(),
-                      'reason': why, 'dwells_used': len(used),
-                      'dwells_rejected': len(self.logic.records) - len(used),
-                      'level_arcsec': list(self.config['level_arcsec']),
-                      'level_history': self.level_history,
-                      'plan': self.config['plan'],
-                      'noise_floor_ug': self.config['noise_floor_ug']}
+        selected = self.logic.accepted
+        used = [r.index for r in selected]
+        self._publish_inputs(RunInput('estimate', self._now_ns(), reason=why,
+                                      dwells=tuple(used)))
+        source = {'source': 'live', 'node': self.get_fully_qualified_name(), 'reason': why}
         try:
-            run = self.logic.run_data(self.config.stand(), {'plan': self.config['plan']})
-            result = calibrate(run, self.config.options(), self.config.priors(), provenance)
-            text = result.to_yaml()
+            text = calibrate_run(self.config, self.logic.records, selected, source,
+                                 level_history=self.level_history).text
         except ValueError as exc:
             self.last_error = f'estimate failed ({why}): {exc}'
             self.get_logger().error(self.last_error)
@@ -305,7 +199,7 @@ class EstimatorNode(Node):
                    ) -> Trigger.Response:
         n = len(self.logic.records)
         self.logic.reset()
-        self._publish_inputs({'kind': 'reset', 'stamp_ns': self._now_ns()})
+        self._publish_inputs(RunInput('reset', self._now_ns()))
         self._publish_progress(force=True)
         response.success = True
         response.message = f'run reset: {n} dwell record(s) forgotten'
@@ -314,25 +208,22 @@ class EstimatorNode(Node):
 
     # ------------------------------------------------------------------ outputs
 
-    def _publish_inputs(self, entry: dict[str, Any]) -> None:
-        self.inputs_pub.publish(String(data=yaml.safe_dump(entry, sort_keys=False)))
+    def _publish_inputs(self, entry: RunInput) -> None:
+        self.inputs_pub.publish(String(data=entry.to_yaml()))
 
-    def _status(self) -> dict[str, Any]:
-        status = self.logic.status()
-        status['estimates'] = self.estimates
-        status['level_arcsec'] = list(self.config['level_arcsec'])
-        if self.last_error:
-            status['error'] = self.last_error
-        return status
+    def _status(self) -> RunStatus:
+        return replace(self.logic.status(), estimates=self.estimates,
+                       level_arcsec=list(self.config['level_arcsec']),
+                       error=self.last_error or None)
 
     def _publish_progress(self, force: bool = False) -> None:
         status = self._status()
         nxt = self.logic.next_angle()
-        request = int(status['face_request'])
-        key = {'state': status['state'], 'done': status['positions_done'],
-               'face': status['face'], 'error': self.last_error, 'estimates': self.estimates}
+        request = int(status.face_request or 0)
+        key = {'state': status.state, 'done': status.done, 'face': status.face,
+               'error': self.last_error, 'estimates': self.estimates}
         if force or key != self._last_published.get('status'):
-            self.status_pub.publish(String(data=yaml.safe_dump(plain(status), sort_keys=False)))
+            self.status_pub.publish(String(data=status.to_yaml()))
             self._last_published['status'] = key
         next_key = 'nan' if math.isnan(nxt) else nxt
         if force or next_key != self._last_published.get('next'):
@@ -348,42 +239,23 @@ class EstimatorNode(Node):
 
     def _on_timer(self) -> None:
         status = self._status()
-        self.status_pub.publish(String(data=yaml.safe_dump(plain(status), sort_keys=False)))
-        diag = DiagnosticArray()
-        diag.header.stamp = self.get_clock().now().to_msg()
-        level = DiagnosticStatus.OK
-        message = status['state']
+        self.status_pub.publish(String(data=status.to_yaml()))
+        level, message = diagnostics.OK, status.state
         if self.last_error:
-            level, message = DiagnosticStatus.ERROR, self.last_error
-        elif status['state'] == 'waiting_for_data':
-            level = DiagnosticStatus.WARN
-        values = [KeyValue(key=k, value=str(status[k])) for k in
-                  ('state', 'face', 'positions_done', 'positions_total', 'dwells_accepted',
-                   'dwells_rejected', 'estimates')]
-        values += [KeyValue(key=k, value=str(v)) for k, v in status['warnings'].items()]
-        diag.status = [DiagnosticStatus(level=level, name='bacal_estimator: run',
-                                        hardware_id='bacal_estimator', message=message,
-                                        values=values)]
-        self.diag_pub.publish(diag)
+            level, message = diagnostics.ERROR, self.last_error
+        elif status.state == 'waiting_for_data':
+            level = diagnostics.WARN
+        doc = status.to_dict()
+        values = {k: doc[k] for k in ('state', 'face', 'positions_done', 'positions_total',
+                                      'dwells_accepted', 'dwells_rejected', 'estimates')}
+        values.update(status.warnings)
+        self.diag_pub.publish(diagnostics.array(self, diagnostics.status(
+            'bacal_estimator: run', level, message, values, hardware_id='bacal_estimator')))
 
 
-def main(args: Optional[list[str]] = None) -> int:
-    stop = ros_main.init(args)
-    node: Optional[EstimatorNode] = None
-    try:
-        node = EstimatorNode()
-        ros_main.spin_until_stopped(node, stop)
-        node.get_logger().info(f'{stop.name} received: stopping')
-        return 0
-    except (StandConfigError, ParameterException) as exc:
-        print(f'estimator: {exc}', file=sys.stderr)
-        return 1
-    except (KeyboardInterrupt, ExternalShutdownException):
-        return 0
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+def main(args: list[str] | None = None) -> int:
+    """Run the estimator; exit status 2 with one line on stderr for a bad stand parameter."""
+    return run_node('estimator', EstimatorNode, args)
 
 
 if __name__ == '__main__':

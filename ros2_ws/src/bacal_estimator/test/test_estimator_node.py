@@ -193,7 +193,7 @@ def test_missing_stand_parameters_stop_the_node_with_their_names(processes, exec
     path.write_text(yaml.safe_dump({'bacal_estimator': {'ros__parameters': {'dwell_s': 10.0}}}))
     result = processes.run('estimator', [str(executable('bacal_estimator', 'estimator')),
                                          '--ros-args', '--params-file', str(path)])
-    assert result.returncode == 1
+    assert result.returncode == 2
     assert ('estimator: required stand parameter(s) not set: delta_arcsec, g_local_mps2, '
             'level_arcsec') in result.stderr
     assert 'Traceback' not in result.stderr
