@@ -12,6 +12,7 @@ simulated time, and plays the operator: it reads ``/bacal/run/next_angle`` and
 """
 
 import argparse
+from dataclasses import replace
 import math
 import os
 from pathlib import Path
@@ -23,22 +24,40 @@ import time
 
 from ament_index_python.packages import get_package_share_directory
 from builtin_interfaces.msg import Time
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
-import rclpy
-from rclpy.executors import ExternalShutdownException
+from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.utilities import remove_ros_args
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64, UInt8
-import yaml
 
-from bacal_ros import main as ros_main
+from bacal_core.files.yamlio import write_atomically
+from bacal_core.run import topics
+from bacal_core.spec import ParameterSpec
+from bacal_ros import diagnostics
+from bacal_ros.main import run_node
+from bacal_ros.params import declare
+from bacal_ros.qos import DIAGNOSTICS, LATCHED
 from bacal_sim.scenario import load_scenario, ScenarioError
 from bacal_sim.stand import SimClock, VirtualStand
 
-LATCHED = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL,
-                     reliability=ReliabilityPolicy.RELIABLE)
+#: The node's parameters; the command-line options give their values (``--ros-args -p``
+#: overrides them).
+PARAMETERS = (
+    ParameterSpec('scenario', 'string', 'default', 'scenario YAML path or shipped scenario name'),
+    ParameterSpec('speed', 'double', 1.0, 'simulated seconds per wall second', low=1e-3,
+                  high=1000.0),
+    ParameterSpec('tty_dir', 'string', '/tmp/bacal-stand',
+                  'directory of the device symlinks turntable, accel'),
+    ParameterSpec('truth_out', 'string', '', 'truth YAML file to write (empty: none)'),
+    ParameterSpec('params_out', 'string', '',
+                  'estimator stand parameter file to write (empty: none)'),
+    ParameterSpec('seed', 'integer', 0, 'seed of every random draw', low=0, high=2 ** 31 - 1),
+    ParameterSpec('clock_rate', 'double', 100.0, '/clock publications per wall second',
+                  unit='Hz', low=1.0, high=1000.0),
+    ParameterSpec('epoch', 'double', 1.7e9, '/clock value at the start of the simulation',
+                  unit='s', low=0.0, high=4.0e9),
+)
+DEFAULTS = {spec.name: spec.default for spec in PARAMETERS}
 
 
 def scenario_path(name: str) -> Path:
@@ -52,21 +71,22 @@ def scenario_path(name: str) -> Path:
 
 def parse_args(argv: list[str]) -> argparse.Namespace:
     parser = argparse.ArgumentParser(prog='virtual_stand', description=__doc__.splitlines()[0])
-    parser.add_argument('--scenario', default='default',
+    parser.add_argument('--scenario', default=DEFAULTS['scenario'],
                         help='scenario YAML path, or the name of a shipped one (default, short)')
-    parser.add_argument('--speed', type=float, default=1.0,
+    parser.add_argument('--speed', type=float, default=DEFAULTS['speed'],
                         help='simulated seconds per wall second (default 1)')
-    parser.add_argument('--tty-dir', default='/tmp/bacal-stand',
+    parser.add_argument('--tty-dir', default=DEFAULTS['tty_dir'],
                         help='directory for the device symlinks turntable and accel')
-    parser.add_argument('--truth-out', default='',
+    parser.add_argument('--truth-out', default=DEFAULTS['truth_out'],
                         help='write the truth (parameters, stand, injected errors) to this YAML')
-    parser.add_argument('--params-out', default='',
+    parser.add_argument('--params-out', default=DEFAULTS['params_out'],
                         help='write the estimator stand parameter file (known stand quantities, '
                              'plan) for this scenario to this YAML')
-    parser.add_argument('--seed', type=int, default=0, help='seed of every random draw')
-    parser.add_argument('--clock-rate', type=float, default=100.0,
+    parser.add_argument('--seed', type=int, default=DEFAULTS['seed'],
+                        help='seed of every random draw')
+    parser.add_argument('--clock-rate', type=float, default=DEFAULTS['clock_rate'],
                         help='/clock messages per wall second (default 100)')
-    parser.add_argument('--epoch', type=float, default=1.7e9,
+    parser.add_argument('--epoch', type=float, default=DEFAULTS['epoch'],
                         help='/clock value at the start of the simulation, s (default 1.7e9)')
     return parser.parse_args(argv)
 
@@ -76,75 +96,62 @@ class VirtualStandNode(Node):
 
     def __init__(self, args: argparse.Namespace) -> None:
         super().__init__('virtual_stand')
-        self.scenario_name = self._param(
-            'scenario', args.scenario, 'scenario YAML path or shipped scenario name')
-        self.speed = self._param('speed', args.speed, 'simulated s per wall s (dimensionless)',
-                                 floating=(1e-3, 1000.0))
-        self.tty_dir = Path(self._param('tty_dir', args.tty_dir,
-                                        'directory of the device symlinks turntable, accel'))
-        self.truth_out = self._param('truth_out', args.truth_out,
-                                     'truth YAML file to write (empty: none)')
-        self.params_out = self._param('params_out', args.params_out,
-                                      'estimator stand parameter file to write (empty: none)')
-        self.seed = self._param('seed', args.seed, 'seed of every random draw',
-                                integer=(0, 2 ** 31 - 1))
-        self.clock_rate = self._param('clock_rate', args.clock_rate,
-                                      '/clock publications per wall second, Hz',
-                                      floating=(1.0, 1000.0))
-        self.epoch = self._param('epoch', args.epoch, '/clock value at the start, s',
-                                 floating=(0.0, 4.0e9))
-        self.scenario = load_scenario(scenario_path(self.scenario_name))
+        values = declare(self, [replace(spec, default=getattr(args, spec.name))
+                                for spec in PARAMETERS])
+        self.speed: float = values['speed']
+        self.tty_dir = Path(values['tty_dir'])
+        self.truth_out: str = values['truth_out']
+        self.params_out: str = values['params_out']
+        self.seed: int = values['seed']
+        self.clock_rate: float = values['clock_rate']
+        self.epoch: float = values['epoch']
+        self.scenario = load_scenario(scenario_path(values['scenario']))
         self.stand = VirtualStand(self.scenario, self.seed, self.tty_dir)
-        self.clock_pub = self.create_publisher(Clock, '/clock', 10)
-        self.face_pub = self.create_publisher(UInt8, '/bacal/run/face', LATCHED)
-        self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self.clock_pub = self.create_publisher(Clock, topics.CLOCK, 10)
+        self.face_pub = self.create_publisher(UInt8, topics.FACE, LATCHED)
+        self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, DIAGNOSTICS)
         self.inbox: queue.Queue[tuple[str, float]] = queue.Queue()
-        self.create_subscription(Float64, '/bacal/run/next_angle',
+        self.create_subscription(Float64, topics.NEXT_ANGLE,
                                  lambda m: self.inbox.put(('next_angle', m.data)), LATCHED)
-        self.create_subscription(UInt8, '/bacal/run/face_request',
+        self.create_subscription(UInt8, topics.FACE_REQUEST,
                                  lambda m: self.inbox.put(('face_request', float(m.data))),
                                  LATCHED)
-        self.create_timer(1.0, self._publish_diagnostics)
         self.faces_announced: list[int] = []
         self._lost_reported = 0
         self.stop_event = threading.Event()
         self.failure: BaseException | None = None
         self.lock = threading.Lock()
-        self.stand.start()
-        self._write_truth()
-        if self.params_out:
-            self._write(Path(self.params_out), yaml.safe_dump(
-                {'bacal_estimator': {'ros__parameters': self.stand.stand_parameters()}},
-                sort_keys=False))
-        self.sim_clock = SimClock(self.speed, time.monotonic(), self.epoch)
         self.thread = threading.Thread(target=self._run, name='virtual_stand_sim', daemon=True)
+
+    def start(self) -> bool:
+        """Open the ptys, write the truth and stand file, start simulating; False on failure."""
+        try:
+            self.stand.start()
+            self._write_truth()
+            if self.params_out:
+                write_atomically(Path(self.params_out), self.stand.stand_parameter_file())
+        except OSError as exc:
+            print(f'virtual_stand: cannot set up the devices: {exc}', file=sys.stderr)
+            return False
+        self.sim_clock = SimClock(self.speed, time.monotonic(), self.epoch)
+        self.create_timer(1.0, self._publish_diagnostics)
         self.get_logger().info(
             f'virtual stand "{self.scenario.name}" at {self.speed:g}x: '
             f'{self.tty_dir / "turntable"} ({self.scenario.table.kind} table), '
             f'{self.tty_dir / "accel"} ({self.scenario.accel.rate_hz:g} Hz), seed {self.seed}')
         self.thread.start()
+        return True
 
-    def _param(self, name, default, description, floating=None, integer=None):
-        descriptor = ParameterDescriptor(description=description, read_only=True)
-        if floating is not None:
-            descriptor.floating_point_range = [FloatingPointRange(
-                from_value=float(floating[0]), to_value=float(floating[1]), step=0.0)]
-        if integer is not None:
-            descriptor.integer_range = [IntegerRange(from_value=integer[0], to_value=integer[1],
-                                                     step=1)]
-        return self.declare_parameter(name, default, descriptor).value
-
-    @staticmethod
-    def _write(path: Path, text: str) -> None:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(f'.{path.name}.tmp')
-        tmp.write_text(text)
-        os.replace(tmp, path)
+    def exit_status(self) -> int:
+        """Return 1 (with the line on stderr) when the simulation thread failed, else 0."""
+        if self.failure is not None:
+            print(f'virtual_stand: simulation failed: {self.failure}', file=sys.stderr)
+            return 1
+        return 0
 
     def _write_truth(self) -> None:
         if self.truth_out:
-            self._write(Path(self.truth_out),
-                        yaml.safe_dump(self.stand.truth_document(), sort_keys=False))
+            write_atomically(Path(self.truth_out), self.stand.truth().to_yaml())
 
     @staticmethod
     def _stamp(seconds: float) -> Time:
@@ -210,60 +217,39 @@ class VirtualStandNode(Node):
             counters = self.stand.counters()
             t = self.stand.t
             face = self.stand.face
-        status = DiagnosticStatus(level=DiagnosticStatus.OK, name='virtual_stand',
-                                  hardware_id=f'bacal_sim/{self.scenario.name}',
-                                  message=f'simulating at {self.speed:g}x')
+        level, message = diagnostics.OK, f'simulating at {self.speed:g}x'
         lost = counters['accel_bytes_dropped'] + counters['turntable_bytes_dropped']
         if lost:
-            status.level = DiagnosticStatus.WARN
-            status.message = f'{lost} bytes dropped on full or closed ptys'
+            level, message = diagnostics.WARN, f'{lost} bytes dropped on full or closed ptys'
         if lost > self._lost_reported:
             self.get_logger().warn(
                 f'{lost - self._lost_reported} more bytes dropped on full or closed ptys '
                 f'({lost} in all): is a driver reading {self.tty_dir}?',
                 throttle_duration_sec=10.0)
             self._lost_reported = lost
-        values = {'sim_time_s': f'{t:.3f}', 'face': str(face)}
-        values.update({k: str(v) for k, v in counters.items()})
-        status.values = [KeyValue(key=k, value=v) for k, v in values.items()]
-        msg = DiagnosticArray(status=[status])
-        msg.header.stamp = self.get_clock().now().to_msg()
-        self.diag_pub.publish(msg)
+        self.diag_pub.publish(diagnostics.array(self, diagnostics.status(
+            'virtual_stand', level, message, {'sim_time_s': f'{t:.3f}', 'face': face, **counters},
+            hardware_id=f'bacal_sim/{self.scenario.name}')))
 
     def shutdown(self) -> None:
         """Stop the simulation thread, write the final truth and hang up the ptys."""
         self.stop_event.set()
-        self.thread.join(timeout=5.0)
+        if self.thread.is_alive():
+            self.thread.join(timeout=5.0)
         with self.lock:
-            self._write_truth()
+            if self.stand.started:
+                self._write_truth()
             self.stand.close()
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run the stand; status 2 for a bad scenario or parameter, 1 when the devices fail."""
     raw = sys.argv if argv is None else ['virtual_stand', *argv]
-    stop = ros_main.init(raw)
-    args = parse_args(rclpy.utilities.remove_ros_args(raw)[1:])
-    node = None
-    try:
-        node = VirtualStandNode(args)
-        ros_main.spin_until_stopped(node, stop, done=node.stop_event.is_set)
-        if node.failure is not None:
-            print(f'virtual_stand: simulation failed: {node.failure}', file=sys.stderr)
-            return 1
-        return 0
-    except ScenarioError as exc:
-        print(f'virtual_stand: {exc}', file=sys.stderr)
-        return 2
-    except OSError as exc:
-        print(f'virtual_stand: cannot set up the devices: {exc}', file=sys.stderr)
-        return 1
-    except (KeyboardInterrupt, ExternalShutdownException):
-        return 0
-    finally:
-        if node is not None:
-            node.shutdown()
-            node.destroy_node()
-        rclpy.try_shutdown()
+    args = parse_args(remove_ros_args(raw)[1:])
+    return run_node('virtual_stand', lambda: VirtualStandNode(args), raw,
+                    errors=(ScenarioError,), start=VirtualStandNode.start,
+                    close=VirtualStandNode.shutdown, done=lambda node: node.stop_event.is_set(),
+                    status=VirtualStandNode.exit_status)
 
 
 if __name__ == '__main__':
