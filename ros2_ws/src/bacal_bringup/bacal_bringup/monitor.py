@@ -11,25 +11,25 @@ import shutil
 import sys
 import time
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-import rclpy
-from rclpy.executors import ExternalShutdownException
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.node import Node
 from std_msgs.msg import String
 import yaml
 
-from bacal_bringup.progress import parse_status, ProgressView, StatusError
-from bacal_ros import main as ros_main
+from bacal_bringup.progress import ProgressView
+from bacal_core.run import topics
+from bacal_core.run.status import RunStatus, StatusError
+from bacal_ros import diagnostics
+from bacal_ros.main import run_node
+from bacal_ros.qos import DIAGNOSTICS, LATCHED
 
 
 def _byte(level: int | bytes) -> int:
     return level[0] if isinstance(level, bytes) else int(level)
 
 
-LATCHED = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL,
-                     reliability=ReliabilityPolicy.RELIABLE)
-LEVELS = {_byte(DiagnosticStatus.OK): 'OK', _byte(DiagnosticStatus.WARN): 'WARN',
-          _byte(DiagnosticStatus.ERROR): 'ERROR', _byte(DiagnosticStatus.STALE): 'STALE'}
+LEVELS = {_byte(diagnostics.OK): 'OK', _byte(diagnostics.WARN): 'WARN',
+          _byte(diagnostics.ERROR): 'ERROR', _byte(diagnostics.STALE): 'STALE'}
 
 
 def level_name(level: int | bytes) -> str:
@@ -38,27 +38,41 @@ def level_name(level: int | bytes) -> str:
     return LEVELS.get(value, str(value))
 
 
-class Monitor:
-    """Subscriptions of the monitor; draws into a ProgressView."""
+class Monitor(Node):
+    """The monitor node: its subscriptions draw into a ProgressView.
 
-    def __init__(self, node, view: ProgressView) -> None:
-        self.node = node
+    Parameters
+    ----------
+    view : ProgressView
+        Where the status and the event lines go.
+    count : int
+        Done after this many status messages (0: never).
+    timeout : float
+        Done, with status 1, when no status arrived within this many wall seconds (0: wait).
+    """
+
+    def __init__(self, view: ProgressView, count: int = 0, timeout: float = 0.0) -> None:
+        super().__init__('bacal_monitor')
         self.view = view
+        self.count = count
+        self.timeout = timeout
+        self.started = time.monotonic()
         self.statuses = 0
         self.rejected = 0
         self.results = 0
         self._levels: dict[str, str] = {}
-        node.create_subscription(String, '/bacal/run/status', self.on_status, LATCHED)
-        node.create_subscription(String, '/bacal/estimator/result', self.on_result, LATCHED)
-        node.create_subscription(DiagnosticArray, '/diagnostics', self.on_diagnostics, 10)
+        self.create_subscription(String, topics.STATUS, self.on_status, LATCHED)
+        self.create_subscription(String, topics.RESULT, self.on_result, LATCHED)
+        self.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, self.on_diagnostics,
+                                 DIAGNOSTICS)
 
     def on_status(self, msg: String) -> None:
         try:
-            status = parse_status(msg.data)
+            status = RunStatus.parse(msg.data)
         except StatusError as exc:
             self.rejected += 1
-            self.node.get_logger().warning(f'status message not shown ({self.rejected} so '
-                                           f'far): {exc}', throttle_duration_sec=5.0)
+            self.get_logger().warning(f'status message not shown ({self.rejected} so '
+                                      f'far): {exc}', throttle_duration_sec=5.0)
             return
         self.statuses += 1
         self.view.update(status)
@@ -71,7 +85,7 @@ class Monitor:
             what = f'{names} parameters'
         except yaml.YAMLError:
             what = 'not valid YAML'
-        self.view.message(f'calibration published on /bacal/estimator/result ({what})')
+        self.view.message(f'calibration published on {topics.RESULT} ({what})')
 
     def on_diagnostics(self, msg: DiagnosticArray) -> None:
         for status in msg.status:
@@ -80,6 +94,23 @@ class Monitor:
                 if level != 'OK' or status.name in self._levels:
                     self.view.message(f'{status.name}: {level} {status.message}')
                 self._levels[status.name] = level
+
+    def timed_out(self) -> bool:
+        """Tell whether the time-out passed without a status."""
+        return self.timeout > 0 and self.statuses == 0 and \
+            time.monotonic() - self.started > self.timeout
+
+    def done(self) -> bool:
+        """Tell whether the monitor has shown its ``count`` statuses or timed out."""
+        return self.statuses >= self.count > 0 or self.timed_out()
+
+    def exit_status(self) -> int:
+        """Return 1 (with the line on stderr) after a time-out, else 0."""
+        if self.timed_out():
+            print(f'monitor: no status on {topics.STATUS} within {self.timeout:g} s; is a '
+                  'run going on this ROS_DOMAIN_ID?', file=sys.stderr)
+            return 1
+        return 0
 
 
 def parse_args(argv: list[str]) -> argparse.Namespace:
@@ -95,32 +126,11 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
 
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(sys.argv[1:] if argv is None else argv)
-    stop = ros_main.init()
-    node = rclpy.create_node('bacal_monitor')
     view = ProgressView(sys.stdout, tty=sys.stdout.isatty() and not args.plain,
                         width=shutil.get_terminal_size((100, 24)).columns)
-    monitor = Monitor(node, view)
-    start = time.monotonic()
-
-    def timed_out() -> bool:
-        return args.timeout > 0 and monitor.statuses == 0 and \
-            time.monotonic() - start > args.timeout
-
-    def done() -> bool:
-        return monitor.statuses >= args.count > 0 or timed_out()
-
-    try:
-        if not ros_main.spin_until_stopped(node, stop, done) and timed_out():
-            print(f'monitor: no status on /bacal/run/status within {args.timeout:g} s; is a '
-                  'run going on this ROS_DOMAIN_ID?', file=sys.stderr)
-            return 1
-        return 0
-    except (KeyboardInterrupt, ExternalShutdownException):
-        return 0
-    finally:
-        view.close()
-        node.destroy_node()
-        rclpy.try_shutdown()
+    return run_node('monitor', lambda: Monitor(view, args.count, args.timeout),
+                    close=lambda node: view.close(), done=Monitor.done,
+                    status=Monitor.exit_status)
 
 
 if __name__ == '__main__':
