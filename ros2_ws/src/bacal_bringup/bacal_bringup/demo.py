@@ -23,8 +23,8 @@ from rclpy.executors import ExternalShutdownException
 
 from bacal_bringup.graph import NodeCommand, stand_graph, STOP_FIRST
 from bacal_bringup.progress import ProgressView
-from bacal_bringup.session import (DATA_LISTENERS, interrupt_on_sigterm, RunSession, SessionError,
-                                   shipped_driver_configs)
+from bacal_bringup.session import (DATA_LISTENERS, RunSession, SessionError,
+                                   shipped_driver_configs, STOP)
 
 DEFAULT_SPEED = 40.0
 
@@ -111,7 +111,7 @@ def run_demo(args: argparse.Namespace) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(sys.argv[1:] if argv is None else argv)
-    interrupt_on_sigterm()
+    STOP.install()
     try:
         return run_demo(args)
     except SessionError as exc:

@@ -32,10 +32,12 @@ from std_msgs.msg import UInt8
 import yaml
 
 from bacal_bringup.graph import stand_graph
-from bacal_bringup.progress import ProgressView, Status
-from bacal_bringup.session import (DATA_LISTENERS, interrupt_on_sigterm, RunSession, SessionError,
-                                   shipped_driver_configs)
-from bacal_bringup.set_face import FACE_QOS, FACE_TOPIC
+from bacal_bringup.progress import ProgressView
+from bacal_bringup.session import (DATA_LISTENERS, RunSession, SessionError,
+                                   shipped_driver_configs, STOP)
+from bacal_core.run import topics
+from bacal_core.run.status import RunStatus
+from bacal_ros.qos import LATCHED
 
 ESTIMATOR_NODE = '/bacal_estimator'
 
@@ -85,7 +87,7 @@ class Operator:
     def __init__(self, session: RunSession, ask: Callable[[str], str] = input) -> None:
         self.session = session
         self.ask = ask
-        self.face_pub = session.node.create_publisher(UInt8, FACE_TOPIC, FACE_QOS)
+        self.face_pub = session.node.create_publisher(UInt8, topics.FACE, LATCHED)
         self.params = session.node.create_client(SetParameters,
                                                  f'{ESTIMATOR_NODE}/set_parameters')
         self.levels = [math.nan, math.nan]
@@ -95,7 +97,7 @@ class Operator:
         """Publish the face on /bacal/run/face (transient local)."""
         self.face = face
         self.face_pub.publish(UInt8(data=face))
-        self.session.view.message(f'face {face} published on {FACE_TOPIC}')
+        self.session.view.message(f'face {face} published on {topics.FACE}')
 
     def set_level(self, face: int, value: float) -> None:
         """Set λ of ``face`` in the estimator's ``level_arcsec`` [λ₁, λ₂]."""
@@ -129,7 +131,7 @@ class Operator:
         self.set_level(face, ask_level(face, self.ask))
         self.publish_face(face)
 
-    def follow(self, status: Status) -> None:
+    def follow(self, status: RunStatus) -> None:
         """React to a status: ask for the next face when the mounted one is done."""
         if status.face_request not in (None, 0, self.face) and status.face == self.face:
             self.mount(int(status.face_request))
@@ -176,7 +178,7 @@ def run(args: argparse.Namespace) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(sys.argv[1:] if argv is None else argv)
-    interrupt_on_sigterm()
+    STOP.install()
     try:
         return run(args)
     except SessionError as exc:

@@ -11,49 +11,65 @@ virtual stand first, the recorder last, so the recording keeps every message.
 import os
 from pathlib import Path
 import signal
-import threading
 import time
-from typing import Callable
+from typing import Any, Callable
 
 from lifecycle_msgs.msg import State, Transition
 from lifecycle_msgs.srv import ChangeState, GetState
 import rclpy
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import String
 
 from bacal_bringup.graph import NodeCommand
-from bacal_bringup.progress import parse_status, ProgressView, StatusError
+from bacal_bringup.progress import ProgressView
 from bacal_bringup.supervisor import (choose_domain_id, installed_executable, Supervisor,
                                       SupervisorError)
-from bacal_core.report.report import (from_calibration, load_calibration, load_yaml, ReportError,
-                                      summary_line, write_report)
+from bacal_core.files.truth import read_truth, TruthError
+from bacal_core.report.content import from_calibration, load_calibration, ReportError
+from bacal_core.report.render import write_report
+from bacal_core.report.sections import summary_line
+from bacal_core.run import topics
+from bacal_core.run.status import RunStatus, StatusError
+from bacal_ros.main import StopRequest
+from bacal_ros.qos import LATCHED
 
-STATUS_TOPIC = '/bacal/run/status'
-RESULT_TOPIC = '/bacal/estimator/result'
 #: The data topics the estimator decides on; the recorder must hear them from the first message.
-DATA_LISTENERS = {'/bacal/turntable/angle': ('bacal_recorder', 'bacal_estimator'),
-                  '/bacal/accel/specific_force': ('bacal_recorder', 'bacal_estimator')}
-LATCHED = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL,
-                     reliability=ReliabilityPolicy.RELIABLE)
+DATA_LISTENERS = {topics.ANGLE: ('bacal_recorder', 'bacal_estimator'),
+                  topics.SPECIFIC_FORCE: ('bacal_recorder', 'bacal_estimator')}
 
 
 class SessionError(RuntimeError):
     """The run cannot go on; the message says what failed and where its log is."""
 
 
-#: Set by the signal handler: the run was asked to stop (checked by every spin, because a
-#: KeyboardInterrupt raised while Python runs a finaliser is printed and dropped).
-INTERRUPTED = threading.Event()
+class Interrupt(StopRequest):
+    """
+    The stop request of ``demo`` and ``run``: SIGINT, SIGTERM (``kill``, a CI time-out), SIGHUP.
+
+    Recorded as every node's `StopRequest` records it, and checked by every `RunSession.spin`
+    (a KeyboardInterrupt raised while Python runs a finaliser is printed and dropped). Outside
+    rclpy calls it also raises KeyboardInterrupt at once, so that an operator prompt or a wait
+    ends too; while ``deferred`` (inside ``spin_once``, where the raise would surface from
+    rclpy's message conversion as another error) `RunSession.spin` raises it on return.
+    """
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.deferred = False
+
+    def install(self) -> None:
+        """Handle SIGINT, SIGTERM and SIGHUP (terminal closed) from now on."""
+        super().install()
+        signal.signal(signal.SIGHUP, self._handler)
+
+    def _handler(self, signum: int, frame: Any) -> None:
+        super()._handler(signum, frame)
+        if not self.deferred:
+            raise KeyboardInterrupt
 
 
-def interrupt_on_sigterm() -> None:
-    """Treat SIGINT, SIGTERM (``kill``, a CI time-out) and SIGHUP (terminal closed) as Ctrl-C."""
-    def handler(signum: int, frame: object) -> None:
-        INTERRUPTED.set()
-        raise KeyboardInterrupt
-    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
-        signal.signal(sig, handler)
+#: The front door's stop request; ``demo`` and ``run`` install it first thing.
+STOP = Interrupt()
 
 
 def shipped_driver_configs() -> dict[str, Path]:
@@ -100,8 +116,8 @@ class RunSession:
         rclpy.init(domain_id=self.domain_id,
                    signal_handler_options=SignalHandlerOptions.NO)
         self.node = rclpy.create_node('bacal_run_session')
-        self.node.create_subscription(String, STATUS_TOPIC, self._on_status, LATCHED)
-        self.node.create_subscription(String, RESULT_TOPIC, self._on_result, LATCHED)
+        self.node.create_subscription(String, topics.STATUS, self._on_status, LATCHED)
+        self.node.create_subscription(String, topics.RESULT, self._on_result, LATCHED)
 
     # ------------------------------------------------------------------ context manager
 
@@ -119,7 +135,7 @@ class RunSession:
 
     def _on_status(self, msg: String) -> None:
         try:
-            status = parse_status(msg.data)
+            status = RunStatus.parse(msg.data)
         except StatusError as exc:
             self.rejected_status += 1
             if self.rejected_status in (1, 10, 100) or self.rejected_status % 1000 == 0:
@@ -146,9 +162,16 @@ class RunSession:
         """Process callbacks for ``seconds`` and fail if a child died meanwhile."""
         deadline = time.monotonic() + seconds
         while True:
-            if INTERRUPTED.is_set():
+            if STOP:
                 raise KeyboardInterrupt
-            rclpy.spin_once(self.node, timeout_sec=min(0.1, max(0.0, deadline - time.monotonic())))
+            STOP.deferred = True
+            try:
+                rclpy.spin_once(self.node,
+                                timeout_sec=min(0.1, max(0.0, deadline - time.monotonic())))
+            finally:
+                STOP.deferred = False
+            if STOP:
+                raise KeyboardInterrupt
             self.check_children()
             if time.monotonic() >= deadline:
                 return
@@ -258,7 +281,7 @@ class RunSession:
         path = self.out / 'calibration.yaml'
         while self.result_text is None or not path.is_file():
             if time.monotonic() > deadline:
-                what = ('no result on ' + RESULT_TOPIC if self.result_text is None
+                what = ('no result on ' + topics.RESULT if self.result_text is None
                         else f'{path} was not written')
                 raise SessionError(f'{what} within {timeout:g} s; see {self.out / "logs"}')
             self.spin(0.2)
@@ -288,9 +311,9 @@ class RunSession:
         try:
             written = write_report(self.out / 'calibration.yaml', self.out / 'report.html',
                                    truth=truth)
-            truth_doc = None if truth is None else load_yaml(truth, 'truth')
-            data = from_calibration(load_calibration(self.out / 'calibration.yaml'), truth_doc)
-        except ReportError as exc:
+            data = from_calibration(load_calibration(self.out / 'calibration.yaml'),
+                                    None if truth is None else read_truth(truth))
+        except (ReportError, TruthError) as exc:
             raise SessionError(f'report: {exc}') from None
         self.view.message(f'calibration {summary_line(data)}')
         return written
