@@ -45,6 +45,9 @@ class ParameterSpec:
         Required length of a ``double_array``.
     required : bool
         With no default: True when always required, False when only some settings need it.
+    group : str
+        What the value configures, for tables that build several things from one file (the
+        estimator's: ``stand``, ``run``, ``options``, ``priors``, ``node``); '' when ungrouped.
     """
 
     name: str
@@ -58,6 +61,7 @@ class ParameterSpec:
     read_only: bool = True
     length: int | None = None
     required: bool = True
+    group: str = ''
 
     def check(self, value: Any) -> Any:
         """Return ``value`` if it is valid for this parameter, else raise `ParameterError`."""

@@ -1,12 +1,15 @@
 """Stand parameter file: the shipped YAML, section rules, type and range checks."""
 
+import dataclasses
 import math
 from pathlib import Path
 
 import pytest
 import yaml
 
-from bacal_core.run.config import load_parameter_file, PARAMETERS, StandConfig, StandConfigError
+from bacal_core.run.config import (format_parameter_file, group_names, GROUPS,
+                                   load_parameter_file, PARAMETERS, StandConfig, StandConfigError)
+from bacal_core.run.settings import RunSettings
 from bacal_core.units import ARCSEC
 
 STAND_YAML = Path(__file__).resolve().parents[2] / 'bacal_bringup' / 'config' / 'stand.yaml'
@@ -59,6 +62,23 @@ def test_with_overrides_replaces_and_rechecks():
     assert config['level_arcsec'] == [1.0, 2.0]
     with pytest.raises(StandConfigError, match='level_arcsec must hold 2 values, got 1'):
         config.with_overrides({'level_arcsec': [1.0]})
+
+
+def test_the_groups_build_the_run_settings_options_and_priors_without_a_hand_list():
+    config = StandConfig.from_values(REQUIRED)
+    assert set(group_names('run')) >= {f.name for f in dataclasses.fields(RunSettings)}
+    assert {'plan', 'plan_step_deg', 'plan_half_range_deg', 'noise_floor_ug'} <= \
+        set(group_names('run'))
+    assert set(config.options_kwargs()) == set(group_names('options'))
+    assert config.priors_kwargs()['chi_sigma_arcsec'] is None
+    assert all(p.group in GROUPS for p in PARAMETERS)
+
+
+def test_a_partial_parameter_file_holds_only_the_given_values_and_is_checked():
+    text = format_parameter_file(REQUIRED)
+    assert load_parameter_file(text) == REQUIRED
+    with pytest.raises(StandConfigError, match=r'required stand parameter\(s\) not set'):
+        format_parameter_file({'gamma_deg': 45.0})
 
 
 def test_to_yaml_round_trips():

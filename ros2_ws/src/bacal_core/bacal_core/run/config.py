@@ -3,23 +3,26 @@
 The estimator node declares its ROS 2 parameters from :data:`PARAMETERS` (descriptors with
 description, unit, range, read-only flag) and the replay tool parses the same ROS 2 parameter
 file (``bacal_bringup/config/stand.yaml``) with :func:`load_parameter_file`, so both read the
-same names with the same checks. :class:`StandConfig` turns the values into the method's inputs:
-the `Stand`, the run settings, the plan, the estimator options and the consider priors.
+same names with the same checks; :func:`format_parameter_file` writes that file (the virtual
+stand's for its scenario too). Each parameter's ``group`` (`GROUPS`) says what it configures, and
+:class:`StandConfig` turns the values into the method's inputs: the `Stand`, the run settings and
+plan (the ``run`` group, which replay compares with the live run's), the estimator options and the
+consider priors.
 
 Pure module: no rclpy. Types follow ROS 2 parameter typing: a ``double`` must be written as a
 float (``45.0``, not ``45``), as rclpy would refuse the integer.
 """
 
-from dataclasses import dataclass
-from pathlib import Path
-from typing import Any, Mapping, Union
+from dataclasses import dataclass, fields
+from typing import Any, Mapping
 
 import yaml
 
+from bacal_core.files.yamlio import load_yaml, plain, Source, YamlSourceError
 from bacal_core.method.solver import EstimatorOptions
 from bacal_core.model import Stand
-from bacal_core.run.logic import RunSettings
 from bacal_core.run.plan import Plan, PLAN_NAMES, PlanError
+from bacal_core.run.settings import RunSettings
 from bacal_core.spec import ParameterError, ParameterSpec
 from bacal_core.uncertainty.covariance import Priors
 
@@ -35,88 +38,103 @@ def _spec(name: str, type_: str, default: Any, description: str, **kw: Any) -> P
 
 
 PARAMETERS: tuple[ParameterSpec, ...] = (
-    # stand (ARCHITECTURE.md 4.2)
+    # stand (docs/interface.md §2)
     _spec('gamma_deg', 'double', 45.0, 'nominal angle gamma between each face trace and the '
-          'table axis, deg', unit='deg', low=1.0, high=89.0),
+          'table axis, deg', unit='deg', low=1.0, high=89.0, group='stand'),
     _spec('delta_arcsec', 'double', None, 'attested Delta: horizontal angle between the faces '
-          'minus 2 gamma, arcsec', unit='arcsec', low=-3600.0, high=3600.0),
+          'minus 2 gamma, arcsec', unit='arcsec', low=-3600.0, high=3600.0, group='stand'),
     _spec('g_local_mps2', 'double', None, 'local gravity from the gravimetric survey, m/s^2',
-          unit='m/s^2', low=9.7, high=9.9),
+          unit='m/s^2', low=9.7, high=9.9, group='stand'),
     _spec('level_arcsec', 'double_array', None, '[lambda_1, lambda_2]: level readings of face 3 '
           'about the axis per face set-up, arcsec; may be set during the run (the value at '
           'estimate time is used and recorded)', unit='arcsec', low=-3600.0, high=3600.0,
-          length=2, read_only=False),
+          length=2, read_only=False, group='stand'),
     _spec('chi_mode', 'string', 'estimate', "axis elevation chi: 'estimate' (biases continuous "
           "across the set-ups) or 'fixed' at chi_arcsec with per-face biases",
-          choices=('estimate', 'fixed')),
+          choices=('estimate', 'fixed'), group='options'),
     _spec('chi_arcsec', 'double', None, ('attested axis elevation chi, arcsec; required when '
                                          "chi_mode is 'fixed', unused otherwise"),
-          unit='arcsec', low=-3600.0, high=3600.0, required=False),
+          unit='arcsec', low=-3600.0, high=3600.0, required=False, group='stand'),
     # dwell detection (run logic)
     _spec('settle_s', 'double', 60.0, 'time the table must be still before averaging starts, s',
-          unit='s', low=0.0, high=3600.0),
+          unit='s', low=0.0, high=3600.0, group='run'),
     _spec('dwell_s', 'double', 200.0, 'averaging interval per position, s', unit='s', low=1.0,
-          high=36000.0),
+          high=36000.0, group='run'),
     _spec('still_tolerance_arcsec', 'double', 5.0, 'half width of the band the table reading '
-          'must stay in to count as still, arcsec', unit='arcsec', low=0.01, high=3600.0),
+          'must stay in to count as still, arcsec', unit='arcsec', low=0.01, high=3600.0,
+          group='run'),
     _spec('still_velocity_arcsec_s', 'double', 10.0, 'largest |table velocity| counted as '
-          'still, arcsec/s', unit='arcsec/s', low=0.01, high=36000.0),
+          'still, arcsec/s', unit='arcsec/s', low=0.01, high=36000.0, group='run'),
     _spec('max_angle_gap_s', 'double', 5.0, 'largest gap between table readings inside an '
           'averaging interval, s; (1 - min_coverage) * dwell_s when that is longer',
-          unit='s', low=0.001, high=600.0),
+          unit='s', low=0.001, high=600.0, group='run'),
     _spec('min_windows', 'integer', 10, 'fewest accelerometer windows a dwell may average',
-          low=2, high=1000000),
+          low=2, high=1000000, group='run'),
     _spec('min_coverage', 'double', 0.9, 'smallest fraction of dwell_s the averaged windows '
-          'must span', low=0.01, high=1.0),
+          'must span', low=0.01, high=1.0, group='run'),
     _spec('variance_alpha', 'double', 1e-4, 'two-sided false-rejection probability of the '
-          'window-variance test per channel', low=1e-12, high=0.5),
+          'window-variance test per channel', low=1e-12, high=0.5, group='run'),
     _spec('noise_floor_ug', 'double', 0.5, 'flicker floor B of the Allan deviation of the '
           'block (METHOD 6.1: sigma^2(T) = N^2/T + B^2), added as B^2 to each channel variance '
-          'of a dwell mean, ug', unit='ug', low=0.0, high=1000.0),
+          'of a dwell mean, ug', unit='ug', low=0.0, high=1000.0, group='run'),
     _spec('reorder_horizon_s', 'double', 1.0, 'how far both data streams must be past a '
-          'message before it is processed, s', unit='s', low=0.0, high=60.0),
+          'message before it is processed, s', unit='s', low=0.0, high=60.0, group='run'),
     # plan
     _spec('plan', 'string', 'thesis', "run plan: 'thesis' (each angle once) or "
-          "'time_symmetric' (forward and back, every angle twice)", choices=PLAN_NAMES),
+          "'time_symmetric' (forward and back, every angle twice)", choices=PLAN_NAMES,
+          group='run'),
     _spec('plan_step_deg', 'double', 15.0, 'step between planned positions, deg', unit='deg',
-          low=0.1, high=90.0),
+          low=0.1, high=90.0, group='run'),
     _spec('plan_half_range_deg', 'double', 45.0, 'half width of each range around 0 and 180 '
-          'deg, deg', unit='deg', low=0.1, high=90.0),
+          'deg, deg', unit='deg', low=0.1, high=90.0, group='run'),
     _spec('plan_tolerance_deg', 'double', 1.0, 'largest distance of a dwell from a planned '
-          'angle to count for it, deg', unit='deg', low=0.001, high=7.0),
+          'angle to count for it, deg', unit='deg', low=0.001, high=7.0, group='run'),
     # model options (solver)
     _spec('initializer', 'string', 'polar', "starting point: 'polar' (robust, METHOD 4.3 "
-          "option 1) or 'nominal' (zero parameters)", choices=('polar', 'nominal')),
+          "option 1) or 'nominal' (zero parameters)", choices=('polar', 'nominal'),
+          group='options'),
     _spec('max_iterations', 'integer', 10, 'iteration cap of the two-step estimator', low=1,
-          high=100),
+          high=100, group='options'),
     _spec('sigma_phi_arcsec', 'double', 0.2, 'table angle noise 1 sigma, arcsec',
-          unit='arcsec', low=0.0, high=100.0),
+          unit='arcsec', low=0.0, high=100.0, group='options'),
     _spec('drift', 'bool', False, 'estimate a per-channel linear drift (3 more parameters, '
-          'use with the time_symmetric plan)'),
+          'use with the time_symmetric plan)', group='options'),
     _spec('kalman', 'string', 'information', "step (a) form: 'information' or 'filterpy' "
-          '(sequential Joseph-form KF)', choices=('information', 'filterpy')),
+          '(sequential Joseph-form KF)', choices=('information', 'filterpy'), group='options'),
     # consider priors (covariance)
     _spec('lambda_sigma_arcsec', 'double', 0.5, '1 sigma of each level reading, arcsec',
-          unit='arcsec', low=0.0, high=3600.0),
+          unit='arcsec', low=0.0, high=3600.0, group='priors'),
     _spec('delta_sigma_arcsec', 'double', 0.5, '1 sigma of the attested Delta, arcsec',
-          unit='arcsec', low=0.0, high=3600.0),
+          unit='arcsec', low=0.0, high=3600.0, group='priors'),
     _spec('g_sigma_ppm', 'double', 1.0, '1 sigma of the local gravity, ppm', unit='ppm',
-          low=0.0, high=1e4),
+          low=0.0, high=1e4, group='priors'),
     _spec('chi_sigma_arcsec', 'double', 0.5, ('1 sigma of the attested chi when chi_mode is '
                                               "'fixed', arcsec"),
-          unit='arcsec', low=0.0, high=3600.0),
+          unit='arcsec', low=0.0, high=3600.0, group='priors'),
     # node
     _spec('output_dir', 'string', '', "run output folder (calibration.yaml is written there); '' "
-          'writes no file (the result topic only)', read_only=False),
+          'writes no file (the result topic only)', read_only=False, group='node'),
     _spec('drive_table', 'bool', False, 'publish /bacal/turntable/target with the next planned '
-          'angle (motorised table)', read_only=False),
+          'angle (motorised table)', read_only=False, group='node'),
     _spec('estimate_on_complete', 'bool', True, 'estimate as soon as both faces are complete',
-          read_only=False),
+          read_only=False, group='node'),
     _spec('status_period_s', 'double', 1.0, 'period of the status and diagnostics messages, s '
-          '(node clock)', unit='s', low=0.01, high=60.0),
+          '(node clock)', unit='s', low=0.01, high=60.0, group='node'),
 )
 
 SPECS: dict[str, ParameterSpec] = {p.name: p for p in PARAMETERS}
+
+#: What each group configures: the `Stand`, the run logic and plan, `EstimatorOptions`, `Priors`
+#: and the node itself.
+GROUPS = ('stand', 'run', 'options', 'priors', 'node')
+
+
+def group_names(group: str) -> tuple[str, ...]:
+    """Return the names of the parameters of ``group`` (one of `GROUPS`) in table order."""
+    if group not in GROUPS:
+        raise ValueError(f'parameter group {group!r} is not one of {", ".join(GROUPS)}')
+    return tuple(p.name for p in PARAMETERS if p.group == group)
+
 
 # ROS parameters every node has; accepted in a node section and ignored here.
 ROS_BUILTIN = ('use_sim_time', 'qos_overrides', 'start_type_description_service')
@@ -162,15 +180,14 @@ def parameter_sections(data: Any, source: str,
     return wildcard, node
 
 
-def load_parameter_file(path_or_text: Union[str, Path],
-                        node_name: str = NODE_NAME) -> dict[str, Any]:
+def load_parameter_file(path_or_text: Source, node_name: str = NODE_NAME) -> dict[str, Any]:
     """
     Read the estimator parameters of a ROS 2 parameter file.
 
     Parameters
     ----------
     path_or_text : str or Path
-        A file path, or YAML text (a string containing a newline).
+        A file path, or YAML text (`bacal_core.files.yamlio.read_source`).
     node_name : str
         Node section to read besides ``/**``.
 
@@ -180,22 +197,10 @@ def load_parameter_file(path_or_text: Union[str, Path],
         name → value of the estimator parameters given (node section over ``/**``); unknown
         names in the node section are an error, in ``/**`` they belong to other nodes.
     """
-    if isinstance(path_or_text, str) and '\n' in path_or_text:
-        text, source = path_or_text, 'parameter text'
-    else:
-        path = Path(path_or_text)
-        source = str(path)
-        try:
-            text = path.read_text()
-        except FileNotFoundError:
-            raise StandConfigError(f'{source}: no such parameter file') from None
-        except (OSError, UnicodeDecodeError) as exc:
-            raise StandConfigError(f'{source}: cannot read the parameter file: {exc}') from None
     try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        raise StandConfigError(f'{source}: not valid YAML: '
-                               f'{str(exc).splitlines()[0]}') from None
+        data, source = load_yaml(path_or_text, 'parameter')
+    except YamlSourceError as exc:
+        raise StandConfigError(str(exc)) from None
     wildcard, node = parameter_sections(data, source, node_name)
     unknown = sorted(k for k in node if k not in SPECS and k not in ROS_BUILTIN)
     if unknown:
@@ -266,10 +271,7 @@ class StandConfig:
 
     def run_settings(self) -> RunSettings:
         """Return the dwell detection settings."""
-        names = ('settle_s', 'dwell_s', 'still_tolerance_arcsec', 'still_velocity_arcsec_s',
-                 'max_angle_gap_s', 'min_windows', 'min_coverage', 'variance_alpha',
-                 'reorder_horizon_s', 'plan_tolerance_deg', 'noise_floor_ug')
-        return RunSettings(**{n: self.values[n] for n in names})
+        return RunSettings(**{f.name: self.values[f.name] for f in fields(RunSettings)})
 
     def plan(self) -> Plan:
         """Return the run plan."""
@@ -278,17 +280,14 @@ class StandConfig:
 
     def options_kwargs(self) -> dict[str, Any]:
         """Return the keyword arguments of ``solver.EstimatorOptions``."""
-        names = ('initializer', 'max_iterations', 'sigma_phi_arcsec', 'drift', 'chi_mode',
-                 'kalman')
-        return {n: self.values[n] for n in names}
+        return {n: self.values[n] for n in group_names('options')}
 
     def priors_kwargs(self) -> dict[str, Any]:
-        """Return the keyword arguments of ``covariance.Priors``."""
-        v = self.values
-        return {'lambda_sigma_arcsec': v['lambda_sigma_arcsec'],
-                'delta_sigma_arcsec': v['delta_sigma_arcsec'],
-                'g_sigma_ppm': v['g_sigma_ppm'],
-                'chi_sigma_arcsec': v['chi_sigma_arcsec'] if v['chi_mode'] == 'fixed' else None}
+        """Return the keyword arguments of ``covariance.Priors`` (χ's only when χ is fixed)."""
+        kwargs = {n: self.values[n] for n in group_names('priors')}
+        if self.values['chi_mode'] != 'fixed':
+            kwargs['chi_sigma_arcsec'] = None
+        return kwargs
 
     def options(self) -> EstimatorOptions:
         """Return the estimator options."""
@@ -299,6 +298,26 @@ class StandConfig:
         return Priors(**self.priors_kwargs())
 
     def to_yaml(self, node_name: str = NODE_NAME) -> str:
-        """Return the values as a ROS 2 parameter file (what the run used)."""
-        return yaml.safe_dump({node_name: {'ros__parameters': dict(self.values)}},
-                              sort_keys=False)
+        """Return every value as a ROS 2 parameter file (what the run used)."""
+        return format_parameter_file(self.values, node_name)
+
+
+def format_parameter_file(values: Mapping[str, Any], node_name: str = NODE_NAME) -> str:
+    """
+    Return a ROS 2 parameter file of the estimator with the given values only.
+
+    Parameters
+    ----------
+    values : mapping
+        name → value; together they must make a valid `StandConfig` (the rest defaults).
+    node_name : str
+        Node section to write.
+
+    Raises
+    ------
+    StandConfigError
+        Naming the unknown, missing or invalid parameter.
+    """
+    StandConfig.from_values(values)
+    return yaml.safe_dump({node_name: {'ros__parameters': plain(dict(values))}},
+                          sort_keys=False)
