@@ -20,8 +20,9 @@ import numpy as np
 
 from bacal_core.pipeline import calibrate
 from bacal_core.run.dwell import RunData
-from bacal_core.run.logic import RunLogic, RunSettings
+from bacal_core.run.logic import RunLogic
 from bacal_core.run.plan import Plan
+from bacal_core.run.settings import RunSettings
 from bacal_core.tools.replay import data_messages, effective_config, read_recording, run_logic_on
 
 NS = 1_000_000_000

@@ -6,22 +6,16 @@ current and next angle, the dwell countdown, the ETA and the warning counters. E
 change, a new warning, a state change) are printed as lines above the block. When the stream is
 not a TTY only the event lines are written, one per event, so logs stay readable.
 
-The status keys are those of ``bacal_core.run.logic.RunLogic.status`` (the estimator node
-publishes them; it may add keys): ``state``, ``time``, ``face``, ``face_request``,
-``positions_done`` and ``positions_total`` (face → count), ``current_angle_deg``,
-``next_angle_deg``, ``dwell_countdown_s``, ``eta_s``, ``dwells_accepted``, ``dwells_rejected``,
-``warnings`` (counter name → count).
+The status is a ``bacal_core.run.status.RunStatus``, the one definition of the message the
+estimator node publishes (``RunStatus.parse`` reads it).
 
 Pure: no rclpy.
 """
 
-from dataclasses import dataclass, field
 import math
-from typing import Any, Mapping, TextIO
+from typing import TextIO
 
-import yaml
-
-REQUIRED_KEYS = ('state', 'face', 'positions_done', 'positions_total')
+from bacal_core.run.status import RunStatus
 
 STATE_TEXT = {
     'waiting_for_data': 'waiting for table and accelerometer data',
@@ -32,106 +26,6 @@ STATE_TEXT = {
     'averaging': 'averaging',
     'complete': 'plan complete',
 }
-
-
-class StatusError(ValueError):
-    """A status message that cannot be shown; the message names the key and the value."""
-
-
-def _count_map(value: Any, key: str) -> dict[int, int]:
-    if not isinstance(value, dict):
-        raise StatusError(f'{key}: expected a mapping face → count, got {value!r}')
-    out = {}
-    for face, count in value.items():
-        try:
-            f = int(face)
-        except (TypeError, ValueError):
-            raise StatusError(f'{key}: face {face!r} is not an integer') from None
-        if isinstance(count, bool) or not isinstance(count, int) or count < 0:
-            raise StatusError(f'{key}[{face}]: expected a count >= 0, got {count!r}')
-        out[f] = count
-    return out
-
-
-def _optional_number(status: Mapping, key: str) -> float | None:
-    value = status.get(key)
-    if value is None:
-        return None
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise StatusError(f'{key}: expected a number or null, got {value!r}')
-    return float(value)
-
-
-@dataclass
-class Status:
-    """One parsed status message."""
-
-    state: str
-    face: int
-    face_request: int | None
-    done: dict[int, int]
-    total: dict[int, int]
-    time: float | None = None
-    current_angle_deg: float | None = None
-    next_angle_deg: float | None = None
-    dwell_countdown_s: float | None = None
-    eta_s: float | None = None
-    accepted: int | None = None
-    rejected: int | None = None
-    warnings: dict[str, int] = field(default_factory=dict)
-    extra: dict[str, Any] = field(default_factory=dict)
-
-    @property
-    def positions_done(self) -> int:
-        """Return the positions done over both faces."""
-        return sum(self.done.values())
-
-    @property
-    def positions_total(self) -> int:
-        """Return the planned positions over both faces."""
-        return sum(self.total.values())
-
-
-def parse_status(text: str) -> Status:
-    """Parse the YAML of one ``/bacal/run/status`` message; StatusError names a bad key."""
-    try:
-        raw = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        raise StatusError(f'status is not valid YAML: {exc}') from exc
-    if not isinstance(raw, dict):
-        raise StatusError(f'status: expected a mapping, got {type(raw).__name__}')
-    missing = [k for k in REQUIRED_KEYS if k not in raw]
-    if missing:
-        raise StatusError(f'status: missing {", ".join(missing)}')
-    if not isinstance(raw['state'], str):
-        raise StatusError(f'state: expected a string, got {raw["state"]!r}')
-    face = raw['face']
-    if face not in (0, 1, 2):
-        raise StatusError(f'face: expected 0, 1 or 2, got {face!r}')
-    request = raw.get('face_request')
-    if request not in (None, 0, 1, 2):
-        raise StatusError(f'face_request: expected 0, 1 or 2, got {request!r}')
-    warnings = raw.get('warnings') or {}
-    if not isinstance(warnings, dict):
-        raise StatusError(f'warnings: expected a mapping name → count, got {warnings!r}')
-    known = {'state', 'face', 'face_request', 'positions_done', 'positions_total', 'time',
-             'current_angle_deg', 'next_angle_deg', 'dwell_countdown_s', 'eta_s',
-             'dwells_accepted', 'dwells_rejected', 'warnings'}
-    accepted = _optional_number(raw, 'dwells_accepted')
-    rejected = _optional_number(raw, 'dwells_rejected')
-    return Status(
-        state=raw['state'], face=face, face_request=request,
-        done=_count_map(raw['positions_done'], 'positions_done'),
-        total=_count_map(raw['positions_total'], 'positions_total'),
-        time=_optional_number(raw, 'time'),
-        current_angle_deg=_optional_number(raw, 'current_angle_deg'),
-        next_angle_deg=_optional_number(raw, 'next_angle_deg'),
-        dwell_countdown_s=_optional_number(raw, 'dwell_countdown_s'),
-        eta_s=_optional_number(raw, 'eta_s'),
-        accepted=None if accepted is None else int(accepted),
-        rejected=None if rejected is None else int(rejected),
-        warnings={str(k): int(v) for k, v in warnings.items()},
-        extra={k: v for k, v in raw.items() if k not in known})
 
 
 def clock(seconds: float | None) -> str:
@@ -155,13 +49,13 @@ def bar(done: int, total: int, width: int) -> str:
     return '[' + '#' * filled + '.' * (cells - filled) + ']'
 
 
-def render_lines(status: Status, width: int = 80, speed: float | None = None) -> list[str]:
+def render_lines(status: RunStatus, width: int = 80, speed: float | None = None) -> list[str]:
     """
     Lay out the progress block for one status.
 
     Parameters
     ----------
-    status : Status
+    status : RunStatus
         The latest status.
     width : int
         Terminal width in columns; lines are cut to it.
@@ -197,7 +91,8 @@ def render_lines(status: Status, width: int = 80, speed: float | None = None) ->
     return [line[:width] for line in (head, line2, line3, line4)]
 
 
-def event_lines(previous: Status | None, status: Status, t0: float | None = None) -> list[str]:
+def event_lines(previous: RunStatus | None, status: RunStatus,
+                t0: float | None = None) -> list[str]:
     """Return one line per event between two statuses (face, state, progress, warnings).
 
     Lines start with the run time ``[h:mm:ss]`` since ``t0`` (the status ``time`` of the first
@@ -246,7 +141,7 @@ class ProgressView:
         self.tty = tty
         self.width = width
         self.speed = speed
-        self.last: Status | None = None
+        self.last: RunStatus | None = None
         self.t0: float | None = None
         self.closed_stream = False
         self._drawn = 0
@@ -288,7 +183,7 @@ class ProgressView:
             self._write(text + '\n')
         self._flush()
 
-    def update(self, status: Status) -> None:
+    def update(self, status: RunStatus) -> None:
         """Show a new status."""
         if self.t0 is None:
             self.t0 = status.time

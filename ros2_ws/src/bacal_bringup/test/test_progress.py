@@ -1,12 +1,11 @@
-"""Tests of the progress view and the status parser (no ROS)."""
+"""Tests of the progress view (no ROS)."""
 
 import io
 
-import pytest
 import yaml
 
 from bacal_bringup import progress
-from bacal_bringup.progress import StatusError
+from bacal_core.run.status import RunStatus
 
 
 def status_text(**changes) -> str:
@@ -18,15 +17,8 @@ def status_text(**changes) -> str:
     return yaml.safe_dump(raw)
 
 
-def test_parse_reads_the_run_logic_keys():
-    s = progress.parse_status(status_text())
-    assert (s.positions_done, s.positions_total) == (5, 28)
-    assert s.state == 'averaging' and s.face == 1 and s.eta_s == 5800.0
-    assert s.extra == {'plan': 'thesis'}
-
-
 def test_render_shows_bar_counts_angle_countdown_and_eta():
-    lines = progress.render_lines(progress.parse_status(status_text()), width=100, speed=50.0)
+    lines = progress.render_lines(RunStatus.parse(status_text()), width=100, speed=50.0)
     assert lines[0].startswith('[') and lines[0].endswith(' 5/28 positions')
     assert lines[0].count('#') == int((len(lines[0].split(']')[0]) - 1) * 5 / 28)
     assert 'face 1: 5/14' in lines[1] and 'face 2: 0/14' in lines[1]
@@ -38,16 +30,16 @@ def test_render_shows_bar_counts_angle_countdown_and_eta():
 
 
 def test_render_asks_for_the_remount():
-    s = progress.parse_status(status_text(face=0, face_request=2, state='no_face'))
+    s = RunStatus.parse(status_text(face=0, face_request=2, state='no_face'))
     assert 'block: not mounted — mount the block on face 2' in progress.render_lines(s, 120)[1]
 
 
 def test_events_are_one_line_each_without_a_tty():
     out = io.StringIO()
     view = progress.ProgressView(out, tty=False)
-    view.update(progress.parse_status(status_text()))
-    view.update(progress.parse_status(status_text(dwell_countdown_s=10.0, time=1299.5)))
-    view.update(progress.parse_status(status_text(
+    view.update(RunStatus.parse(status_text()))
+    view.update(RunStatus.parse(status_text(dwell_countdown_s=10.0, time=1299.5)))
+    view.update(RunStatus.parse(status_text(
         positions_done={1: 6, 2: 0}, state='waiting_for_move', time=1234.5 + 3725,
         warnings={'rejected dwells': 1})))
     lines = out.getvalue().splitlines()
@@ -64,9 +56,9 @@ def test_events_are_one_line_each_without_a_tty():
 def test_tty_view_redraws_in_place():
     out = io.StringIO()
     view = progress.ProgressView(out, tty=True, width=90)
-    view.update(progress.parse_status(status_text()))
+    view.update(RunStatus.parse(status_text()))
     first = out.getvalue()
-    view.update(progress.parse_status(status_text(dwell_countdown_s=10.0)))
+    view.update(RunStatus.parse(status_text(dwell_countdown_s=10.0)))
     second = out.getvalue()[len(first):]
     # the second draw moves up over the 4-line block, erases it and draws it again
     assert second.startswith('\x1b[4F')
@@ -80,36 +72,11 @@ def test_clock_formats():
     assert progress.clock(3725) == '1:02:05'
 
 
-def test_rejects_a_status_without_required_keys():
-    with pytest.raises(StatusError, match=r'status: missing positions_done, positions_total'):
-        progress.parse_status('state: moving\nface: 1\n')
-
-
-def test_rejects_an_unknown_face():
-    with pytest.raises(StatusError, match=r'face: expected 0, 1 or 2, got 3'):
-        progress.parse_status(status_text(face=3))
-
-
-def test_rejects_a_negative_count():
-    with pytest.raises(StatusError, match=r'positions_done\[1\]: expected a count >= 0, got -1'):
-        progress.parse_status(status_text(positions_done={1: -1, 2: 0}))
-
-
-def test_rejects_a_non_numeric_eta():
-    with pytest.raises(StatusError, match=r"eta_s: expected a number or null, got 'soon'"):
-        progress.parse_status(status_text(eta_s='soon'))
-
-
-def test_rejects_text_that_is_not_a_mapping():
-    with pytest.raises(StatusError, match=r'status: expected a mapping, got str'):
-        progress.parse_status('just text')
-
-
 def test_a_closed_stream_does_not_raise():
     out = io.StringIO()
     view = progress.ProgressView(out, tty=True)
     out.close()
-    view.update(progress.parse_status(status_text()))
+    view.update(RunStatus.parse(status_text()))
     view.message('still here')
     view.close()
     assert view.closed_stream

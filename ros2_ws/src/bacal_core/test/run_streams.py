@@ -7,11 +7,9 @@ from typing import Any
 import numpy as np
 
 from bacal_core.model import Parameters, predict, Stand
+from bacal_core.run.logic import NS
 from bacal_core.run.plan import Plan
-from bacal_core.units import G0
-
-NS = 1_000_000_000
-ARCSEC = math.pi / (180.0 * 3600.0)
+from bacal_core.units import ARCSEC, G0
 
 
 @dataclass

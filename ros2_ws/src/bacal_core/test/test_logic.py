@@ -4,15 +4,14 @@ import math
 from pathlib import Path
 import re
 import sys
-from types import SimpleNamespace
 
 import numpy as np
 import numpy.testing as npt
 import pytest
 
-from bacal_core.run.logic import (DwellClosed, FaceChanged, InputRejected, PlanComplete, RunLogic,
-                                  RunSettings, RunSettingsError)
+from bacal_core.run.logic import DwellClosed, FaceChanged, InputRejected, PlanComplete, RunLogic
 from bacal_core.run.plan import angle_difference, Plan, PlanError, PlanProgress
+from bacal_core.run.settings import RunSettings, RunSettingsError
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from run_streams import ARCSEC, feed, NS, Streams  # noqa: E402, I100
@@ -97,9 +96,9 @@ def test_a_table_moving_during_averaging_rejects_the_dwell_with_the_reason():
     assert re.search(r'is \+(19|20)\.\d arcsec from the dwell angle', records[0].reason)
     # after the move the table settles again and a good dwell follows
     assert records[1].accepted
-    assert logic.status()['dwells_rejected'] == 1
-    assert logic.status()['last_dwell'] == {'index': 1, 'face': 1, 'accepted': True,
-                                            'reason': ''}
+    assert logic.status().rejected == 1
+    assert logic.status().last_dwell == {'index': 1, 'face': 1, 'accepted': True,
+                                         'reason': ''}
 
 
 def test_motion_during_settling_only_restarts_the_settling():
@@ -278,9 +277,9 @@ def test_status_and_trigger_when_both_faces_are_complete():
     assert len(complete) == 1 and complete[0].n_dwells == 12
     assert complete[0].t == pytest.approx(records[-1].t_end, abs=1.0)
     status = logic.status()
-    assert status['state'] == 'complete'
-    assert status['positions_done'] == {1: 6, 2: 6}
-    assert status['face_request'] == 0
+    assert status.state == 'complete'
+    assert status.done == {1: 6, 2: 6}
+    assert status.face_request == 0
     assert math.isnan(logic.next_angle())
     assert [d.face for d in logic.dwells()] == [1] * 6 + [2] * 6
 
@@ -293,16 +292,16 @@ def test_status_mid_run_tells_the_operator_the_next_angle_and_countdown():
     logic = RunLogic(SETTINGS, SMALL_PLAN)
     feed(logic, s.events(), flush=False)
     status = logic.status()
-    assert status['state'] == 'averaging'
-    assert status['next_angle_deg'] == pytest.approx(-45.0)
-    assert 0.0 < status['dwell_countdown_s'] < 20.0
-    assert status['positions_total'] == {1: 6, 2: 6}
+    assert status.state == 'averaging'
+    assert status.next_angle_deg == pytest.approx(-45.0)
+    assert 0.0 < status.dwell_countdown_s < 20.0
+    assert status.total == {1: 6, 2: 6}
     s.hold(15.0)
     s.move_to(0.0)
     logic = RunLogic(SETTINGS, SMALL_PLAN)
     feed(logic, s.events(), flush=False)
-    assert logic.status()['next_angle_deg'] == pytest.approx(0.0)
-    assert logic.status()['positions_done'] == {1: 1, 2: 0}
+    assert logic.status().next_angle_deg == pytest.approx(0.0)
+    assert logic.status().done == {1: 1, 2: 0}
 
 
 def test_time_symmetric_turning_point_is_averaged_twice_without_moving():
@@ -320,7 +319,7 @@ def test_time_symmetric_turning_point_is_averaged_twice_without_moving():
     assert records[6].t_start >= records[5].t_end
     assert [round(math.degrees(r.phi)) for r in records[5:]] == [225, 225]
     assert logic.progress.done_count(1) == 7
-    assert logic.status()['next_angle_deg'] == pytest.approx(180.0)
+    assert logic.status().next_angle_deg == pytest.approx(180.0)
 
 
 def test_reset_forgets_dwells_and_progress():
@@ -330,35 +329,6 @@ def test_reset_forgets_dwells_and_progress():
     assert logic.progress.complete
     logic.reset()
     assert logic.accepted == [] and not logic.progress.complete
-
-
-def ns_msg(**fields):
-    return SimpleNamespace(**fields)
-
-
-def stamp_of(t_ns):
-    return ns_msg(stamp=ns_msg(sec=t_ns // NS, nanosec=t_ns % NS))
-
-
-def test_message_adapters_read_the_contract_fields_and_name_what_is_wrong():
-    logic = RunLogic(SETTINGS, SMALL_PLAN)
-    joint = ns_msg(header=stamp_of(3 * NS + 5), name=['other', 'turntable'],
-                   position=[9.0, 0.25], velocity=[])
-    assert logic.add_joint_state(joint) == []
-    logic.add_accel(5 * NS, [0.0, 0.0, 9.8], np.eye(3) * 1e-10)
-    logic.add_angle(6 * NS, 0.5)
-    assert logic.last_phi == 0.25 and logic.processed_ns == 3 * NS + 5
-    missing = logic.add_joint_state(ns_msg(header=stamp_of(0), name=['x'], position=[1.0],
-                                           velocity=[]))
-    assert missing[0].reason == "JointState has no 'turntable' joint (names ['x'])"
-    empty = logic.add_joint_state(ns_msg(header=stamp_of(0), name=['turntable'], position=[],
-                                         velocity=[]))
-    assert empty[0].reason == "JointState 'turntable' has no position"
-    imu = ns_msg(header=stamp_of(4 * NS), linear_acceleration=ns_msg(x=0.1, y=0.2, z=9.8),
-                 linear_acceleration_covariance=[-1.0] + [0.0] * 8)
-    rejected = logic.add_imu(imu)
-    assert 'diagonal [-1.0, 0.0, 0.0] is not > 0 (no covariance reported?)' in \
-        rejected[0].reason
 
 
 def test_a_later_repeat_of_the_same_angle_waits_for_the_table_to_move_first():
@@ -371,7 +341,7 @@ def test_a_later_repeat_of_the_same_angle_waits_for_the_table_to_move_first():
     records = closed(feed(logic, s.events()))
     assert [r.accepted for r in records] == [True]
     assert logic.state() == 'waiting_for_move'
-    assert logic.status()['next_angle_deg'] == pytest.approx(0.0)
+    assert logic.status().next_angle_deg == pytest.approx(0.0)
 
 
 def floored(seed: int, floor_ug: float, offset: float):

@@ -27,7 +27,7 @@ ratio r = var(y_k)/mean(C_k)_ii follows χ²(n−1)/(n−1) when the windows are
 ratio outside the two-sided ``variance_alpha`` quantiles rejects the dwell (window variance out
 of family). Accepted dwells carry mean(C_k)/n scaled per channel by max(1, r), so the weight
 never claims more than either the device or the scatter supports, plus B² I for the flicker
-floor B (``noise_floor_ug``, METHOD §6.1: σ²(T) = N²/T + B²), which the scatter of windows
+floor B (``noise_floor_ug``, docs/method.md §6.1: σ²(T) = N²/T + B²), which the scatter of windows
 within one dwell cannot see: it moves the whole dwell mean.
 
 Data recorded while the face is 0 or unknown are never used; a face change aborts a dwell.
@@ -47,166 +47,20 @@ from scipy.stats import chi2
 from bacal_core.model import Stand
 from bacal_core.run.dwell import Dwell, RunData
 from bacal_core.run.plan import angle_difference, FACES, Plan, PlanProgress
+from bacal_core.run.records import DwellRecord
+from bacal_core.run.settings import RunSettings
+from bacal_core.run.status import RunStatus
 from bacal_core.units import ARCSEC as ARCSEC_RAD, G0, UG
 
 NS = 1_000_000_000
-
-# Topics the run logic reads (ARCHITECTURE.md 4.1) and the estimator's record of its decisions.
-ANGLE_TOPIC = '/bacal/turntable/angle'
-ACCEL_TOPIC = '/bacal/accel/specific_force'
-FACE_TOPIC = '/bacal/run/face'
-RUN_INPUTS_TOPIC = '/bacal/estimator/run_inputs'
 
 FACE_RANK, ANGLE_RANK, ACCEL_RANK = 0, 1, 2
 STREAM_NAMES = {FACE_RANK: 'face', ANGLE_RANK: 'angle', ACCEL_RANK: 'accel'}
 
 
-class RunSettingsError(ValueError):
-    """A run setting out of its range; the message names the setting and the value."""
-
-
 def seconds_to_ns(value: float) -> int:
     """Return ``value`` seconds as integer nanoseconds."""
     return int(round(value * NS))
-
-
-def stamp_to_ns(stamp: Any) -> int:
-    """Return a ``builtin_interfaces/Time`` (any object with ``sec``, ``nanosec``) in ns."""
-    return int(stamp.sec) * NS + int(stamp.nanosec)
-
-
-@dataclass(frozen=True)
-class RunSettings:
-    """
-    Dwell detection and acceptance settings.
-
-    Attributes
-    ----------
-    settle_s, dwell_s : float
-        Settling time and averaging interval [s].
-    still_tolerance_arcsec : float
-        Half width of the band around the first still reading the table must stay in [arcsec].
-    still_velocity_arcsec_s : float
-        Largest |φ̇| counted as still [arcsec/s]; readings without a velocity skip this test.
-    max_angle_gap_s : float
-        Largest gap between table readings inside an averaging interval [s], or the fraction
-        ``1 - min_coverage`` of ``dwell_s`` when that is longer (see `RunLogic`).
-    min_windows : int
-        Fewest accelerometer windows a dwell may average (≥ 2).
-    min_coverage : float
-        Smallest fraction of ``dwell_s`` the averaged windows must span, in (0, 1].
-    variance_alpha : float
-        Two-sided false-rejection probability of the window-variance test per channel.
-    reorder_horizon_s : float
-        How far both data streams must be past an event before it is processed [s].
-    plan_tolerance_deg : float
-        Largest distance of a dwell's angle from a planned angle to count for it [deg].
-    noise_floor_ug : float
-        Flicker floor B of the block's Allan deviation, added as B² to every channel's variance
-        of a dwell mean [μg]; 0 adds nothing.
-    """
-
-    settle_s: float = 60.0
-    dwell_s: float = 200.0
-    still_tolerance_arcsec: float = 5.0
-    still_velocity_arcsec_s: float = 10.0
-    max_angle_gap_s: float = 5.0
-    min_windows: int = 10
-    min_coverage: float = 0.9
-    variance_alpha: float = 1e-4
-    reorder_horizon_s: float = 1.0
-    plan_tolerance_deg: float = 1.0
-    noise_floor_ug: float = 0.0
-
-    def __post_init__(self) -> None:
-        positive = ('dwell_s', 'still_tolerance_arcsec', 'still_velocity_arcsec_s',
-                    'max_angle_gap_s', 'plan_tolerance_deg')
-        for name in positive:
-            value = getattr(self, name)
-            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
-                raise RunSettingsError(f'{name} must be a finite number > 0, got {value!r}')
-        for name in ('settle_s', 'reorder_horizon_s', 'noise_floor_ug'):
-            value = getattr(self, name)
-            if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
-                raise RunSettingsError(f'{name} must be a finite number >= 0, got {value!r}')
-        if not (isinstance(self.min_windows, int) and self.min_windows >= 2):
-            raise RunSettingsError(f'min_windows must be an integer >= 2, got '
-                                   f'{self.min_windows!r}')
-        if not (0.0 < self.min_coverage <= 1.0):
-            raise RunSettingsError(f'min_coverage must be in (0, 1], got {self.min_coverage!r}')
-        if not (0.0 < self.variance_alpha < 1.0):
-            raise RunSettingsError(f'variance_alpha must be in (0, 1), got '
-                                   f'{self.variance_alpha!r}')
-
-
-@dataclass(frozen=True)
-class DwellRecord:
-    """
-    One candidate dwell, accepted or rejected, with everything the run decided on.
-
-    Attributes
-    ----------
-    index : int
-        Sequence number of the candidate in the run (0, 1, ...).
-    face : int
-        Face the block was on.
-    accepted : bool
-        True when the dwell goes to the estimator.
-    reason : str
-        Why it was rejected ('' when accepted).
-    t_start, t_end : float
-        Span of the averaged windows [s] (the planned interval when none were averaged).
-    phi, phi_std : float
-        Mean and scatter of the table readings over that span [rad] (NaN when unavailable).
-    y : numpy.ndarray or None
-        (3,) mean instrument output [m/s²].
-    cov : numpy.ndarray or None
-        (3, 3) covariance of ``y`` [(m/s²)²].
-    n_windows, n_angles : int
-        Accelerometer windows and table readings averaged.
-    variance_ratio : tuple of float
-        Per channel scatter of the window means over the mean reported variance (empty when
-        fewer than two windows).
-    plan_index : int or None
-        Planned position this dwell completed, None when off the plan or rejected.
-    """
-
-    index: int
-    face: int
-    accepted: bool
-    reason: str
-    t_start: float
-    t_end: float
-    phi: float
-    phi_std: float
-    y: np.ndarray | None
-    cov: np.ndarray | None
-    n_windows: int
-    n_angles: int
-    variance_ratio: tuple[float, ...]
-    plan_index: int | None
-
-    def to_dwell(self) -> Dwell:
-        """Return the accepted dwell as the estimator's `Dwell`."""
-        if not self.accepted or self.y is None or self.cov is None:
-            raise ValueError(f'dwell {self.index} was rejected ({self.reason}); it has no Dwell')
-        return Dwell(face=self.face, phi=self.phi, y=self.y, cov=self.cov, t_start=self.t_start,
-                     t_end=self.t_end, phi_std=self.phi_std, n_samples=self.n_windows)
-
-    def to_dict(self) -> dict[str, Any]:
-        """Return the record as plain types (YAML): angles in deg, y in m/s²."""
-        return {
-            'index': self.index, 'face': self.face, 'accepted': self.accepted,
-            'reason': self.reason, 't_start': self.t_start, 't_end': self.t_end,
-            'phi_deg': math.degrees(self.phi) if math.isfinite(self.phi) else None,
-            'phi_std_arcsec': (self.phi_std / ARCSEC_RAD if math.isfinite(self.phi_std)
-                               else None),
-            'y_mps2': None if self.y is None else [float(v) for v in self.y],
-            'cov_mps2_sq': None if self.cov is None else [[float(v) for v in row]
-                                                          for row in self.cov],
-            'n_windows': self.n_windows, 'n_angles': self.n_angles,
-            'variance_ratio': list(self.variance_ratio), 'plan_index': self.plan_index,
-        }
 
 
 @dataclass(frozen=True)
@@ -299,9 +153,9 @@ class RunLogic:
     def add_angle(self, stamp_ns: int, phi: float, velocity: float = math.nan) -> list[Event]:
         """Add a table reading φ [rad] (φ̇ [rad/s], NaN when the table gives none)."""
         if not math.isfinite(phi):
-            return self._reject_input('angle', f'table reading phi={phi!r} is not finite')
+            return self.reject_input('angle', f'table reading phi={phi!r} is not finite')
         if math.isinf(velocity):
-            return self._reject_input('angle', f'table velocity={velocity!r} is not finite')
+            return self.reject_input('angle', f'table velocity={velocity!r} is not finite')
         return self._push(stamp_ns, ANGLE_RANK, (float(phi), float(velocity)))
 
     def add_accel(self, stamp_ns: int, y: Any, cov: Any) -> list[Event]:
@@ -309,46 +163,33 @@ class RunLogic:
         y_arr = np.asarray(y, dtype=float)
         cov_arr = np.asarray(cov, dtype=float)
         if y_arr.shape != (3,) or not np.all(np.isfinite(y_arr)):
-            return self._reject_input('accel', f'window mean y={y_arr.tolist()} is not 3 finite '
-                                      'values')
+            return self.reject_input('accel', f'window mean y={y_arr.tolist()} is not 3 finite '
+                                     'values')
         if cov_arr.shape == (9,):
             cov_arr = cov_arr.reshape(3, 3)
         if cov_arr.shape != (3, 3) or not np.all(np.isfinite(cov_arr)):
-            return self._reject_input('accel', f'window covariance {cov_arr.tolist()} is not a '
-                                      'finite 3x3 matrix')
+            return self.reject_input('accel', f'window covariance {cov_arr.tolist()} is not a '
+                                     'finite 3x3 matrix')
         if np.any(np.diag(cov_arr) <= 0.0):
-            return self._reject_input('accel', 'window covariance diagonal '
-                                      f'{np.diag(cov_arr).tolist()} is not > 0 (no covariance '
-                                      'reported?)')
+            return self.reject_input('accel', 'window covariance diagonal '
+                                     f'{np.diag(cov_arr).tolist()} is not > 0 (no covariance '
+                                     'reported?)')
         return self._push(stamp_ns, ACCEL_RANK, (y_arr, cov_arr))
 
     def add_face(self, stamp_ns: int, face: int) -> list[Event]:
         """Add a face change: 1 or 2 mounted and ready, 0 not mounted."""
         if face not in (0, *FACES):
-            return self._reject_input('face', f'face={face!r} is not 0, 1 or 2')
+            return self.reject_input('face', f'face={face!r} is not 0, 1 or 2')
         self.received_face = face
         if self.processed_ns is not None and stamp_ns < self.processed_ns:
             self._count('late face changes applied at the release time')
             stamp_ns = self.processed_ns
         return self._push(stamp_ns, FACE_RANK, face)
 
-    def add_joint_state(self, msg: Any, joint: str = 'turntable') -> list[Event]:
-        """Add a ``sensor_msgs/JointState`` (ROS or decoded from a bag) of the table."""
-        names = list(msg.name)
-        if joint not in names:
-            return self._reject_input('angle', f'JointState has no {joint!r} joint (names '
-                                      f'{names})')
-        i = names.index(joint)
-        if len(msg.position) <= i:
-            return self._reject_input('angle', f'JointState {joint!r} has no position')
-        velocity = float(msg.velocity[i]) if len(msg.velocity) > i else math.nan
-        return self.add_angle(stamp_to_ns(msg.header.stamp), float(msg.position[i]), velocity)
-
-    def add_imu(self, msg: Any) -> list[Event]:
-        """Add a ``sensor_msgs/Imu`` accelerometer window (ROS or decoded from a bag)."""
-        a = msg.linear_acceleration
-        return self.add_accel(stamp_to_ns(msg.header.stamp), [a.x, a.y, a.z],
-                              list(msg.linear_acceleration_covariance))
+    def reject_input(self, stream: str, reason: str) -> list[Event]:
+        """Count an input of ``stream`` that cannot be used; ``reason`` names field and value."""
+        self._count(f'rejected {stream} inputs')
+        return [InputRejected(stream, reason)]
 
     def flush(self) -> list[Event]:
         """Process every buffered event (end of a recording)."""
@@ -388,11 +229,9 @@ class RunLogic:
             return 'settling'
         return 'averaging'
 
-    def status(self) -> dict[str, Any]:
-        """Return run status and progress as plain types (the ``/bacal/run/status`` YAML)."""
-        face_req = self.progress.face_request(self.face)
+    def status(self) -> RunStatus:
+        """Return the run status and progress (the ``/bacal/run/status`` message)."""
         nxt = self.next_angle()
-        now = None if self.processed_ns is None else self.processed_ns / NS
         seg = self._segment
         countdown = None
         if seg is not None and self.processed_ns is not None:
@@ -403,26 +242,26 @@ class RunLogic:
         eta = None
         if remaining:
             eta = (countdown or 0.0) + (remaining - (1 if seg is not None else 0)) * per_pos
-        return {
-            'state': self.state(),
-            'time': now,
-            'face': self.face,
-            'face_request': face_req,
-            'plan': self.plan.name,
-            'positions_done': {f: self.progress.done_count(f) for f in FACES},
-            'positions_total': {f: self.plan.count(f) for f in FACES},
-            'current_angle_deg': (math.degrees(self.last_phi) if math.isfinite(self.last_phi)
-                                  else None),
-            'next_angle_deg': None if math.isnan(nxt) else math.degrees(nxt),
-            'dwell_countdown_s': countdown,
-            'eta_s': eta,
-            'dwells_accepted': len(self.accepted),
-            'dwells_rejected': len(self.records) - len(self.accepted),
-            'last_dwell': None if not self.records else {
-                'index': self.records[-1].index, 'face': self.records[-1].face,
-                'accepted': self.records[-1].accepted, 'reason': self.records[-1].reason},
-            'warnings': dict(self.counters),
-        }
+        last = self.records[-1] if self.records else None
+        return RunStatus(
+            state=self.state(),
+            time=None if self.processed_ns is None else self.processed_ns / NS,
+            face=self.face,
+            face_request=self.progress.face_request(self.face),
+            plan=self.plan.name,
+            done={f: self.progress.done_count(f) for f in FACES},
+            total={f: self.plan.count(f) for f in FACES},
+            current_angle_deg=(math.degrees(self.last_phi) if math.isfinite(self.last_phi)
+                               else None),
+            next_angle_deg=None if math.isnan(nxt) else math.degrees(nxt),
+            dwell_countdown_s=countdown,
+            eta_s=eta,
+            accepted=len(self.accepted),
+            rejected=len(self.records) - len(self.accepted),
+            last_dwell=None if last is None else {'index': last.index, 'face': last.face,
+                                                  'accepted': last.accepted,
+                                                  'reason': last.reason},
+            warnings=dict(self.counters))
 
     def next_angle(self) -> float:
         """Return the angle [rad] to go to next on the mounted face, NaN when none."""
@@ -444,13 +283,9 @@ class RunLogic:
     def _count(self, what: str) -> None:
         self.counters[what] = self.counters.get(what, 0) + 1
 
-    def _reject_input(self, stream: str, reason: str) -> list[Event]:
-        self._count(f'rejected {stream} inputs')
-        return [InputRejected(stream, reason)]
-
     def _push(self, stamp_ns: int, rank: int, payload: Any) -> list[Event]:
         if rank != FACE_RANK and self.processed_ns is not None and stamp_ns < self.processed_ns:
-            return self._reject_input(
+            return self.reject_input(
                 STREAM_NAMES[rank], f'{STREAM_NAMES[rank]} stamp {stamp_ns / NS:.9f} s is older '
                 f'than the processed time {self.processed_ns / NS:.9f} s (late beyond the reorder '
                 'horizon)')

@@ -12,7 +12,7 @@ from typing import Any, Mapping, Sequence
 from bacal_core.pipeline import calibrate, CalibrationResult
 from bacal_core.run.config import StandConfig
 from bacal_core.run.dwell import RunData
-from bacal_core.run.logic import DwellRecord
+from bacal_core.run.records import DwellRecord
 
 
 @dataclass(frozen=True)

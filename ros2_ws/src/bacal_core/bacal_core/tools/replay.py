@@ -27,21 +27,15 @@ from pathlib import Path
 import sys
 from typing import Any, Iterable, Iterator, Optional
 
-import yaml
-
-from bacal_core.pipeline import calibrate
 from bacal_core.recording.errors import BagError
 from bacal_core.recording.reader import Bag
-from bacal_core.run.config import load_parameter_file, StandConfig, StandConfigError
-from bacal_core.run.dwell import RunData
-from bacal_core.run.logic import (ACCEL_TOPIC, ANGLE_TOPIC, DwellRecord, FACE_TOPIC, InputRejected,
-                                  PlanComplete, RUN_INPUTS_TOPIC, RunLogic, stamp_to_ns)
+from bacal_core.run import topics
+from bacal_core.run.config import group_names, load_parameter_file, StandConfig, StandConfigError
+from bacal_core.run.inputs import add_imu, add_joint_state, stamp_to_ns
+from bacal_core.run.logic import InputRejected, PlanComplete, RunLogic
 from bacal_core.run.plan import FACES
-
-RUN_SETTING_NAMES = ('settle_s', 'dwell_s', 'still_tolerance_arcsec', 'still_velocity_arcsec_s',
-                     'max_angle_gap_s', 'min_windows', 'min_coverage', 'variance_alpha',
-                     'reorder_horizon_s', 'plan_tolerance_deg', 'plan', 'plan_step_deg',
-                     'plan_half_range_deg')
+from bacal_core.run.records import DwellRecord, format_dwell_records, RecordError, RunInput
+from bacal_core.run.session import calibrate_run
 
 
 class ReplayError(Exception):
@@ -58,7 +52,7 @@ class Recording:
 
     path: Path
     face_messages: list[tuple[int, int]] = field(default_factory=list)
-    run_inputs: list[dict[str, Any]] = field(default_factory=list)
+    run_inputs: list[RunInput] = field(default_factory=list)
     stored_parameters: dict[str, Any] = field(default_factory=dict)
     warnings: list[str] = field(default_factory=list)
 
@@ -73,7 +67,6 @@ def read_recording(path: Path) -> Recording:
         (exit code 3) naming the path and the problem.
     """
     rec = Recording(path)
-    topics = (FACE_TOPIC, RUN_INPUTS_TOPIC)
     try:
         with Bag(path) as bag:
             stored = bag.metadata.get('stand_parameters')
@@ -83,8 +76,8 @@ def read_recording(path: Path) -> Recording:
                 except StandConfigError as exc:
                     rec.warnings.append(f'stand parameters stored in the recording ignored: '
                                         f'{exc}')
-            for topic, log_time, msg in bag.messages(topics):
-                if topic == FACE_TOPIC:
+            for topic, log_time, msg in bag.messages((topics.FACE, topics.RUN_INPUTS)):
+                if topic == topics.FACE:
                     rec.face_messages.append((log_time, int(msg.data)))
                 else:
                     rec.run_inputs.append(_run_input(path, log_time, msg.data))
@@ -98,36 +91,26 @@ def data_messages(path: Path) -> Iterator[tuple[str, int, Any]]:
     """Stream the table and accelerometer messages of a recording (second pass, no copy)."""
     try:
         with Bag(path) as bag:
-            yield from bag.messages((ANGLE_TOPIC, ACCEL_TOPIC))
+            yield from bag.messages((topics.ANGLE, topics.SPECIFIC_FORCE))
     except BagError as exc:
         raise ReplayError(str(exc), 3) from None
 
 
-RUN_INPUT_KEYS = {'parameters': ('stamp_ns', 'parameters'), 'face': ('stamp_ns', 'face'),
-                  'first_data': ('stamp_ns', 'stream'), 'estimate': ('stamp_ns', 'dwells'),
-                  'reset': ('stamp_ns',)}
-
-
-def _run_input(path: Path, log_time: int, text: str) -> dict[str, Any]:
+def _run_input(path: Path, log_time: int, text: str) -> RunInput:
     try:
-        entry = yaml.safe_load(text)
-    except yaml.YAMLError:
-        entry = None
-    kind = entry.get('kind') if isinstance(entry, dict) else None
-    if kind not in RUN_INPUT_KEYS or any(k not in entry for k in RUN_INPUT_KEYS[kind]) or \
-            not isinstance(entry['stamp_ns'], int):
-        raise ReplayError(f'{path}: {RUN_INPUTS_TOPIC} message at log time {log_time} ns is not '
-                          f'a run-input entry: {text[:80]!r}', 3)
-    return entry
+        return RunInput.parse(text)
+    except RecordError:
+        raise ReplayError(f'{path}: {topics.RUN_INPUTS} message at log time {log_time} ns is '
+                          f'not a run-input entry: {text[:80]!r}', 3) from None
 
 
 def effective_config(rec: Recording, params_file: Optional[Path],
                      flags: dict[str, Any]) -> StandConfig:
     """Merge stored, live, file and flag parameters (later wins) and check them."""
     values = dict(rec.stored_parameters)
-    live = [e for e in rec.run_inputs if e.get('kind') == 'parameters']
+    live = [e for e in rec.run_inputs if e.kind == 'parameters']
     if live:
-        values.update(live[-1].get('parameters') or {})
+        values.update(live[-1].parameters or {})
     if params_file is not None:
         values.update(load_parameter_file(params_file))
     values.update(flags)
@@ -138,26 +121,26 @@ def effective_config(rec: Recording, params_file: Optional[Path],
 
 def face_events(rec: Recording) -> list[tuple[int, int]]:
     """Return (time ns, face) of the face changes: as the live node applied them, else logged."""
-    live = [(int(e['stamp_ns']), int(e['face'])) for e in rec.run_inputs
-            if e.get('kind') == 'face']
+    live = [(e.stamp_ns, e.face) for e in rec.run_inputs
+            if e.kind == 'face' and e.face is not None]
     return live if live else list(rec.face_messages)
 
 
 def live_dwell_selection(rec: Recording, config: StandConfig) -> Optional[list[int]]:
     """Return the dwell indices of the last live estimate, None when they do not apply."""
-    if any(e.get('kind') == 'reset' for e in rec.run_inputs):
+    if any(e.kind == 'reset' for e in rec.run_inputs):
         return None
-    estimates = [e for e in rec.run_inputs if e.get('kind') == 'estimate']
-    live = [e for e in rec.run_inputs if e.get('kind') == 'parameters']
+    estimates = [e for e in rec.run_inputs if e.kind == 'estimate']
+    live = [e for e in rec.run_inputs if e.kind == 'parameters']
     if not estimates or not live:
         return None
     try:
-        live_config = StandConfig.from_values(live[-1].get('parameters') or {})
+        live_config = StandConfig.from_values(live[-1].parameters or {})
     except StandConfigError:
         return None
-    if any(live_config[n] != config[n] for n in RUN_SETTING_NAMES):
+    if any(live_config[n] != config[n] for n in group_names('run')):
         return None
-    return [int(i) for i in estimates[-1].get('dwells') or []]
+    return list(estimates[-1].dwells or ())
 
 
 @dataclass
@@ -172,12 +155,12 @@ class ReplayRun:
 
 def first_stamps(rec: Recording) -> dict[str, int]:
     """Return, per data topic, the stamp of the first message the live node received."""
-    topics = {'angle': ANGLE_TOPIC, 'accel': ACCEL_TOPIC}
+    streams = {'angle': topics.ANGLE, 'accel': topics.SPECIFIC_FORCE}
     out: dict[str, int] = {}
     for e in rec.run_inputs:
-        if e.get('kind') == 'first_data' and e.get('stream') in topics:
-            topic = topics[e['stream']]
-            out[topic] = min(out.get(topic, int(e['stamp_ns'])), int(e['stamp_ns']))
+        if e.kind == 'first_data' and e.stream in streams:
+            topic = streams[e.stream]
+            out[topic] = min(out.get(topic, e.stamp_ns), e.stamp_ns)
     return out
 
 
@@ -203,10 +186,10 @@ def run_logic_on(rec: Recording, config: StandConfig, all_dwells: bool = False) 
         count += 1
         if topic in first and stamp_to_ns(msg.header.stamp) < first[topic]:
             continue
-        consume(logic.add_joint_state(msg) if topic == ANGLE_TOPIC else logic.add_imu(msg))
+        consume(add_joint_state(logic, msg) if topic == topics.ANGLE else add_imu(logic, msg))
     if count == 0:
-        raise ReplayError(f'{rec.path}: no {ANGLE_TOPIC} or {ACCEL_TOPIC} messages in the '
-                          'recording', 4)
+        raise ReplayError(f'{rec.path}: no {topics.ANGLE} or {topics.SPECIFIC_FORCE} messages in '
+                          'the recording', 4)
     consume(logic.flush())
     records = list(logic.records)
     if all_dwells:
@@ -234,7 +217,7 @@ def check_faces(path: Path, run: ReplayRun, rec: Recording) -> None:
             continue
         seen = {f for _, f in face_events(rec)}
         if face not in seen:
-            why = f'face {face} was never set on {FACE_TOPIC}'
+            why = f'face {face} was never set on {topics.FACE}'
         else:
             rejected = [r for r in run.records if r.face == face and not r.accepted]
             why = (f'{len(rejected)} dwell(s) on face {face}, all rejected (first: '
@@ -290,21 +273,14 @@ def replay(args: argparse.Namespace) -> tuple[str, str]:
         raise ReplayError(str(exc), 2) from None
     run = run_logic_on(rec, config, all_dwells=args.all_dwells)
     if args.dwells is not None:
-        args.dwells.write_text(yaml.safe_dump([r.to_dict() for r in run.records],
-                                              sort_keys=False))
+        args.dwells.write_text(format_dwell_records(run.records))
     check_faces(args.bag, run, rec)
-    data_run = RunData(dwells=[r.to_dwell() for r in run.selected], stand=config.stand(),
-                       metadata={'plan': config['plan']})
-    provenance = {'source': 'replay', 'recording': str(args.bag),
-                  'params_file': None if args.params_file is None else str(args.params_file),
-                  'dwell_selection': run.selection, 'dwells_used': len(run.selected),
-                  'dwells_rejected': sum(1 for r in run.records if not r.accepted),
-                  'level_arcsec': list(config['level_arcsec']), 'plan': config['plan'],
-                  'noise_floor_ug': config['noise_floor_ug'],
-                  'recording_warnings': rec.warnings}
+    source = {'source': 'replay', 'recording': str(args.bag),
+              'params_file': None if args.params_file is None else str(args.params_file),
+              'dwell_selection': run.selection}
     try:
-        result = calibrate(data_run, config.options(), config.priors(), provenance)
-        text = result.to_yaml()
+        text = calibrate_run(config, run.records, run.selected, source,
+                             extra={'recording_warnings': rec.warnings}).text
     except ValueError as exc:
         raise ReplayError(f'{args.bag}: cannot estimate from the recording: {exc}', 4) from None
     per_face = ', '.join(f'face {f}: {sum(1 for r in run.selected if r.face == f)}'
