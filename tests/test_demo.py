@@ -15,10 +15,10 @@ import time
 
 import pytest
 from rosbags.highlevel import AnyReader
-import yaml
 
 from bacal_core.files.calfile import read_calibration
-from bacal_core.report.report import from_calibration, truth_rows
+from bacal_core.files.truth import read_truth
+from bacal_core.report.content import from_calibration, truth_rows
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
@@ -62,7 +62,7 @@ def test_demo_calibrates_records_and_reports(tmp_path, ros_env):
         assert re.search(rf'^  {line} +{re.escape(str(out))}', stdout, re.MULTILINE), stdout
 
     cal = read_calibration(out / 'calibration.yaml')
-    truth = yaml.safe_load((out / 'truth.yaml').read_text())
+    truth = read_truth(out / 'truth.yaml')
     rows = truth_rows(from_calibration(cal, truth))
     assert sorted(r[0] for r in rows) == sorted(cal.names[:24])
     worst = max(rows, key=lambda r: abs(r[4]))

@@ -10,7 +10,7 @@ from bacal_core.method.solver import EstimatorOptions
 from bacal_core.model import block_output
 from bacal_core.parameters import PARAMETER_NAMES, REQUIREMENTS
 from bacal_core.pipeline import calibrate, CalibrationError
-from bacal_core.report import report
+from bacal_core.report import content
 from bacal_core.run.plan import Plan
 from bacal_core.uncertainty.covariance import NoiseModel, Priors
 from bacal_core.uncertainty.envelope import cap_directions
@@ -101,7 +101,7 @@ def test_file_round_trip(case):
 
 def test_report_reads_everything_it_needs_from_the_file(case):
     _, _, result = case
-    data = report.from_calibration(read_calibration(result.to_yaml()))
+    data = content.from_calibration(read_calibration(result.to_yaml()))
     assert data.missing == []
     assert sorted(data.envelope) == [10, 45]
     assert len(data.iterations) == len(result.estimate.iterations)

@@ -8,9 +8,13 @@ import pytest
 import yaml
 
 from bacal_core.files.calfile import format_calibration, read_calibration
+from bacal_core.files.truth import parse_truth
 from bacal_core.geometry import exp_so3
-from bacal_core.report import report
-from bacal_core.report.report import ReportError
+from bacal_core.parameters import ENVELOPE_TARGETS_UG, REQUIREMENTS
+from bacal_core.report import content
+from bacal_core.report.content import ReportError
+from bacal_core.report.render import render_html, render_markdown
+from bacal_core.report.sections import build_sections, summary_line
 from bacal_core.units import ARCSEC
 
 NAMES = ['b_x', 'b_y', 'b_z', 'm_x', 'm_y', 'm_z', 'eta_xy', 'eta_xz', 'eta_yz', 'k_x', 'k_y',
@@ -62,6 +66,30 @@ def synthetic_document(seed: int = 7) -> dict:
     }
 
 
+def with_accuracy(doc: dict, failed: tuple[str, ...] = ()) -> dict:
+    """Give ``doc`` the pipeline's ``accuracy`` section: σ against §5.4, the caps, ``failed``."""
+    requirements = {n: {'sigma': e['sigma'], 'requirement': REQUIREMENTS[n], 'unit': e['unit'],
+                        'passed': e['sigma'] <= REQUIREMENTS[n]}
+                    for n, e in doc['parameters'].items()}
+    checks = {f'{n} σ': r['passed'] for n, r in requirements.items()}
+    checks.update(dict.fromkeys(doc['diagnostics'].get('consistency', {}), True))
+    checks.update({'±10° cap': True, '±45° cap': True, 'χ²': True, 'convergence': True,
+                   'control test': True})
+    checks.update(dict.fromkeys(failed, False))
+    doc['accuracy'] = {'requirements': requirements,
+                       'envelope_targets_ug': {f'cap_{c:g}deg': t
+                                               for c, t in ENVELOPE_TARGETS_UG.items()},
+                       'envelope_passed': {'cap_10deg': '±10° cap' not in failed,
+                                           'cap_45deg': '±45° cap' not in failed},
+                       'checks': checks, 'failed': [k for k, ok in checks.items() if not ok],
+                       'passed': all(checks.values())}
+    return doc
+
+
+def report_html(data) -> str:
+    return render_html(build_sections(data))
+
+
 def calibration(doc: dict):
     """Write ``doc`` with the calibration-file writer and read it back strictly."""
     params = {n: (e['value'], e['sigma']) for n, e in doc['parameters'].items()}
@@ -70,8 +98,12 @@ def calibration(doc: dict):
                                                sections))
 
 
-def full_truth() -> dict:
-    """Return a truth document as the virtual stand writes it (parameters, R_n, stand)."""
+def full_truth():
+    """Return a truth as the virtual stand writes it (parameters, R_n, stand)."""
+    return parse_truth(full_truth_document())
+
+
+def full_truth_document() -> dict:
     return {'parameters': {n: {'value': float(v), 'unit': unit(n)} for n, v in TRUTH.items()},
             'alignment': {'R_n': np.eye(3).tolist()},
             'stand': {'gamma_deg': 45.0, 'delta_arcsec': 25.0, 'level_arcsec': [0.0, 0.0],
@@ -84,8 +116,8 @@ def figures(text: str) -> list[bytes]:
 
 
 def test_html_is_self_contained_with_every_figure():
-    data = report.from_calibration(calibration(synthetic_document()), full_truth())
-    text = report.render_html(data)
+    data = content.from_calibration(calibration(with_accuracy(synthetic_document())), full_truth())
+    text = report_html(data)
     pngs = figures(text)
     # residuals, convergence, control test, control test against the truth, truth
     assert len(pngs) == 5
@@ -98,30 +130,40 @@ def test_html_is_self_contained_with_every_figure():
         assert title in text
 
 
-def test_verdicts_follow_the_requirements_of_method_5_4():
+def test_parameter_verdicts_are_the_files_requirements_of_method_5_4():
     doc = synthetic_document()
     doc['parameters']['m_y']['sigma'] = 5.5   # requirement 5 ppm
     doc['parameters']['k_xy']['sigma'] = 9.9  # requirement 10 ug/g2
-    data = report.from_calibration(calibration(doc))
+    data = content.from_calibration(calibration(with_accuracy(doc)))
     verdicts = {r.name: r.passed for r in data.parameters}
     assert verdicts['m_y'] is False
     assert verdicts['k_xy'] is True
     assert [n for n, ok in verdicts.items() if not ok] == ['m_y']
-    text = report.render_html(data)
+    text = report_html(data)
     assert re.search(r'<td>m_y</td>.*<td class="FAIL">FAIL</td>', text)
-    assert 'do not meet the METHOD.md §5.4 requirement: m_y.' in text
+    assert 'do not meet the docs/method.md §5.4 requirement: m_y.' in text
 
 
 def test_every_estimated_parameter_has_a_requirement():
-    assert sorted(report.REQUIREMENTS) == sorted(NAMES)
+    assert sorted(REQUIREMENTS) == sorted(NAMES)
+
+
+def test_without_the_files_verdict_the_report_shows_none():
+    data = content.from_calibration(calibration(synthetic_document()))
+    assert {r.passed for r in data.parameters} == {None}
+    text = report_html(data)
+    assert '<td>60.90 / 60</td><td>—</td><td>—</td>' in text
+    assert '<td>b_z</td><td>-1.10</td><td>|z| ≤ 3</td><td>—</td>' in text
+    assert 'the pipeline verdict (accuracy)' in text.split('Not in this calibration file')[1]
+    assert summary_line(data).startswith('verdict —: the calibration file states no verdict')
 
 
 def test_truth_deviation_is_in_sigma_units():
     doc = synthetic_document()
     doc['parameters']['b_x'] = {'value': 251.0, 'sigma': 0.5, 'unit': 'ug'}
-    truth = {'parameters': {'b_x': {'value': 250.0}, 'chi': 8.0}}
-    data = report.from_calibration(calibration(doc), truth)
-    rows = {r[0]: r for r in report.truth_rows(data)}
+    truth = parse_truth({'parameters': {'b_x': {'value': 250.0}, 'chi': 8.0}})
+    data = content.from_calibration(calibration(doc), truth)
+    rows = {r[0]: r for r in content.truth_rows(data)}
     assert sorted(rows) == ['b_x', 'chi']
     assert rows['b_x'][4] == pytest.approx(2.0)
     assert rows['chi'][4] == pytest.approx((doc['parameters']['chi']['value'] - 8.0) / 0.4)
@@ -131,7 +173,7 @@ def test_missing_sections_are_listed_not_invented():
     doc = synthetic_document()
     for key in ('residuals', 'envelope', 'control_test', 'diagnostics'):
         del doc[key]
-    text = report.render_html(report.from_calibration(calibration(doc)))
+    text = report_html(content.from_calibration(calibration(doc)))
     assert figures(text) == []
     missing = text.split('Not in this calibration file')[1]
     for what in ('diagnostics.iterations', 'diagnostics.chi2', 'diagnostics.consistency',
@@ -139,17 +181,10 @@ def test_missing_sections_are_listed_not_invented():
         assert what in missing
 
 
-def test_chi2_test_against_scipy_quantiles():
-    p, q, ok = report.chi2_test(60.0, 60)
-    assert q == pytest.approx(88.379, abs=1e-3)
-    assert ok and p == pytest.approx(0.4757, abs=1e-3)
-    assert report.chi2_test(100.0, 60)[2] is False
-
-
 def test_residual_statistics_per_face():
     doc = synthetic_document()
-    data = report.from_calibration(calibration(doc))
-    section = next(s for s in report.build_sections(data) if s.title.startswith('Residuals'))
+    data = content.from_calibration(calibration(doc))
+    section = next(s for s in build_sections(data) if s.title.startswith('Residuals'))
     header, rows = section.tables[0]
     face1 = np.array([r['ug'] for r in doc['residuals'] if r['face'] == 1])
     np.testing.assert_allclose([float(v) for v in rows[0][2:5]],
@@ -158,8 +193,8 @@ def test_residual_statistics_per_face():
 
 
 def test_markdown_twin_has_the_same_tables():
-    data = report.from_calibration(calibration(synthetic_document()), full_truth())
-    text = report.render_markdown(data)
+    data = content.from_calibration(calibration(with_accuracy(synthetic_document())), full_truth())
+    text = render_markdown(build_sections(data))
     assert text.count('![') == 5
     assert '| parameter | value | 1σ | unit | requirement (1σ) | verdict |' in text
     assert len(re.findall(r'^\| (b_x|chi) \|', text, re.MULTILINE)) == 4
@@ -169,17 +204,7 @@ def test_rejects_a_residual_on_an_unknown_face():
     doc = synthetic_document()
     doc['residuals'][3]['face'] = 3
     with pytest.raises(ReportError, match=r'residuals\[3\]\.face: expected 1 or 2, got 3'):
-        report.from_calibration(calibration(doc))
-
-
-def test_rejects_a_truth_without_numbers():
-    with pytest.raises(ReportError, match=r'truth: no numeric parameter values found'):
-        report.from_calibration(calibration(synthetic_document()), {'parameters': {'b_x': 'high'}})
-
-
-def test_rejects_yaml_that_is_not_a_mapping():
-    with pytest.raises(ReportError, match=r'calibration: expected a YAML mapping, got list'):
-        report.load_yaml('- 1\n- 2\n', 'calibration')
+        content.from_calibration(calibration(doc))
 
 
 def write_file(path, doc):
@@ -202,7 +227,8 @@ def test_mounting_angles_are_compared_through_the_matrices():
     truth = {'parameters': {'e_x': {'value': 300.0}, 'e_y': {'value': -200.0},
                             'e_z': {'value': 450.0}},
              'alignment': {'C_stand_block': C_true.tolist()}}
-    rows = {r[0]: r for r in report.truth_rows(report.from_calibration(calibration(doc), truth))}
+    data = content.from_calibration(calibration(doc), parse_truth(truth))
+    rows = {r[0]: r for r in content.truth_rows(data)}
     np.testing.assert_allclose([rows[n][4] for n in ('e_x', 'e_y', 'e_z')], error / 0.4,
                                atol=1e-6)
 
@@ -212,7 +238,7 @@ def test_report_tool_writes_html_and_markdown(tmp_path, capsys):
     cal = tmp_path / 'calibration.yaml'
     write_file(cal, synthetic_document())
     truth = tmp_path / 'truth.yaml'
-    truth.write_text(yaml.safe_dump(full_truth()))
+    truth.write_text(yaml.safe_dump(full_truth_document()))
     out = tmp_path / 'out' / 'report.html'
     assert report_cli.main([str(cal), '--truth', str(truth), '-o', str(out)]) == 0
     assert len(figures(out.read_text())) == 5
@@ -241,7 +267,8 @@ def test_the_files_own_verdicts_are_shown():
                                        'significant': False}},
         'notes': ['chi is not estimable: a bias jump was detected'],
         'control_test': {'limit_ug': 4.9, 'source': 'calibration dwells (in-sample)'}})
-    text = report.render_html(report.from_calibration(calibration(doc)))
+    text = report_html(content.from_calibration(calibration(with_accuracy(
+        doc, failed=('b_z', 'χ²', 'jump_b_z', 'control test')))))
     # χ² 60.9 would pass on its own; the file's verdict says it failed and is what is shown
     assert re.search(r'<td>60.90 / 60</td><td>≤ 88.38 \(99%\)</td><td class="FAIL">', text)
     assert re.search(r'<td>z</td><td>\+2.030</td><td>0.300</td><td>\+6.87</td>'
@@ -249,23 +276,25 @@ def test_the_files_own_verdicts_are_shown():
     assert '<td>face1_z_3phi</td><td>1.100</td><td>0.020</td><td class="PASS">' in text
     assert 'Note: chi is not estimable: a bias jump was detected' in text
     assert 'Data: calibration dwells (in-sample); limit ±4.90 μg' in text
+    # |z| = 1.1 would pass on its own; the file's check says it failed
+    assert '<td>b_z</td><td>-1.10</td><td>|z| ≤ 3</td><td class="FAIL">FAIL</td>' in text
+    assert 'Control test: FAIL.' in text
 
 
-def test_summary_line_names_every_failed_check():
-    doc = synthetic_document()
-    doc['parameters']['m_y']['sigma'] = 5.5
-    doc['diagnostics']['consistency']['b_z'] = -3.5
-    doc['envelope']['cap_45deg']['max_ug'][1] = 10.0
-    doc['control_test'][2]['ug'][0] = 6.0
-    line = report.summary_line(report.from_calibration(calibration(doc)))
+def test_summary_line_names_the_files_failed_checks_and_judges_nothing_again():
+    doc = with_accuracy(synthetic_document(), failed=('m_y σ', 'b_z', '±45° cap', 'control test'))
+    line = summary_line(content.from_calibration(calibration(doc)))
     assert line == 'verdict FAIL: failed m_y σ, b_z, ±45° cap, control test'
-    clean = report.summary_line(report.from_calibration(calibration(synthetic_document()),
-                                                        {'parameters': {'chi': 8.0}}))
+    doc = synthetic_document()
+    doc['diagnostics']['consistency']['b_z'] = -3.5  # the pipeline let it pass: so does the report
+    doc['envelope']['cap_45deg']['max_ug'][1] = 10.0
+    clean = summary_line(content.from_calibration(calibration(with_accuracy(doc)),
+                                                  parse_truth({'parameters': {'chi': 8.0}})))
     assert clean.startswith('verdict PASS: every check passed; largest deviation from the '
                             'truth chi ')
     doc = synthetic_document()
     doc['accuracy'] = {'passed': False}
-    assert report.summary_line(report.from_calibration(calibration(doc))).startswith(
+    assert summary_line(content.from_calibration(calibration(doc))).startswith(
         'verdict FAIL: the calibration file says accuracy.passed = false')
 
 
@@ -279,7 +308,7 @@ def control_case(level_told: list[float]):
     params = {n: (float(v), 0.4) for n, v in TRUTH.items()}
     told = dict(stand, level_arcsec=level_told, chi={'estimated': True, 'known_arcsec': None})
     cal = read_calibration(format_calibration(params, R_n @ exp_so3(e), {'stand': told}))
-    rows = report.control_test_from_truth(cal, truth)
+    rows = content.control_test_from_truth(cal, parse_truth(truth))
     return {(r['face'], r['phi_deg']): np.array(r['ug']) for r in rows}
 
 

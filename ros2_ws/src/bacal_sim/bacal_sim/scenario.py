@@ -13,10 +13,9 @@ import math
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
-import yaml
-
+from bacal_core.files.yamlio import load_yaml, YamlSourceError
+from bacal_core.parameters import PARAMETER_NAMES
 from bacal_core.run.plan import Plan as EstimatorPlan, PlanError
-from bacal_core.units import PARAMETER_NAMES
 
 FORMAT = 'bacal-scenario/1'
 TABLE_KINDS = ('manual', 'motorised')
@@ -66,7 +65,7 @@ class NoiseConfig:
     white_ug_rtsec : (3,) tuple
         White-noise density N [μg·√s]: the mean over T seconds has σ = N/√T.
     flicker_ug : (3,) tuple
-        Flicker floor B [μg] of the Allan deviation (METHOD §6.1: σ²(T) = N²/T + B²).
+        Flicker floor B [μg] of the Allan deviation (docs/method.md §6.1: σ²(T) = N²/T + B²).
     flicker_band_s : (2,) tuple
         Averaging times [s] between which the floor is flat.
     drift_ug_per_h : (3,) tuple
@@ -84,7 +83,7 @@ class NoiseConfig:
 
 @dataclass(frozen=True)
 class TransientConfig:
-    """Settling transient after each turn (METHOD §7.3): Δb(t) = Δb_ss (1 − e^(−t/τ)).
+    """Settling transient after each turn (docs/method.md §7.3): Δb(t) = Δb_ss (1 − e^(−t/τ)).
 
     Attributes
     ----------
@@ -103,7 +102,7 @@ class TransientConfig:
 
 @dataclass(frozen=True)
 class TorsionConfig:
-    """Orientation-dependent torsion-bending truth of METHOD §7.2 (eq. 7.1).
+    """Orientation-dependent torsion-bending truth of docs/method.md §7.2 (eq. 7.1).
 
     Attributes
     ----------
@@ -140,7 +139,7 @@ class TableConfig:
     initial_angle_deg : float
         Table reading at the start [deg].
     e1_arcsec, alpha1_deg, e2_arcsec, alpha2_deg : float
-        Periodic angle error δφ = e1 sin(φ + α1) + e2 sin(2φ + α2) (METHOD §6.4).
+        Periodic angle error δφ = e1 sin(φ + α1) + e2 sin(2φ + α2) (docs/method.md §6.4).
     position_noise_arcsec : float
         Random reading error per stop [arcsec, 1σ], constant while the table is still.
     reading_noise_arcsec : float
@@ -575,7 +574,7 @@ def parse_scenario(data: Any) -> Scenario:
 
 
 def load_scenario(path: str | Path) -> Scenario:
-    """Read and validate a scenario YAML file.
+    """Read and validate a scenario file (path or text, `bacal_core.files.yamlio.read_source`).
 
     Raises
     ------
@@ -583,14 +582,10 @@ def load_scenario(path: str | Path) -> Scenario:
         If the file cannot be read or parsed, or on any invalid key (named in the message).
     """
     try:
-        text = Path(path).read_text()
-    except OSError as exc:
-        raise ScenarioError(f'scenario {path}: cannot read ({exc.strerror})') from exc
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        raise ScenarioError(f'scenario {path}: not valid YAML ({exc})') from exc
+        data, name = load_yaml(path, 'scenario')
+    except YamlSourceError as exc:
+        raise ScenarioError(f'scenario {exc}') from exc
     try:
         return parse_scenario(data)
     except ScenarioError as exc:
-        raise ScenarioError(f'scenario {path}: {exc}') from exc
+        raise ScenarioError(f'scenario {name}: {exc}') from exc

@@ -16,16 +16,15 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from bacal_core.geometry import log_so3
-from bacal_core.units import ARCSEC, DRIFT_NAMES, jump_names, PARAMETER_NAMES, REPORT_UNITS
+from bacal_core.files.truth import Truth
+from bacal_core.parameters import DRIFT_NAMES, jump_names, PARAMETER_NAMES
+from bacal_core.run.config import format_parameter_file
 from bacal_sim.devices import AccelEmulator, TurntableEmulator
 from bacal_sim.physics import BiasProcess, BlockNoise, BlockTruth, IN_HAND_NOISE, output_to_mps2
 from bacal_sim.ptylink import PtyPort
 from bacal_sim.scenario import Fault, Scenario
 from bacal_sim.stand_operator import Action, Operator
 from bacal_sim.table import Table
-
-TRUTH_FORMAT = 'bacal-truth/1'
 
 
 class SimClock:
@@ -80,7 +79,7 @@ class VirtualStand:
         self.seed = int(seed)
         streams = np.random.SeedSequence(self.seed).spawn(6)
         rng = [np.random.default_rng(s) for s in streams]
-        self.truth = BlockTruth(scenario)
+        self.block_truth = BlockTruth(scenario)
         self.noise = BlockNoise(scenario.noise, scenario.accel.rate_hz, rng[0])
         self.bias = BiasProcess(scenario.noise, scenario.transient, rng[1])
         self.table = Table(scenario.table, rng[2], rng[5])
@@ -244,7 +243,7 @@ class VirtualStand:
         """Return the block output [g0] at sample times (N,) with noise, bias and transients."""
         tt = np.asarray(times, dtype=float)
         phi, _ = self.table.true_angle(tt)
-        y = self.truth.output(np.radians(phi), self.face)
+        y = self.block_truth.output(np.radians(phi), self.face)
         y = y + self.bias.offset(tt) + self.noise.sample(tt.shape[0])
         if self.face == 0:
             y = y + self.hand_rng.standard_normal(y.shape) * IN_HAND_NOISE
@@ -290,66 +289,52 @@ class VirtualStand:
             out[f'{name}_opens'] = port.opens
         return out
 
-    def truth_document(self) -> dict[str, Any]:
-        """Return the truth (parameters, stand, injected errors) as a YAML-ready mapping.
+    def truth(self) -> Truth:
+        """Return what was simulated (parameters, stand, injected errors) as a `Truth`.
 
-        ``parameters`` uses the calibration-file naming and reporting units: the 24, then the
-        drift rates d_* and, when the block is power-cycled for face 2, its turn-on bias jumps
-        jump2_b_* (face 2 minus face 1); e_* are relative to ``alignment.R_n`` (the scenario's
-        nominal mounting), and ``alignment.C_stand_block``
-        = R_n Exp(e) is the frame-independent truth to compare with a calibration file;
-        ``alignment.rotvec_arcsec`` = Log(C_stand_block) is what an estimator whose nominal R_n
-        is the identity reports as e_*.
-        ``known`` holds the stand parameters as the estimator is to be told them
-        (ARCHITECTURE §4.2 names).
+        ``parameters`` are the 24, then the drift rates d_* and, when the block is power-cycled
+        for face 2, its turn-on bias jumps jump2_b_* (face 2 minus face 1); e_* are relative to
+        the scenario's nominal mounting R_n (`bacal_core.files.truth`).
         """
         sc = self.scenario
-        p = self.truth.params
+        p = self.block_truth.params
         stand = sc.stand
-        doc: dict[str, Any] = {
-            'format': TRUTH_FORMAT,
-            'scenario': sc.name,
-            'seed': self.seed,
-            'parameters': {name: {'value': float(sc.parameters[name]),
-                                  'unit': REPORT_UNITS[name]} for name in PARAMETER_NAMES},
-            'alignment': {'C_stand_block': p.C_stand_block.tolist(), 'R_n': p.R_n.tolist(),
-                          'mounting_nominal_deg': list(sc.mounting_nominal_deg),
-                          'rotvec_arcsec': (log_so3(p.C_stand_block) / ARCSEC).tolist()},
-            'stand': {'gamma_deg': stand.gamma_deg, 'delta_arcsec': stand.delta_arcsec,
-                      'level_arcsec': list(stand.level_arcsec),
-                      'g_local_mps2': stand.g_local_mps2,
-                      'chi_arcsec': float(sc.parameters['chi'])},
-            'known': {'gamma_deg': stand.gamma_deg, 'delta_arcsec': stand.known_delta_arcsec,
-                      'level_arcsec': list(stand.known_level_arcsec),
-                      'g_local_mps2': stand.known_g_local_mps2},
-            'errors': {'noise': _plain(asdict(sc.noise)),
-                       'transient': _plain(asdict(sc.transient)),
-                       'torsion': _plain(asdict(sc.torsion)),
-                       'table': _plain({k: v for k, v in asdict(sc.table).items()
-                                        if k != 'identity'}),
-                       'operator_power': sc.operator.power,
-                       'setups': self.setups},
-            'faults': [_plain(asdict(f)) for f in sc.faults],
-            'accel': _plain(asdict(sc.accel)),
-        }
-        for name, rate in zip(DRIFT_NAMES, sc.noise.drift_ug_per_h):
-            doc['parameters'][name] = {'value': float(rate), 'unit': REPORT_UNITS[name]}
+        values = {name: float(sc.parameters[name]) for name in PARAMETER_NAMES}
+        values.update({name: float(rate)
+                       for name, rate in zip(DRIFT_NAMES, sc.noise.drift_ug_per_h)})
         first = next((s for s in self.setups if s['face'] == 1), None)
         second = next((s for s in reversed(self.setups) if s['face'] == 2), None)
         if sc.operator.power == 'cycled' and first is not None and second is not None:
-            for name, a, b in zip(jump_names(2), first['turn_on_offset_ug'],
-                                  second['turn_on_offset_ug']):
-                doc['parameters'][name] = {'value': float(b - a), 'unit': REPORT_UNITS[name]}
+            values.update({name: float(b - a) for name, a, b in zip(
+                jump_names(2), first['turn_on_offset_ug'], second['turn_on_offset_ug'])})
+        sections: dict[str, Any] = {
+            'scenario': sc.name, 'seed': self.seed,
+            'errors': {'noise': asdict(sc.noise), 'transient': asdict(sc.transient),
+                       'torsion': asdict(sc.torsion),
+                       'table': {k: v for k, v in asdict(sc.table).items() if k != 'identity'},
+                       'operator_power': sc.operator.power, 'setups': self.setups},
+            'faults': [asdict(f) for f in sc.faults],
+            'accel': asdict(sc.accel)}
         if sc.plan is not None:
-            doc['plan'] = {**_plain(asdict(sc.plan)), 'angles_deg': sc.plan.angles_deg()}
-        return doc
+            sections['plan'] = {**asdict(sc.plan), 'angles_deg': sc.plan.angles_deg()}
+        return Truth(
+            parameters=values, C_stand_block=p.C_stand_block, R_n=p.R_n,
+            mounting_nominal_deg=tuple(sc.mounting_nominal_deg),
+            stand={'gamma_deg': stand.gamma_deg, 'delta_arcsec': stand.delta_arcsec,
+                   'level_arcsec': list(stand.level_arcsec),
+                   'g_local_mps2': stand.g_local_mps2,
+                   'chi_arcsec': float(sc.parameters['chi'])},
+            known={'gamma_deg': stand.gamma_deg, 'delta_arcsec': stand.known_delta_arcsec,
+                   'level_arcsec': list(stand.known_level_arcsec),
+                   'g_local_mps2': stand.known_g_local_mps2},
+            sections=sections)
 
     def stand_parameters(self) -> dict[str, Any]:
-        """Return the estimator's stand parameters (ARCHITECTURE §4.2) for this scenario.
+        """Return the estimator's stand parameters (docs/interface.md §2) for this scenario.
 
         The known (attested) stand quantities, the suggested plan and its dwell settings, and
         ``chi_mode`` 'estimate' when the block stays powered through the re-mount (biases
-        continuous) or 'fixed' at the true χ when it is power-cycled (METHOD §3.2).
+        continuous) or 'fixed' at the true χ when it is power-cycled (docs/method.md §3.2).
         """
         sc = self.scenario
         stand = sc.stand
@@ -370,11 +355,6 @@ class VirtualStand:
                         'settle_s': float(sc.plan.settle_s), 'dwell_s': float(sc.plan.dwell_s)})
         return out
 
-
-def _plain(value: Any) -> Any:
-    """Return ``value`` with tuples as lists (plain YAML)."""
-    if isinstance(value, dict):
-        return {k: _plain(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_plain(v) for v in value]
-    return value
+    def stand_parameter_file(self) -> str:
+        """Return `stand_parameters` as the estimator's ROS 2 parameter file."""
+        return format_parameter_file(self.stand_parameters())

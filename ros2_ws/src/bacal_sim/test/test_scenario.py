@@ -6,7 +6,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from bacal_core.units import PARAMETER_NAMES
+from bacal_core.parameters import PARAMETER_NAMES
 from bacal_sim.scenario import load_scenario, parse_scenario, ScenarioError
 
 SCENARIOS = Path(__file__).resolve().parents[1] / 'scenarios'
@@ -98,7 +98,7 @@ def test_faults_are_sorted_by_time(short_data):
 
 
 def test_unreadable_and_invalid_files_name_the_file(tmp_path):
-    with pytest.raises(ScenarioError, match=r'nowhere.yaml: cannot read'):
+    with pytest.raises(ScenarioError, match=r'nowhere.yaml: no such scenario file'):
         load_scenario(tmp_path / 'nowhere.yaml')
     bad = tmp_path / 'bad.yaml'
     bad.write_text('format: [unclosed\n')

@@ -6,10 +6,12 @@ import numpy as np
 import numpy.testing as npt
 import pytest
 
-from bacal_accel.protocol import FrameDecoder
+from bacal_accel.frame1 import FrameDecoder
 from bacal_core.geometry import exp_so3
 from bacal_core.model import predict
-from bacal_core.units import ARCSEC, G0, PARAMETER_NAMES, UG
+from bacal_core.parameters import PARAMETER_NAMES
+from bacal_core.run.config import load_parameter_file
+from bacal_core.units import ARCSEC, G0, UG
 from bacal_sim.physics import truth_parameters, truth_stand
 from bacal_sim.scenario import parse_scenario
 from bacal_sim.stand import SimClock, VirtualStand
@@ -133,9 +135,10 @@ def test_power_mode_decides_bias_continuity(short_data, make_quiet, power, jumps
         assert np.all(np.abs(offsets) > 0.0)
         params = stand.stand_parameters()
         assert (params['chi_mode'], params['chi_arcsec']) == ('fixed', 6.0)
+        assert load_parameter_file(stand.stand_parameter_file()) == params
         bias_now = stand.bias.offset([120.0])[0] / UG
         npt.assert_allclose(bias_now, offsets, atol=1e-9)
-        jumps = [stand.truth_document()['parameters'][f'jump2_b_{c}']['value'] for c in 'xyz']
+        jumps = [stand.truth().parameters[f'jump2_b_{c}'] for c in 'xyz']
         npt.assert_allclose(jumps, offsets, rtol=1e-12)  # face 1 kept the scenario bias
 
 
@@ -160,7 +163,7 @@ def test_truth_document_holds_the_24_parameters_and_the_stand(short_data):
     stand = VirtualStand(scenario, seed=4)
     stand.start()
     stand.advance(10.0)
-    doc = stand.truth_document()
+    doc = stand.truth().to_dict()
     assert list(doc['parameters']) == [*PARAMETER_NAMES, 'd_x', 'd_y', 'd_z']
     assert doc['parameters']['d_z'] == {'value': 0.4, 'unit': 'ug/h'}
     assert doc['parameters']['b_x'] == {'value': 450.0, 'unit': 'ug'}

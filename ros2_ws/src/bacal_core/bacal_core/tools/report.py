@@ -8,7 +8,8 @@ import argparse
 from pathlib import Path
 import sys
 
-from bacal_core.report.report import ReportError, write_report
+from bacal_core.report.content import ReportError
+from bacal_core.report.render import write_report
 
 
 def parse_args(argv: list[str]) -> argparse.Namespace:
