@@ -14,7 +14,7 @@ on success; on failure one line on stderr.
 import argparse
 import sys
 import time
-from typing import Any, Optional
+from typing import Any
 
 import rclpy
 from rclpy.exceptions import NotInitializedException
@@ -26,6 +26,7 @@ from rosgraph_msgs.msg import Clock
 from bacal_core.recording.errors import BagError
 from bacal_core.recording.metadata import TopicInfo
 from bacal_core.recording.reader import Bag
+from bacal_core.run.topics import CLOCK
 from bacal_ros import main as ros_main
 from bacal_ros.msgtypes import message_class
 
@@ -45,7 +46,7 @@ def playback_qos(info: TopicInfo) -> QoSProfile:
                       durability=DurabilityPolicy.VOLATILE)
 
 
-def parse_args(argv: Optional[list[str]]) -> argparse.Namespace:
+def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(prog='play', description=__doc__.split('\n')[0])
     parser.add_argument('bag', help='rosbag2 directory or .mcap file')
     parser.add_argument('--speed', type=float, default=1.0,
@@ -77,8 +78,8 @@ def parse_args(argv: Optional[list[str]]) -> argparse.Namespace:
 class Player(Node):
     """Republish a recording."""
 
-    def __init__(self, recording: Bag, topics: Optional[list[str]],
-                 stop: Optional[ros_main.StopRequest] = None) -> None:
+    def __init__(self, recording: Bag, topics: list[str] | None,
+                 stop: ros_main.StopRequest | None = None) -> None:
         super().__init__('bacal_play')
         self.recording = recording
         self.stop = stop
@@ -91,7 +92,7 @@ class Player(Node):
         self.publishers_by_topic: dict[str, Any] = {}
         self.skipped: dict[str, int] = {}
         for name, info in infos.items():
-            if name == '/clock':
+            if name == CLOCK:
                 continue
             try:
                 cls = message_class(info.type_name)
@@ -101,7 +102,7 @@ class Player(Node):
                 continue
             self.publishers_by_topic[name] = self.create_publisher(cls, name,
                                                                    playback_qos(info))
-        self.clock_pub = self.create_publisher(Clock, '/clock', 10)
+        self.clock_pub = self.create_publisher(Clock, CLOCK, 10)
         self.last_clock = -1
 
     def going(self) -> bool:
@@ -130,7 +131,7 @@ class Player(Node):
         """Publish every message on time; return how many were published."""
         clock_period = 1.0 / clock_hz if clock_hz > 0 else None
         wanted = list(self.publishers_by_topic) + list(self.skipped)
-        start_wall: Optional[float] = None
+        start_wall: float | None = None
         first = 0
         sent = 0
         next_clock = 0.0
@@ -164,7 +165,7 @@ class Player(Node):
         return sent
 
 
-def main(argv: Optional[list[str]] = None) -> int:
+def main(argv: list[str] | None = None) -> int:
     args = parse_args(sys.argv[1:] if argv is None else argv)
     stop = ros_main.init()
     node = None

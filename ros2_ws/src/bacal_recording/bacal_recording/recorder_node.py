@@ -4,36 +4,62 @@ Topics are discovered periodically; each is subscribed raw (CDR bytes as receive
 matches its publishers (transient-local when they all offer it, so latched state such as
 ``/bacal/run/face`` is caught even when published before the recorder started). The recording is
 written by ``bacal_core.recording.writer``: metadata.yaml version 9 and one MCAP file, with
-the stand parameters, the software version and the scenario in its metadata. The open chunk is
-closed every ``flush_period_s`` of wall time, so a recorder killed hard loses at most that much; on
-SIGINT/SIGTERM the file is finished (summary, footer, metadata.yaml).
+the stand parameters, the software version and the scenario in its metadata
+(``bacal_core.recording.selection``). The open chunk is closed every ``flush_period_s`` of wall
+time, so a recorder killed hard loses at most that much; on SIGINT/SIGTERM the file is finished
+(summary, footer, metadata.yaml). A bad parameter ends the recorder with status 1 and one line.
 """
 
 import datetime
 import functools
-from pathlib import Path
 import sys
-from typing import Any, Iterable, Optional
+from typing import Any, Iterable
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
-                                ParameterType)
+from diagnostic_msgs.msg import DiagnosticArray
+from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 import rclpy
 from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
+from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSProfile,
                        ReliabilityPolicy)
 
-from bacal_core.provenance import software_version
+from bacal_core.recording import selection
 from bacal_core.recording.errors import BagError
 from bacal_core.recording.writer import BagWriter
+from bacal_core.run import topics
+from bacal_core.spec import ParameterSpec
+from bacal_ros import diagnostics, params, qos
 from bacal_ros import main as ros_main
 from bacal_ros.msgtypes import message_class
 
-DEFAULT_TOPICS = ['/bacal', '/diagnostics']
+#: Messages held while the node clock is still zero (sim time before the first /clock).
 MAX_PENDING = 10000
+#: The recorder's parameters (read-only: set them at start); ``topics`` is declared apart,
+#: a string array not being a ParameterSpec kind.
+PARAMETERS = (
+    ParameterSpec('output_dir', 'string', '', 'rosbag2 directory to create (must not exist); '
+                  'empty: rosbag2_YYYY_MM_DD-HH_MM_SS in the working directory'),
+    ParameterSpec('discovery_period_s', 'double', 0.5, 'how often the graph is searched for '
+                  'new topics, s', 's', 0.05, 10.0),
+    ParameterSpec('flush_period_s', 'double', 1.0, 'wall time after which the open chunk is '
+                  'closed and written, s (bounds the loss of a recorder killed hard)',
+                  's', 0.1, 60.0),
+    ParameterSpec('chunk_size_bytes', 'integer', 262144, 'uncompressed size at which a chunk '
+                  'is closed early, bytes', 'bytes', 1024, 64 * 1024 * 1024),
+    ParameterSpec('queue_depth', 'integer', 1000, 'subscription queue depth per topic, '
+                  'messages', 'messages', 1, 100000),
+    ParameterSpec('stand_params_file', 'string', '', 'stand parameter YAML (the file the '
+                  'estimator reads) stored in the recording; empty: the --params-file given '
+                  'to this node, if any'),
+    ParameterSpec('scenario', 'string', '', 'scenario of the run (name or YAML text) stored '
+                  'in the recording; empty: none'),
+)
+TOPICS_DESCRIPTOR = ParameterDescriptor(
+    type=ParameterType.PARAMETER_STRING_ARRAY, read_only=True,
+    description='topic names recorded, with every topic under them (absolute names)')
 
 
 def _duration_dict(duration: Duration) -> dict:
@@ -41,18 +67,18 @@ def _duration_dict(duration: Duration) -> dict:
     return {'sec': ns // 1_000_000_000, 'nsec': ns % 1_000_000_000}
 
 
-def qos_to_dict(qos: QoSProfile) -> dict:
+def qos_to_dict(profile: QoSProfile) -> dict:
     """Convert an offered QoS profile to the rosbag2 version 9 mapping (TopicInfo form)."""
     return {
-        'history': HistoryPolicy(qos.history).name.lower(),
-        'depth': int(qos.depth),
-        'reliability': ReliabilityPolicy(qos.reliability).name.lower(),
-        'durability': DurabilityPolicy(qos.durability).name.lower(),
-        'deadline': _duration_dict(qos.deadline),
-        'lifespan': _duration_dict(qos.lifespan),
-        'liveliness': LivelinessPolicy(qos.liveliness).name.lower(),
-        'liveliness_lease_duration': _duration_dict(qos.liveliness_lease_duration),
-        'avoid_ros_namespace_conventions': bool(qos.avoid_ros_namespace_conventions),
+        'history': HistoryPolicy(profile.history).name.lower(),
+        'depth': int(profile.depth),
+        'reliability': ReliabilityPolicy(profile.reliability).name.lower(),
+        'durability': DurabilityPolicy(profile.durability).name.lower(),
+        'deadline': _duration_dict(profile.deadline),
+        'lifespan': _duration_dict(profile.lifespan),
+        'liveliness': LivelinessPolicy(profile.liveliness).name.lower(),
+        'liveliness_lease_duration': _duration_dict(profile.liveliness_lease_duration),
+        'avoid_ros_namespace_conventions': bool(profile.avoid_ros_namespace_conventions),
     }
 
 
@@ -71,114 +97,55 @@ def matching_qos(offered: Iterable[dict], depth: int) -> QoSProfile:
         durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
 
 
-def params_files_from_args(argv: list[str]) -> list[str]:
-    """Return the ``--params-file`` paths among the ROS arguments of a command line."""
-    files, in_ros = [], False
-    for i, arg in enumerate(argv):
-        if arg == '--ros-args':
-            in_ros = True
-        elif arg == '--':
-            in_ros = False
-        elif in_ros and arg == '--params-file' and i + 1 < len(argv):
-            files.append(argv[i + 1])
-    return files
-
-
-def wanted(topic: str, prefixes: Iterable[str]) -> bool:
-    """Tell whether ``topic`` is one of ``prefixes`` or lies under one of them."""
-    return any(topic == p or topic.startswith(p.rstrip('/') + '/') for p in prefixes)
-
-
 class RecorderNode(Node):
     """Record the bacal graph into a rosbag2 directory."""
 
     def __init__(self) -> None:
         super().__init__('bacal_recorder')
-        self.output = self._param(
-            'output_dir', '', ParameterType.PARAMETER_STRING,
-            'rosbag2 directory to create (must not exist); empty: '
-            'rosbag2_YYYY_MM_DD-HH_MM_SS in the working directory')
-        self.prefixes = self._param(
-            'topics', DEFAULT_TOPICS, ParameterType.PARAMETER_STRING_ARRAY,
-            'topic names recorded, with every topic under them')
-        bad = [t for t in self.prefixes if not t.startswith('/')]
-        if not self.prefixes or bad:
-            raise ValueError(f'topics must be absolute topic names (at least one), got '
-                             f'{list(self.prefixes)!r}')
-        period = self._param(
-            'discovery_period_s', 0.5, ParameterType.PARAMETER_DOUBLE,
-            'how often the graph is searched for new topics, s',
-            FloatingPointRange(from_value=0.05, to_value=10.0))
-        flush = self._param(
-            'flush_period_s', 1.0, ParameterType.PARAMETER_DOUBLE,
-            'wall time after which the open chunk is closed and written, s (bounds the loss '
-            'of a recorder killed hard)',
-            FloatingPointRange(from_value=0.1, to_value=60.0))
-        chunk = self._param(
-            'chunk_size_bytes', 262144, ParameterType.PARAMETER_INTEGER,
-            'uncompressed size at which a chunk is closed early, bytes',
-            None, IntegerRange(from_value=1024, to_value=64 * 1024 * 1024))
-        self.depth = self._param(
-            'queue_depth', 1000, ParameterType.PARAMETER_INTEGER,
-            'subscription queue depth per topic, messages',
-            None, IntegerRange(from_value=1, to_value=100000))
-        params_file = self._param(
-            'stand_params_file', '', ParameterType.PARAMETER_STRING,
-            'stand parameter YAML (the file the estimator reads) stored in the recording; '
-            'empty: the --params-file given to this node, if any')
-        scenario = self._param(
-            'scenario', '', ParameterType.PARAMETER_STRING,
-            'scenario of the run (name or YAML text) stored in the recording; empty: none')
-        custom = {'software_version': software_version(),
-                  'recorder': 'bacal_recording/recorder',
-                  'started_utc': datetime.datetime.now(datetime.timezone.utc).isoformat()}
-        if not params_file:
-            given = params_files_from_args(sys.argv)
-            params_file = given[-1] if given else ''
-        if params_file:
-            try:
-                custom['stand_parameters'] = Path(params_file).read_text()
-            except (OSError, UnicodeDecodeError) as exc:
-                raise ValueError(f'stand_params_file {params_file!r} cannot be read: '
-                                 f'{exc}') from None
-            custom['stand_params_file'] = str(Path(params_file).resolve())
-        if scenario:
-            custom['scenario'] = scenario
-        if not self.output:
-            stamp = datetime.datetime.now().strftime('%Y_%m_%d-%H_%M_%S')
-            self.output = f'rosbag2_{stamp}'
-        self.writer = BagWriter(self.output, chunk_size=chunk, custom_data=custom,
-                                library=f'bacal-recorder {custom["software_version"]}')
+        settings = self._declare_parameters()
+        self.prefixes = settings['topics']
+        self.depth = settings['queue_depth']
+        self.writer = self._open_writer(settings)
         self.subscriptions_by_topic: dict[str, Any] = {}
         self.skipped: dict[str, str] = {}
         self.pending: list[tuple[str, bytes]] = []
         self.dropped_pending = 0
         self.flushes = 0
         self.closed = False
-        wall = Clock(clock_type=ClockType.STEADY_TIME)
-        self.create_timer(period, self.discover, clock=wall)
-        self.create_timer(flush, self.flush, clock=wall)
-        self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
-        self.create_timer(1.0, self.publish_diagnostics, clock=wall)
+        self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, qos.DIAGNOSTICS)
+        self._start_timers(settings['discovery_period_s'], settings['flush_period_s'])
         self.get_logger().info(f'recording {", ".join(self.prefixes)} into '
                                f'{self.writer.directory}')
         self.discover()
 
-    def _param(self, name: str, default: Any, kind: int, description: str,
-               float_range: Optional[FloatingPointRange] = None,
-               int_range: Optional[IntegerRange] = None) -> Any:
-        descriptor = ParameterDescriptor(name=name, type=kind, description=description,
-                                         read_only=True)
-        if float_range is not None:
-            descriptor.floating_point_range = [float_range]
-        if int_range is not None:
-            descriptor.integer_range = [int_range]
-        return self.declare_parameter(name, default, descriptor).value
+    def _declare_parameters(self) -> dict[str, Any]:
+        """Declare every parameter; return the checked values by name."""
+        given = self.declare_parameter('topics', list(selection.DEFAULT_TOPICS),
+                                       TOPICS_DESCRIPTOR).value
+        settings = {'topics': selection.check_topics(list(given))}
+        settings.update(params.declare(self, PARAMETERS))
+        return settings
+
+    def _open_writer(self, settings: dict[str, Any]) -> BagWriter:
+        """Create the recording, its metadata taken from the parameters and the command line."""
+        now = datetime.datetime.now().astimezone()
+        custom = selection.run_metadata(settings['stand_params_file'], settings['scenario'],
+                                        sys.argv, now)
+        return BagWriter(settings['output_dir'] or selection.default_output(now),
+                         chunk_size=settings['chunk_size_bytes'], custom_data=custom,
+                         library=f'bacal-recorder {custom["software_version"]}')
+
+    def _start_timers(self, discovery_period_s: float, flush_period_s: float) -> None:
+        """Discovery, flush and diagnostics run on wall time (sim time may stand still)."""
+        wall = Clock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(discovery_period_s, self.discover, clock=wall)
+        self.create_timer(flush_period_s, self.flush, clock=wall)
+        self.create_timer(1.0, self.publish_diagnostics, clock=wall)
 
     def discover(self) -> None:
         """Subscribe to every new wanted topic that has a publisher."""
         for name, types in self.get_topic_names_and_types():
-            if name in self.subscriptions_by_topic or not wanted(name, self.prefixes):
+            if name in self.subscriptions_by_topic or not selection.wanted(name, self.prefixes):
                 continue
             if len(types) != 1:
                 self._skip(name, f'published with several types {types}; not recorded')
@@ -236,19 +203,13 @@ class RecorderNode(Node):
     def publish_diagnostics(self) -> None:
         if not rclpy.ok():
             return
-        status = DiagnosticStatus(
-            level=DiagnosticStatus.WARN if self.skipped or self.dropped_pending
-            else DiagnosticStatus.OK,
-            name='bacal_recorder', hardware_id=str(self.writer.directory),
-            message=(f'{len(self.skipped)} topics not recorded' if self.skipped
-                     else 'recording'),
-            values=[KeyValue(key='topics', value=str(len(self.subscriptions_by_topic))),
-                    KeyValue(key='messages', value=str(self.writer.message_count)),
-                    KeyValue(key='flushes', value=str(self.flushes)),
-                    KeyValue(key='dropped_before_clock', value=str(self.dropped_pending))])
-        msg = DiagnosticArray(status=[status])
-        msg.header.stamp = self.get_clock().now().to_msg()
-        self.diag_pub.publish(msg)
+        level = diagnostics.WARN if self.skipped or self.dropped_pending else diagnostics.OK
+        message = f'{len(self.skipped)} topics not recorded' if self.skipped else 'recording'
+        self.diag_pub.publish(diagnostics.array(self, diagnostics.status(
+            'bacal_recorder', level, message,
+            {'topics': len(self.subscriptions_by_topic), 'messages': self.writer.message_count,
+             'flushes': self.flushes, 'dropped_before_clock': self.dropped_pending},
+            hardware_id=str(self.writer.directory))))
 
     def close(self) -> None:
         """Finish the recording (summary, footer, metadata.yaml)."""
@@ -266,7 +227,7 @@ class RecorderNode(Node):
               flush=True)
 
 
-def main(args: Optional[list[str]] = None) -> int:
+def main(args: list[str] | None = None) -> int:
     stop = ros_main.init(args)
     node = None
     try:
@@ -274,7 +235,7 @@ def main(args: Optional[list[str]] = None) -> int:
         ros_main.spin_until_stopped(node, stop)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except (ValueError, BagError) as exc:
+    except (ValueError, BagError, ParameterException) as exc:
         print(f'recorder: {exc}', file=sys.stderr)
         return 1
     finally:

@@ -1,4 +1,4 @@
-# Parameters of the bacal recorder node (ros2 run bacal_estimator recorder --ros-args
+# Parameters of the bacal recorder node (ros2 run bacal_recording recorder --ros-args
 # --params-file recorder.yaml). Every parameter is read-only: set it at start.
 bacal_recorder:
   ros__parameters:

@@ -20,7 +20,6 @@ import yaml
 from bacal_core.recording.metadata import INFINITE_DURATION
 from bacal_core.recording.reader import Bag
 from bacal_core.recording.writer import BagWriter
-from bacal_recording import recorder_node
 from bacal_recording.recorder_node import matching_qos, qos_to_dict
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2] / 'bacal_core' / 'test'))
@@ -67,16 +66,6 @@ def test_offered_qos_converts_to_the_rosbag2_v9_form():
         'lifespan': {'sec': 2, 'nsec': 5}, 'liveliness': 'system_default',
         'liveliness_lease_duration': {'sec': 0, 'nsec': 0},
         'avoid_ros_namespace_conventions': False}
-
-
-def test_recorder_topic_selection_and_params_file_lookup():
-    assert recorder_node.wanted('/bacal/run/face', ['/bacal', '/diagnostics'])
-    assert recorder_node.wanted('/diagnostics', ['/bacal', '/diagnostics'])
-    assert not recorder_node.wanted('/bacalx/run', ['/bacal'])
-    assert not recorder_node.wanted('/diagnostics_agg', ['/diagnostics'])
-    argv = ['recorder', '--params-file', 'not-ros.yaml', '--ros-args', '--params-file',
-            'a.yaml', '-p', 'x:=1', '--params-file', 'b.yaml', '--', '--params-file', 'c']
-    assert recorder_node.params_files_from_args(argv) == ['a.yaml', 'b.yaml']
 
 
 @pytest.mark.parametrize('stop_signal', [signal.SIGINT, signal.SIGTERM])
