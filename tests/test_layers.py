@@ -28,7 +28,8 @@ ALLOWED = {
                       'bacal_recording', 'bacal_estimator', 'bacal_sim'},
 }
 #: Third-party top-level modules the pure library may use (what `pip install bacal_core` brings).
-CORE_THIRD_PARTY = {'numpy', 'scipy', 'filterpy', 'yaml', 'matplotlib', 'mcap', 'mcap_ros2'}
+CORE_THIRD_PARTY = {'numpy', 'scipy', 'filterpy', 'yaml', 'matplotlib', 'mcap', 'mcap_ros2',
+                    'zstandard'}
 #: Modules of the drivers that must stay pure (protocols, averaging): all but the nodes.
 DRIVER_PACKAGES = ('bacal_turntable', 'bacal_accel')
 ROS_MODULES = {'rclpy', 'rosidl_runtime_py', 'rosidl_parser', 'ament_index_python', 'launch',

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 import math
 from typing import Any
 
-TYPES = ('double', 'integer', 'bool', 'string', 'double_array')
+TYPES = ('double', 'integer', 'bool', 'string', 'double_array', 'string_array')
 
 
 class ParameterError(ValueError):
@@ -89,6 +89,10 @@ class ParameterSpec:
                 raise ParameterError(f'{name} must be one of {", ".join(self.choices)}, '
                                      f'got {value!r}')
             return value
+        if self.kind == 'string_array':
+            if not isinstance(value, (list, tuple)) or any(not isinstance(v, str) for v in value):
+                raise ParameterError(f'{name} must be a list of strings, got {value!r}')
+            return [str(v) for v in value]
         if not isinstance(value, (list, tuple)) or any(
                 isinstance(v, bool) or not isinstance(v, float) for v in value):
             raise ParameterError(f'{name} must be a list of floats ({self.unit}), got '

@@ -21,10 +21,12 @@ ROS_TYPES = {'double': ParameterType.PARAMETER_DOUBLE,
              'integer': ParameterType.PARAMETER_INTEGER,
              'bool': ParameterType.PARAMETER_BOOL,
              'string': ParameterType.PARAMETER_STRING,
-             'double_array': ParameterType.PARAMETER_DOUBLE_ARRAY}
+             'double_array': ParameterType.PARAMETER_DOUBLE_ARRAY,
+             'string_array': ParameterType.PARAMETER_STRING_ARRAY}
 UNSET_TYPES = {'double': Parameter.Type.DOUBLE, 'integer': Parameter.Type.INTEGER,
                'bool': Parameter.Type.BOOL, 'string': Parameter.Type.STRING,
-               'double_array': Parameter.Type.DOUBLE_ARRAY}
+               'double_array': Parameter.Type.DOUBLE_ARRAY,
+               'string_array': Parameter.Type.STRING_ARRAY}
 
 
 def descriptor(spec: ParameterSpec) -> ParameterDescriptor:
