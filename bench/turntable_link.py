@@ -17,7 +17,7 @@ import tty
 
 import serial
 
-from bacal_turntable import protocol
+from bacal_turntable import scpi
 from bacal_turntable.codec import get_dialect, Measurement, Status, TableClient
 
 
@@ -28,22 +28,22 @@ def codec_rate(seconds: float) -> tuple[float, float]:
     start = time.perf_counter()
     while time.perf_counter() - start < seconds:
         for _ in range(1000):
-            protocol.parse_measurement(protocol.format_measurement(reading)[:-1])
+            scpi.parse_measurement(scpi.format_measurement(reading)[:-1])
         n += 1000
     reply_us = (time.perf_counter() - start) / n * 1e6
     n = 0
     start = time.perf_counter()
     while time.perf_counter() - start < seconds:
         for _ in range(1000):
-            protocol.parse_command(b'MOVE +12.50000000')
+            scpi.parse_command(b'MOVE +12.50000000')
         n += 1000
     return reply_us, (time.perf_counter() - start) / n * 1e6
 
 
 def responder(master: int, stop: threading.Event) -> None:
     """Answer every MEAS? line on the pty master with a fixed reading."""
-    splitter = protocol.LineSplitter(protocol.MAX_LINE)
-    reply = protocol.format_measurement(Measurement(45.0, 0.0, Status()))
+    splitter = scpi.LineSplitter(scpi.MAX_LINE)
+    reply = scpi.format_measurement(Measurement(45.0, 0.0, Status()))
     while not stop.is_set():
         readable, _, _ = select.select([master], [], [], 0.05)
         if readable:

@@ -20,7 +20,7 @@ from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from sensor_msgs.msg import JointState
 
-from bacal_turntable import protocol
+from bacal_turntable import scpi
 from bacal_turntable.codec import Identity, Measurement, Status
 
 IDENTITY = Identity('BENCH', 'responder', '0', '0')
@@ -28,17 +28,17 @@ IDENTITY = Identity('BENCH', 'responder', '0', '0')
 
 def responder(master: int, stop: threading.Event) -> None:
     """Answer *IDN?, STAT? and MEAS? on the pty master."""
-    splitter = protocol.LineSplitter(protocol.MAX_LINE)
-    replies = {protocol.Request.IDENTIFY: protocol.format_identity(IDENTITY),
-               protocol.Request.STATUS: protocol.format_status(Status()),
-               protocol.Request.MEASURE: protocol.format_measurement(
+    splitter = scpi.LineSplitter(scpi.MAX_LINE)
+    replies = {scpi.Request.IDENTIFY: scpi.format_identity(IDENTITY),
+               scpi.Request.STATUS: scpi.format_status(Status()),
+               scpi.Request.MEASURE: scpi.format_measurement(
                    Measurement(45.0, 0.0, Status()))}
     while not stop.is_set():
         readable, _, _ = select.select([master], [], [], 0.05)
         if readable:
             splitter.feed(os.read(master, 4096))
             while (line := splitter.pop()) is not None:
-                os.write(master, replies[protocol.parse_command(line).request])
+                os.write(master, replies[scpi.parse_command(line).request])
 
 
 def achieved_rate(exe: str, rate_hz: float, seconds: float, domain: int) -> float:

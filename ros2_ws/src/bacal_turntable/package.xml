@@ -7,6 +7,8 @@
   <maintainer email="bacal@example.org">bacal developers</maintainer>
   <license>Apache-2.0</license>
 
+  <exec_depend>bacal_core</exec_depend>
+  <exec_depend>bacal_ros</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>

@@ -23,7 +23,7 @@ setup(
     extras_require={'test': ['pytest']},
     entry_points={
         'console_scripts': [
-            'turntable_driver = bacal_turntable.node:main',
+            'turntable_driver = bacal_turntable.turntable_node:main',
         ],
     },
 )

@@ -1,6 +1,6 @@
 """Dialect-independent part of the turntable link: values, errors, framing, client, registry.
 
-A dialect (the default is ``bacal-scpi/1`` in :mod:`bacal_turntable.protocol`) is a subclass of
+A dialect (the default is ``bacal-scpi/1`` in :mod:`bacal_turntable.scpi`) is a subclass of
 :class:`TableCodec` that turns requests into bytes and reply lines into :class:`Identity`,
 :class:`Measurement` and :class:`Status` values. The node talks to the table through a
 :class:`TableClient`, which owns the transport (any file-like object with ``read(n)`` and
@@ -340,7 +340,7 @@ class TableClient:
 
 #: Dialect name -> ``module:class`` of its codec, imported on first use.
 KNOWN_DIALECTS: dict[str, str] = {
-    'bacal-scpi/1': 'bacal_turntable.protocol:ScpiCodec',
+    'bacal-scpi/1': 'bacal_turntable.scpi:ScpiCodec',
 }
 _REGISTERED: dict[str, type[TableCodec]] = {}
 

@@ -9,23 +9,23 @@ import tty
 import pytest
 import serial
 
-from bacal_turntable import protocol
+from bacal_turntable import scpi
 from bacal_turntable.codec import get_dialect, ReplyTimeout, Status, TableClient
 
-IDENTITY = protocol.Identity('ACME', 'RT-9', '7', '2.1')
+IDENTITY = scpi.Identity('ACME', 'RT-9', '7', '2.1')
 
 
 def answer(line: bytes) -> bytes:
     """Reply like a manual table at 30 deg; MOVE is refused as on a manual table."""
     try:
-        command = protocol.parse_command(line)
-    except protocol.CommandError as exc:
-        return protocol.format_error(exc.code, exc.text)
-    if command.request is protocol.Request.IDENTIFY:
-        return protocol.format_identity(IDENTITY)
-    if command.request is protocol.Request.MEASURE:
-        return protocol.format_measurement(protocol.Measurement(30.0, 0.0, Status()))
-    return protocol.format_error(protocol.SETTINGS_CONFLICT, 'Settings conflict; manual table')
+        command = scpi.parse_command(line)
+    except scpi.CommandError as exc:
+        return scpi.format_error(exc.code, exc.text)
+    if command.request is scpi.Request.IDENTIFY:
+        return scpi.format_identity(IDENTITY)
+    if command.request is scpi.Request.MEASURE:
+        return scpi.format_measurement(scpi.Measurement(30.0, 0.0, Status()))
+    return scpi.format_error(scpi.SETTINGS_CONFLICT, 'Settings conflict; manual table')
 
 
 def serve_socket(server: socket.socket, stop: threading.Event) -> None:
@@ -35,7 +35,7 @@ def serve_socket(server: socket.socket, stop: threading.Event) -> None:
             conn, _ = server.accept()
         except socket.timeout:
             continue
-        splitter = protocol.LineSplitter(protocol.MAX_LINE)
+        splitter = scpi.LineSplitter(scpi.MAX_LINE)
         with conn:
             conn.settimeout(0.05)
             while not stop.is_set():
@@ -66,7 +66,7 @@ def exercise(port: serial.SerialBase) -> None:
     client = TableClient(port, get_dialect('bacal-scpi/1'))
     assert client.identify() == IDENTITY
     assert client.measure().angle_deg == 30.0
-    with pytest.raises(protocol.DeviceError, match=r'-221: Settings conflict; manual table'):
+    with pytest.raises(scpi.DeviceError, match=r'-221: Settings conflict; manual table'):
         client.move(10.0)
     assert client.measure().angle_deg == 30.0
 
@@ -85,7 +85,7 @@ def test_client_over_a_pty():
     stop = threading.Event()
 
     def serve() -> None:
-        splitter = protocol.LineSplitter(protocol.MAX_LINE)
+        splitter = scpi.LineSplitter(scpi.MAX_LINE)
         while not stop.is_set():
             if select.select([master], [], [], 0.05)[0]:
                 splitter.feed(os.read(master, 4096))

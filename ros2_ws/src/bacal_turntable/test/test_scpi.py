@@ -3,7 +3,7 @@
 from hypothesis import given, settings, strategies as st
 import pytest
 
-from bacal_turntable import protocol
+from bacal_turntable import scpi
 from bacal_turntable.codec import (CommandError, DeviceError, FramingError, get_dialect, Identity,
                                    LineSplitter, Measurement, register_dialect, ReplyError,
                                    ReplyTimeout, Status, TableClient, UnexpectedReply)
@@ -54,100 +54,99 @@ class FakeTransport:
 @SEEDED
 @given(angle=angles, velocity=velocities, status=statuses)
 def test_measurement_round_trip_within_resolution(angle, velocity, status):
-    line = protocol.format_measurement(Measurement(angle, velocity, status))
+    line = scpi.format_measurement(Measurement(angle, velocity, status))
     assert line.endswith(b'\n') and b'\n' not in line[:-1]
-    parsed = protocol.parse_measurement(line[:-1])
-    assert abs(parsed.angle_deg - angle) <= protocol.ANGLE_RESOLUTION_DEG / 2 * (1 + 1e-6)
-    assert abs(parsed.velocity_deg_s - velocity) <= protocol.ANGLE_RESOLUTION_DEG / 2 * 1.001
+    parsed = scpi.parse_measurement(line[:-1])
+    assert abs(parsed.angle_deg - angle) <= scpi.ANGLE_RESOLUTION_DEG / 2 * (1 + 1e-6)
+    assert abs(parsed.velocity_deg_s - velocity) <= scpi.ANGLE_RESOLUTION_DEG / 2 * 1.001
     assert parsed.status == status
 
 
 def test_angle_resolution_is_better_than_a_hundredth_of_an_arcsecond():
     arcsec = 1.0 / 3600.0
-    assert protocol.ANGLE_RESOLUTION_DEG <= 0.01 * arcsec
+    assert scpi.ANGLE_RESOLUTION_DEG <= 0.01 * arcsec
     step = 0.01 * arcsec
-    first = protocol.parse_angle(protocol.format_angle(45.0)[:-1])
-    second = protocol.parse_angle(protocol.format_angle(45.0 + step)[:-1])
-    assert second - first == pytest.approx(step, abs=protocol.ANGLE_RESOLUTION_DEG)
+    first = scpi.parse_angle(scpi.format_angle(45.0)[:-1])
+    second = scpi.parse_angle(scpi.format_angle(45.0 + step)[:-1])
+    assert second - first == pytest.approx(step, abs=scpi.ANGLE_RESOLUTION_DEG)
 
 
 @SEEDED
 @given(angle=angles)
 def test_angle_query_round_trip(angle):
-    parsed = protocol.parse_angle(protocol.format_angle(angle).rstrip(b'\n'))
-    assert abs(parsed - angle) <= protocol.ANGLE_RESOLUTION_DEG / 2 * 1.001
+    parsed = scpi.parse_angle(scpi.format_angle(angle).rstrip(b'\n'))
+    assert abs(parsed - angle) <= scpi.ANGLE_RESOLUTION_DEG / 2 * 1.001
 
 
 @SEEDED
 @given(status=statuses)
 def test_status_round_trip_and_bits(status):
-    line = protocol.format_status(status)
-    assert protocol.parse_status(line[:-1]) == status
-    assert int(line) == protocol.status_to_bits(status)
+    line = scpi.format_status(status)
+    assert scpi.parse_status(line[:-1]) == status
+    assert int(line) == scpi.status_to_bits(status)
 
 
 def test_status_bits_are_those_of_the_design():
-    assert protocol.status_from_bits(2) == Status(motorised=True)
-    assert protocol.status_from_bits(1 | 8) == Status(moving=True, remote=True)
-    assert protocol.status_to_bits(Status(fault=True)) == 4
+    assert scpi.status_from_bits(2) == Status(motorised=True)
+    assert scpi.status_from_bits(1 | 8) == Status(moving=True, remote=True)
+    assert scpi.status_to_bits(Status(fault=True)) == 4
 
 
 @SEEDED
 @given(maker=field_text, model=field_text, serial=field_text, firmware=field_text)
 def test_identity_round_trip(maker, model, serial, firmware):
     identity = Identity(maker, model, serial, firmware)
-    assert protocol.parse_identity(protocol.format_identity(identity)[:-1]) == identity
+    assert scpi.parse_identity(scpi.format_identity(identity)[:-1]) == identity
 
 
 @SEEDED
 @given(code=st.integers(min_value=-999, max_value=-1), text=messages)
 def test_error_reply_round_trip_maps_to_device_error(code, text):
-    line = protocol.format_error(code, text)[:-1]
-    assert protocol.parse_error_reply(line) == (code, text)
+    line = scpi.format_error(code, text)[:-1]
+    assert scpi.parse_error_reply(line) == (code, text)
     with pytest.raises(DeviceError) as info:
-        protocol.parse_measurement(line)
+        scpi.parse_measurement(line)
     assert (info.value.code, info.value.text) == (code, text)
 
 
 @SEEDED
 @given(code=st.integers(min_value=-999, max_value=999), text=messages)
 def test_system_error_round_trip(code, text):
-    assert protocol.parse_system_error(protocol.format_system_error(code, text)[:-1]) == (
+    assert scpi.parse_system_error(scpi.format_system_error(code, text)[:-1]) == (
         code, text)
 
 
 @SEEDED
 @given(angle=st.floats(min_value=-360.0, max_value=360.0, allow_nan=False))
 def test_move_command_round_trip(angle):
-    line = protocol.format_command(protocol.Command(protocol.Request.MOVE, angle))
-    command = protocol.parse_command(line[:-1])
-    assert command.request is protocol.Request.MOVE
-    assert abs(command.angle_deg - angle) <= protocol.ANGLE_RESOLUTION_DEG / 2 * 1.001
+    line = scpi.format_command(scpi.Command(scpi.Request.MOVE, angle))
+    command = scpi.parse_command(line[:-1])
+    assert command.request is scpi.Request.MOVE
+    assert abs(command.angle_deg - angle) <= scpi.ANGLE_RESOLUTION_DEG / 2 * 1.001
 
 
-PLAIN_REQUESTS = [r for r in protocol.Request if r is not protocol.Request.MOVE]
+PLAIN_REQUESTS = [r for r in scpi.Request if r is not scpi.Request.MOVE]
 
 
 @pytest.mark.parametrize('request_', PLAIN_REQUESTS)
 def test_every_plain_command_round_trips(request_):
-    line = protocol.format_command(protocol.Command(request_))
+    line = scpi.format_command(scpi.Command(request_))
     assert line == request_.value.encode() + b'\n'
-    assert protocol.parse_command(line[:-1]) == protocol.Command(request_)
+    assert scpi.parse_command(line[:-1]) == scpi.Command(request_)
 
 
 def test_headers_are_case_insensitive_and_crlf_is_accepted():
-    splitter = LineSplitter(protocol.MAX_LINE)
+    splitter = LineSplitter(scpi.MAX_LINE)
     splitter.feed(b'meas:angl?\r\n  move\t-12.5 \n')
-    assert protocol.parse_command(splitter.pop()) == protocol.Command(
-        protocol.Request.MEASURE_ANGLE)
-    assert protocol.parse_command(splitter.pop()) == protocol.Command(protocol.Request.MOVE,
-                                                                      -12.5)
+    assert scpi.parse_command(splitter.pop()) == scpi.Command(
+        scpi.Request.MEASURE_ANGLE)
+    assert scpi.parse_command(splitter.pop()) == scpi.Command(scpi.Request.MOVE, -12.5)
 
 
 def test_scpi_number_forms_are_read():
-    assert protocol.parse_angle(b'45') == 45.0
-    assert protocol.parse_angle(b'4.5E+1') == 45.0
-    assert protocol.parse_angle(b'-.5') == -0.5
+    assert scpi.parse_angle(b'45') == 45.0
+    assert scpi.parse_angle(b'4.5E+1') == 45.0
+    assert scpi.parse_angle(b'-.5') == -0.5
 
 
 @SEEDED
@@ -168,10 +167,10 @@ def test_splitter_is_independent_of_chunking(lines, cuts):
 
 def test_registry_returns_the_default_dialect_and_accepts_new_ones():
     codec = get_dialect('bacal-scpi/1')
-    assert isinstance(codec, protocol.ScpiCodec)
+    assert isinstance(codec, scpi.ScpiCodec)
 
     @register_dialect
-    class Other(protocol.ScpiCodec):
+    class Other(scpi.ScpiCodec):
         name = 'test-other/1'
 
     assert isinstance(get_dialect('test-other/1'), Other)
@@ -202,83 +201,83 @@ def test_client_drops_and_counts_stale_lines():
 
 def test_garbled_reply_is_a_reply_error():
     with pytest.raises(ReplyError, match=r"MEAS\? reply '#\?!' has 1 fields, expected 3"):
-        protocol.parse_measurement(b'#?!')
+        scpi.parse_measurement(b'#?!')
 
 
 def test_wrong_field_count_is_a_reply_error():
     with pytest.raises(ReplyError, match=r'has 2 fields, expected 3 \(ANGLE,VELOCITY,STATUS\)'):
-        protocol.parse_measurement(b'+1.0,+2.0')
+        scpi.parse_measurement(b'+1.0,+2.0')
 
 
 def test_non_numeric_angle_names_the_field_and_value():
     with pytest.raises(ReplyError, match=r"non-numeric angle '12\.3\.4' in MEAS\? reply"):
-        protocol.parse_measurement(b'12.3.4,+0.0,0')
+        scpi.parse_measurement(b'12.3.4,+0.0,0')
 
 
 def test_non_numeric_velocity_names_the_field_and_value():
     with pytest.raises(ReplyError, match=r"non-numeric velocity 'fast' in MEAS\? reply"):
-        protocol.parse_measurement(b'+1.0,fast,0')
+        scpi.parse_measurement(b'+1.0,fast,0')
 
 
 def test_overflowing_angle_is_rejected():
     with pytest.raises(ReplyError, match=r"angle '1e999' in MEAS:ANGL\? reply overflows"):
-        protocol.parse_angle(b'1e999')
+        scpi.parse_angle(b'1e999')
 
 
 def test_undefined_status_bits_are_rejected():
     with pytest.raises(ReplyError, match=r'status 17 in STAT\? reply has undefined bits'):
-        protocol.parse_status(b'17')
+        scpi.parse_status(b'17')
 
 
 def test_non_integer_status_in_measurement_is_rejected():
     with pytest.raises(ReplyError, match=r"non-integer status '2\.0' in MEAS\? reply"):
-        protocol.parse_measurement(b'+1.0,+0.0,2.0')
+        scpi.parse_measurement(b'+1.0,+0.0,2.0')
 
 
 def test_err_reply_maps_to_device_error_with_code_and_text():
     with pytest.raises(DeviceError, match=r'device error -221: Settings conflict; manual') as e:
-        protocol.parse_ack(b'ERR -221,"Settings conflict; manual"', protocol.Request.MOVE)
+        scpi.parse_ack(b'ERR -221,"Settings conflict; manual"', scpi.Request.MOVE)
     assert e.value.code == -221
     assert e.value.text == 'Settings conflict; manual'
 
 
 def test_malformed_err_reply_is_a_reply_error():
     with pytest.raises(ReplyError, match=r"malformed error reply 'ERR oops'"):
-        protocol.parse_status(b'ERR oops')
+        scpi.parse_status(b'ERR oops')
 
 
 def test_unexpected_reply_to_idn_names_what_it_looks_like():
     with pytest.raises(UnexpectedReply, match=r"\*IDN\? got a MEAS\? reply: '\+1\.0,\+0\.0,2'"):
-        protocol.parse_identity(b'+1.0,+0.0,2')
+        scpi.parse_identity(b'+1.0,+0.0,2')
 
 
 def test_idn_with_wrong_field_count_is_a_reply_error():
     with pytest.raises(ReplyError, match=r"\*IDN\? reply 'ACME,RT-1' has 2 fields, expected 4"):
-        protocol.parse_identity(b'ACME,RT-1')
+        scpi.parse_identity(b'ACME,RT-1')
 
 
 def test_unexpected_reply_to_move():
     with pytest.raises(UnexpectedReply, match=r"MOVE got a STAT\? reply: '2', expected OK"):
-        protocol.parse_ack(b'2', protocol.Request.MOVE)
+        scpi.parse_ack(b'2', scpi.Request.MOVE)
 
 
 def test_unexpected_reply_to_meas_is_an_identity():
     with pytest.raises(UnexpectedReply, match=r'MEAS\? got an \*IDN\? reply'):
-        protocol.parse_measurement(b'ACME,RT-1,0042,1.2')
+        scpi.parse_measurement(b'ACME,RT-1,0042,1.2')
 
 
 def test_non_ascii_reply_is_a_reply_error():
     with pytest.raises(ReplyError, match=r'non-ASCII byte 0xb0 at offset 5'):
-        protocol.parse_angle(b'+45.0\xb0')
+        scpi.parse_angle(b'+45.0\xb0')
 
 
 def test_empty_reply_line_is_a_reply_error():
     with pytest.raises(ReplyError, match=r'empty reply line'):
-        protocol.parse_status(b'')
+        scpi.parse_status(b'')
 
 
 def test_overlong_line_is_a_framing_error_and_the_stream_resynchronises():
-    splitter = LineSplitter(protocol.MAX_LINE)
+    splitter = LineSplitter(scpi.MAX_LINE)
     with pytest.raises(FramingError, match=r'line of 300\+ bytes exceeds the limit of 256'):
         splitter.feed(b'9' * 300)
     splitter.feed(b'999\nOK\n')
@@ -314,12 +313,12 @@ def test_move_nan_is_refused_before_sending():
 
 def test_identity_field_with_comma_is_refused():
     with pytest.raises(ValueError, match=r"serial must not contain ','"):
-        protocol.format_identity(Identity('ACME', 'RT-1', '00,42', '1.2'))
+        scpi.format_identity(Identity('ACME', 'RT-1', '00,42', '1.2'))
 
 
 def test_error_reply_with_code_zero_is_refused():
     with pytest.raises(ValueError, match=r'code must be non-zero in an error reply'):
-        protocol.format_error(0, 'No error')
+        scpi.format_error(0, 'No error')
 
 
 # --- device side: one test per command error ----------------------------------------------
@@ -338,7 +337,7 @@ def test_error_reply_with_code_zero_is_refused():
 ])
 def test_device_side_command_errors_carry_the_scpi_code(line, code, text):
     with pytest.raises(CommandError, match=text) as info:
-        protocol.parse_command(line)
+        scpi.parse_command(line)
     assert info.value.code == code
-    reply = protocol.format_error(info.value.code, info.value.text)
-    assert protocol.parse_error_reply(reply[:-1]) == (code, info.value.text)
+    reply = scpi.format_error(info.value.code, info.value.text)
+    assert scpi.parse_error_reply(reply[:-1]) == (code, info.value.text)

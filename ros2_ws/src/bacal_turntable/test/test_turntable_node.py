@@ -1,6 +1,6 @@
 """The installed ``turntable_driver`` as a process against a table emulator on a pty.
 
-The emulator is the device side of :mod:`bacal_turntable.protocol` in a thread of the test
+The emulator is the device side of :mod:`bacal_turntable.scpi` in a thread of the test
 process, behind a symlink that stands for the stand's serial port (so a "new" port can appear
 at the same path). Topics are read by an rclpy node of the test's own context.
 """
@@ -31,13 +31,13 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 import yaml
 
-from bacal_turntable import protocol
-from bacal_turntable.node import PARAMETERS
+from bacal_turntable import scpi
+from bacal_turntable.turntable_node import PARAMETERS
 
 pytestmark = pytest.mark.ros
 
-IDENTITY = protocol.Identity('BACAL', 'VT-1 emulator', 'SN-0042', '1.0')
-HALF_LSB_DEG = protocol.ANGLE_RESOLUTION_DEG / 2 * 1.001
+IDENTITY = scpi.Identity('BACAL', 'VT-1 emulator', 'SN-0042', '1.0')
+HALF_LSB_DEG = scpi.ANGLE_RESOLUTION_DEG / 2 * 1.001
 
 
 class TableEmulator:
@@ -58,7 +58,7 @@ class TableEmulator:
         self.silent = False
         self.refuse_moves = False
         self.injected: list[bytes | None] = []
-        self.commands: list[protocol.Command] = []
+        self.commands: list[scpi.Command] = []
         self.lock = threading.Lock()
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, daemon=True)
@@ -68,7 +68,7 @@ class TableEmulator:
         with self.lock:
             self.angle_deg = self.target_deg = angle_deg
 
-    def requests(self) -> list[protocol.Request]:
+    def requests(self) -> list[scpi.Request]:
         with self.lock:
             return [c.request for c in self.commands]
 
@@ -91,45 +91,45 @@ class TableEmulator:
             else:
                 self.angle_deg += math.copysign(self.rate_deg_s * dt, step)
 
-    def _status(self) -> protocol.Status:
-        return protocol.Status(moving=self._velocity() != 0.0, motorised=self.motorised,
-                               remote=self.motorised)
+    def _status(self) -> scpi.Status:
+        return scpi.Status(moving=self._velocity() != 0.0, motorised=self.motorised,
+                           remote=self.motorised)
 
     def _reply(self, line: bytes) -> bytes:
         try:
-            command = protocol.parse_command(line)
-        except protocol.CommandError as exc:
-            return protocol.format_error(exc.code, exc.text)
-        R = protocol.Request
+            command = scpi.parse_command(line)
+        except scpi.CommandError as exc:
+            return scpi.format_error(exc.code, exc.text)
+        R = scpi.Request
         with self.lock:
             self.commands.append(command)
             if command.request is R.IDENTIFY:
-                return protocol.format_identity(IDENTITY)
+                return scpi.format_identity(IDENTITY)
             if command.request is R.MEASURE and self.injected:
                 injected = self.injected.pop(0)
                 if injected is not None:
                     return injected
             if command.request is R.MEASURE:
-                return protocol.format_measurement(protocol.Measurement(
+                return scpi.format_measurement(scpi.Measurement(
                     self.angle_deg, self._velocity(), self._status()))
             if command.request is R.STATUS:
-                return protocol.format_status(self._status())
+                return scpi.format_status(self._status())
             if command.request is R.MOVE and self.refuse_moves:
-                return protocol.format_error(protocol.SETTINGS_CONFLICT,
-                                             'Settings conflict; drive interlock open')
+                return scpi.format_error(scpi.SETTINGS_CONFLICT,
+                                         'Settings conflict; drive interlock open')
             if command.request is R.MOVE and not self.motorised:
-                return protocol.format_error(protocol.SETTINGS_CONFLICT,
-                                             'Settings conflict; manual table')
+                return scpi.format_error(scpi.SETTINGS_CONFLICT,
+                                         'Settings conflict; manual table')
             if command.request is R.MOVE:
                 self.target_deg = command.angle_deg
             elif command.request in (R.STOP, R.RESET):
                 self.target_deg = self.angle_deg
             else:
-                return protocol.format_error(protocol.UNDEFINED_HEADER, 'Undefined header')
-            return protocol.format_ack()
+                return scpi.format_error(scpi.UNDEFINED_HEADER, 'Undefined header')
+            return scpi.format_ack()
 
     def _run(self) -> None:
-        splitter = protocol.LineSplitter(protocol.MAX_LINE)
+        splitter = scpi.LineSplitter(scpi.MAX_LINE)
         last = time.monotonic()
         while not self._stop.is_set():
             readable, _, _ = select.select([self.master], [], [], 0.01)
@@ -266,7 +266,7 @@ def test_move_drives_a_motorised_table_to_the_target(
     assert moving.velocity[0] == pytest.approx(math.radians(-40.0))
     wait_for(lambda: abs(graph.latest_deg() + 15.0) <= HALF_LSB_DEG
              and graph.angles[-1].velocity[0] == 0.0, 5, what='arrival at -15 deg')
-    assert protocol.Request.MOVE in table.requests()
+    assert scpi.Request.MOVE in table.requests()
     wait_for(lambda: graph.diagnostics.get('targets_accepted') == '1', 5, what='the count')
     assert graph.diagnostics['targets_rejected'] == '0'
 
@@ -281,7 +281,7 @@ def test_move_is_refused_for_a_manual_table_and_counted(
     graph.target.publish(Float64(data=0.5))
     wait_for(lambda: graph.diagnostics.get('targets_rejected') == '1', 5, what='the rejection')
     assert 'the table is manual' in graph.diagnostics['last_rejection']
-    assert protocol.Request.MOVE not in table.requests()
+    assert scpi.Request.MOVE not in table.requests()
     assert abs(graph.latest_deg() - 5.0) <= HALF_LSB_DEG
     graph.target.publish(Float64(data=math.nan))
     wait_for(lambda: graph.diagnostics.get('targets_rejected') == '2', 5, what='the NaN')
@@ -417,7 +417,7 @@ def test_lifecycle_transitions_over_change_state(
         reply = graph.call(ChangeState, '/turntable_driver/change_state',
                            ChangeState.Request(transition=Transition(id=transition)))
         assert reply.success
-    assert table.requests().count(protocol.Request.IDENTIFY) == 2
+    assert table.requests().count(scpi.Request.IDENTIFY) == 2
     state = graph.call(GetState, '/turntable_driver/get_state', GetState.Request())
     assert state.current_state.label == 'inactive'
 
@@ -441,7 +441,7 @@ def test_bad_parameter_values_exit_with_one_clear_line(processes, executable, po
         str(executable('bacal_turntable', 'turntable_driver')), '--ros-args',
         '-p', f'port:={port_link}', '-p', assignment, '-p', 'autostart:=true'], timeout=30)
     assert result.returncode == 2
-    assert result.stderr.startswith('turntable_driver: bad parameter: ')
+    assert result.stderr.startswith('turntable_driver: ')
     assert re.search(message, result.stderr)
     assert 'Traceback' not in result.stderr
 
@@ -498,9 +498,9 @@ def test_the_shipped_config_is_accepted_and_documents_every_parameter(
     config = Path(get_package_share_directory('bacal_turntable')) / 'config' / 'turntable.yaml'
     text = config.read_text()
     values = yaml.safe_load(text)['turntable_driver']['ros__parameters']
-    assert set(values) == set(PARAMETERS)
+    assert set(values) == {spec.name for spec in PARAMETERS}
     assert {k: v for k, v in values.items() if k != 'port'} == {
-        k: spec[0] for k, spec in PARAMETERS.items() if k != 'port'}
+        spec.name: spec.default for spec in PARAMETERS if spec.name != 'port'}
     lines = text.splitlines()
     for i, line in enumerate(lines):
         if line.strip().split(':')[0] in values:

@@ -13,14 +13,17 @@ deactivate
 cleanup / shutdown
     close the port.
 
+With ``autostart`` the node configures and activates itself at start (``bacal_ros.main``), so
+it runs as a plain process; otherwise a lifecycle manager drives it.
+
 Readings are ``sensor_msgs/JointState`` with ``name: ["turntable"]`` (fixed by the contract, so
 not a parameter) and an empty ``header.frame_id`` (joint states carry no frame), published
-reliable with a deep history (``ANGLE_DEPTH``): a reliable writer keeps only that many samples
-for a reader that lags, and the estimator and the recorder must both receive every reading, or
-a replay would decide on other data than the live run. ``header.stamp`` is the node clock at the
-middle of the MEAS? transaction. Whether the table is motorised is not configured but read
-from the controller (STAT? bit 1) and reported; ``allow_move`` can forbid motion on a
-motorised table.
+reliable with a deep history (``bacal_ros.qos.DATA``): a reliable writer keeps only that many
+samples for a reader that lags, and the estimator and the recorder must both receive every
+reading, or a replay would decide on other data than the live run. ``header.stamp`` is the
+node clock at the middle of the MEAS? transaction. Whether the table is motorised is not
+configured but read from the controller (STAT? bit 1) and reported; ``allow_move`` can forbid
+motion on a motorised table.
 
 ``/diagnostics`` is published from configure on, every ``diagnostics_period_s`` of wall time,
 with the link state, the counters and the device identity. Reconnect attempts run on wall time
@@ -28,97 +31,74 @@ too: they are about the physical port, not the simulated stand.
 """
 
 import math
-import signal
 import sys
 import time
+from typing import Any
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rcl_interfaces.msg import (
-    FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType)
-import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.clock import Clock, ClockType
-from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
-from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
-from rclpy.qos import QoSProfile, ReliabilityPolicy
-from rclpy.signals import SignalHandlerOptions
+from rclpy.lifecycle import (LifecycleNode, LifecyclePublisher, LifecycleState,
+                             TransitionCallbackReturn)
+from rclpy.publisher import Publisher
+from rclpy.subscription import Subscription
 from rclpy.time import Time
+from rclpy.timer import Timer
 from sensor_msgs.msg import JointState
 import serial
 from std_msgs.msg import Float64
 
+from bacal_core.run import topics
+from bacal_core.spec import ParameterSpec
+from bacal_ros import diagnostics, params, qos
+from bacal_ros.link import LinkMonitor, PORT
+from bacal_ros.main import autostart, run_node
 from bacal_turntable.codec import (DeviceError, dialect_names, FramingError, get_dialect, Identity,
                                    ProtocolError, ReplyTimeout, Status, TableClient, TableCodec)
-from bacal_turntable.link import LinkMonitor
 
-ANGLE_TOPIC = '/bacal/turntable/angle'
-ANGLE_DEPTH = 1000
-"""History of the angle publisher: about a second of readings at the virtual stand's top speed."""
-TARGET_TOPIC = '/bacal/turntable/target'
 JOINT_NAME = 'turntable'
 TARGET_LIMIT_RAD = 2.0 * math.pi
 THROTTLE_S = 5.0
 LINK_CHECK_S = 0.05
-SPIN_TIMEOUT_S = 0.1
+#: Failure kinds of a request/reply link (the keys of ``LinkMonitor.errors``).
+FAILURE_KINDS = ('timeout', 'reply', 'device', 'framing', PORT)
+
+#: Every parameter is read-only: the link is set up in configure (cleanup + configure to change).
+PARAMETERS = (
+    ParameterSpec('port', 'string', '', 'serial port of the table controller: a device path or '
+                  'a pyserial URL (socket://host:port, loop://); required'),
+    ParameterSpec('baud_rate', 'integer', 115200, 'baud rate of the serial line, bit/s '
+                  '(ignored by socket:// URLs)', 'bit/s', 50, 4_000_000),
+    ParameterSpec('protocol', 'string', 'bacal-scpi/1', 'dialect of the table controller '
+                  f'(known: {", ".join(dialect_names())})'),
+    ParameterSpec('poll_rate_hz', 'double', 20.0, 'rate of MEAS? polls, Hz of the node clock '
+                  '(simulated seconds under use_sim_time)', 'Hz', 0.1, 1000.0),
+    ParameterSpec('timeout_s', 'double', 0.2, 'read and write timeout of one transaction, s '
+                  '(wall time)', 's', 0.001, 10.0),
+    ParameterSpec('reconnect_min_s', 'double', 0.5, 'first delay before reopening a port that '
+                  'could not be opened or dropped, s (wall time); doubles per failed attempt',
+                  's', 0.01, 60.0),
+    ParameterSpec('reconnect_max_s', 'double', 10.0, 'cap of the doubling reconnect delay, s '
+                  '(wall time); at least reconnect_min_s', 's', 0.01, 600.0),
+    ParameterSpec('max_failures', 'integer', 3, 'consecutive failed polls (timeouts, bad or '
+                  'error replies) that drop the link; a port error drops it at once', '', 1, 100),
+    ParameterSpec('allow_move', 'bool', True, 'accept targets on /bacal/turntable/target; moves '
+                  'are sent only when the table reports itself motorised and remote (STAT? '
+                  'bits 1, 3)'),
+    ParameterSpec('diagnostics_period_s', 'double', 1.0, 'period of /diagnostics, s (wall time)',
+                  's', 0.05, 60.0),
+    ParameterSpec('autostart', 'bool', False, 'configure and activate at start, for running '
+                  'without a lifecycle manager (tests, demo); false: wait for '
+                  '/turntable_driver/change_state'),
+)
 
 
-def _float_range(low: float, high: float) -> list[FloatingPointRange]:
-    return [FloatingPointRange(from_value=low, to_value=high, step=0.0)]
-
-
-def _int_range(low: int, high: int) -> list[IntegerRange]:
-    return [IntegerRange(from_value=low, to_value=high, step=1)]
-
-
-#: name -> (default, description, range or None, read_only)
-PARAMETERS: dict[str, tuple[object, str, list | None, bool]] = {
-    'port': ('', 'serial port of the table controller: a device path or a pyserial URL '
-                 '(socket://host:port, loop://); required', None, True),
-    'baudrate': (115200, 'baud rate of the serial line, bit/s (ignored by socket:// URLs)',
-                 _int_range(50, 4_000_000), True),
-    'protocol': ('bacal-scpi/1', 'dialect of the table controller', None, True),
-    'poll_rate_hz': (20.0, 'rate of MEAS? polls, Hz of the node clock (simulated seconds '
-                           'under use_sim_time)', _float_range(0.1, 1000.0), True),
-    'timeout_s': (0.2, 'read and write timeout of one transaction, s (wall time)',
-                  _float_range(0.001, 10.0), True),
-    'reconnect_min_s': (0.5, 'first delay before reopening a dropped port, s (wall time)',
-                        _float_range(0.01, 60.0), True),
-    'reconnect_max_s': (10.0, 'cap of the doubling reconnect delay, s (wall time); at least '
-                              'reconnect_min_s', _float_range(0.01, 600.0), True),
-    'max_failures': (3, 'consecutive failed polls (timeouts, bad or error replies) that drop '
-                        'the link; a port error drops it at once', _int_range(1, 100), True),
-    'allow_move': (True, 'accept targets on /bacal/turntable/target; moves are sent only when '
-                         'the table reports itself motorised and remote (STAT? bits 1, 3)',
-                   None, True),
-    'diagnostics_period_s': (1.0, 'period of /diagnostics, s (wall time)',
-                             _float_range(0.05, 60.0), True),
-    'autostart': (False, 'configure and activate at start, for running without a lifecycle '
-                         'manager (tests, demo); false: wait for /turntable_driver/change_state',
-                  None, True),
-}
-
-
-class TurntableDriver(LifecycleNode):
+class TurntableNode(LifecycleNode):
     """Lifecycle driver of the rotary table: port in configure, polling while active."""
 
-    def __init__(self, **kwargs) -> None:
+    def __init__(self, **kwargs: Any) -> None:
         super().__init__('turntable_driver', **kwargs)
-        for name, (default, description, value_range, read_only) in PARAMETERS.items():
-            descriptor = ParameterDescriptor(description=description, read_only=read_only)
-            if name == 'protocol':
-                descriptor.additional_constraints = f'one of: {", ".join(dialect_names())}'
-            if value_range is not None:
-                if isinstance(default, float):
-                    descriptor.floating_point_range = value_range
-                else:
-                    descriptor.integer_range = value_range
-            descriptor.type = {bool: ParameterType.PARAMETER_BOOL,
-                               int: ParameterType.PARAMETER_INTEGER,
-                               float: ParameterType.PARAMETER_DOUBLE,
-                               str: ParameterType.PARAMETER_STRING}[type(default)]
-            self.declare_parameter(name, default, descriptor)
+        self.params = params.declare(self, PARAMETERS)
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self._params: dict[str, object] = {}
         self._codec: TableCodec | None = None
         self._port: serial.SerialBase | None = None
         self._client: TableClient | None = None
@@ -126,12 +106,12 @@ class TurntableDriver(LifecycleNode):
         self._identity: Identity | None = None
         self._status: Status | None = None
         self._angle_deg = math.nan
-        self._angle_pub = None
-        self._diag_pub = None
-        self._target_sub = None
-        self._poll_timer = None
-        self._link_timer = None
-        self._diag_timer = None
+        self._angle_pub: LifecyclePublisher | None = None
+        self._diag_pub: Publisher | None = None
+        self._target_sub: Subscription | None = None
+        self._poll_timer: Timer | None = None
+        self._link_timer: Timer | None = None
+        self._diag_timer: Timer | None = None
         self._targets_accepted = 0
         self._targets_rejected = 0
         self._last_rejection = ''
@@ -141,21 +121,19 @@ class TurntableDriver(LifecycleNode):
     # --- lifecycle ------------------------------------------------------------------------
 
     def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
-        p = {name: self.get_parameter(name).value for name in PARAMETERS}
+        p = self.params
         try:
             if not p['port']:
                 raise ValueError('port is empty: set it to the device path or URL of the table')
             self._codec = get_dialect(p['protocol'])
             self._link = LinkMonitor(p['reconnect_min_s'], p['reconnect_max_s'],
-                                     p['max_failures'])
+                                     p['max_failures'], FAILURE_KINDS)
         except ValueError as exc:
             self.get_logger().error(f'configure failed: {exc}')
             return TransitionCallbackReturn.FAILURE
-        self._params = p
-        self._angle_pub = self.create_lifecycle_publisher(
-            JointState, ANGLE_TOPIC,
-            QoSProfile(depth=ANGLE_DEPTH, reliability=ReliabilityPolicy.RELIABLE))
-        self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self._angle_pub = self.create_lifecycle_publisher(JointState, topics.ANGLE, qos.DATA)
+        self._diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS,
+                                               qos.DIAGNOSTICS)
         self._link_timer = self.create_timer(LINK_CHECK_S, self._check_link, clock=self._steady)
         self._diag_timer = self.create_timer(p['diagnostics_period_s'], self._publish_diagnostics,
                                              clock=self._steady)
@@ -163,10 +141,9 @@ class TurntableDriver(LifecycleNode):
         return TransitionCallbackReturn.SUCCESS
 
     def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
-        self._target_sub = self.create_subscription(
-            Float64, TARGET_TOPIC, self._on_target,
-            QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE))
-        self._poll_timer = self.create_timer(1.0 / self._params['poll_rate_hz'], self._poll)
+        self._target_sub = self.create_subscription(Float64, topics.TARGET, self._on_target,
+                                                    qos.COMMAND)
+        self._poll_timer = self.create_timer(1.0 / self.params['poll_rate_hz'], self._poll)
         return super().on_activate(state)
 
     def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
@@ -223,10 +200,10 @@ class TurntableDriver(LifecycleNode):
 
     def _connect(self) -> None:
         assert self._link is not None and self._codec is not None
-        p = self._params
+        p = self.params
         self.close_port()
         try:
-            self._port = serial.serial_for_url(p['port'], baudrate=p['baudrate'],
+            self._port = serial.serial_for_url(p['port'], baudrate=p['baud_rate'],
                                                timeout=p['timeout_s'],
                                                write_timeout=p['timeout_s'])
             self._client = TableClient(self._port, self._codec)
@@ -263,13 +240,13 @@ class TurntableDriver(LifecycleNode):
         elif isinstance(exc, ProtocolError):
             kind = 'reply'
         else:
-            kind = 'port'
+            kind = PORT
         dropped = self._link.failed(kind, str(exc), time.monotonic())
         if dropped:
             self.close_port()
             self.get_logger().warning(
                 f'turntable link dropped ({kind}: {exc}); reconnecting in '
-                f'{self._link.next_attempt_s - time.monotonic():.2g} s',
+                f'{self._link.wait_s(time.monotonic()):.2g} s',
                 throttle_duration_sec=THROTTLE_S)
         else:
             self.get_logger().warning(f'turntable {kind} error: {exc} '
@@ -326,7 +303,7 @@ class TurntableDriver(LifecycleNode):
         if not (math.isfinite(target) and abs(target) <= TARGET_LIMIT_RAD):
             self._reject(f'target {target!r} rad is not a finite angle within ±2π')
             return
-        if not self._params['allow_move']:
+        if not self.params['allow_move']:
             self._reject(f'target {target:.6f} rad: allow_move is false')
             return
         if self._client is None or self._link is None or not self._link.up:
@@ -358,109 +335,55 @@ class TurntableDriver(LifecycleNode):
         if self._diag_pub is None or self._link is None:
             return
         link = self._link
-        status = DiagnosticStatus(name=f'{self.get_name()}: turntable link',
-                                  hardware_id=self._identity.serial if self._identity else '')
         if not link.up:
-            status.level = DiagnosticStatus.ERROR
-            wait = max(0.0, link.next_attempt_s - time.monotonic())
-            status.message = f'link down: {link.last_error}; next attempt in {wait:.1f} s'
+            level = diagnostics.ERROR
+            message = (f'link down: {link.last_error}; next attempt in '
+                       f'{link.wait_s(time.monotonic()):.1f} s')
         elif self._status is not None and self._status.fault:
-            status.level = DiagnosticStatus.WARN
-            status.message = 'connected; the table reports a fault'
+            level, message = diagnostics.WARN, 'connected; the table reports a fault'
         else:
-            status.level = DiagnosticStatus.OK
-            status.message = 'connected'
-        values = {
-            'port': self._params['port'],
-            'protocol': self._params['protocol'],
-            'state': link.state,
-            'active': str(self._poll_timer is not None).lower(),
-        }
+            level, message = diagnostics.OK, 'connected'
+        values: dict[str, object] = {'port': self.params['port'],
+                                     'protocol': self.params['protocol'],
+                                     'state': link.state, 'active': self._poll_timer is not None}
         if self._identity is not None:
             values.update(maker=self._identity.maker, model=self._identity.model,
                           serial=self._identity.serial, firmware=self._identity.firmware)
         if self._status is not None:
-            values.update({name: str(getattr(self._status, name)).lower()
+            values.update({name: getattr(self._status, name)
                            for name in ('motorised', 'moving', 'fault', 'remote')})
         values.update({
             'angle_deg': f'{self._angle_deg:.8f}',
             'angle_resolution_arcsec': (f'{self._codec.angle_resolution_deg * 3600.0:.2g}'
                                         if self._codec is not None else ''),
-            'readings': str(link.readings),
-            'connects': str(link.connects),
-            'reconnects': str(link.reconnects),
-            'link_drops': str(link.drops),
-            'open_failures': str(link.open_failures),
-            'consecutive_failures': str(link.consecutive_failures),
-            **{f'errors_{kind}': str(count) for kind, count in link.errors.items()},
-            'stale_lines': str(self._stale_lines),
-            'polls_without_clock': str(self._polls_without_clock),
-            'targets_accepted': str(self._targets_accepted),
-            'targets_rejected': str(self._targets_rejected),
+            'readings': link.readings,
+            'connects': link.connects,
+            'reconnects': link.reconnects,
+            'link_drops': link.drops,
+            'open_failures': link.open_failures,
+            'consecutive_failures': link.consecutive_failures,
+            **{f'errors_{kind}': count for kind, count in link.errors.items()},
+            'stale_lines': self._stale_lines,
+            'polls_without_clock': self._polls_without_clock,
+            'targets_accepted': self._targets_accepted,
+            'targets_rejected': self._targets_rejected,
             'last_rejection': self._last_rejection,
             'last_error': link.last_error,
             'reconnect_delay_s': f'{link.delay_s:g}',
         })
-        status.values = [KeyValue(key=k, value=v) for k, v in values.items()]
-        array = DiagnosticArray(status=[status])
-        array.header.stamp = self.get_clock().now().to_msg()
-        self._diag_pub.publish(array)
+        self._diag_pub.publish(diagnostics.array(self, diagnostics.status(
+            f'{self.get_name()}: turntable link', level, message, values,
+            hardware_id=self._identity.serial if self._identity else '')))
 
 
-class StopRequest:
-    """
-    SIGINT and SIGTERM handler that only records the request; the spin loop then ends.
-
-    It mirrors ``bacal_ros.main`` (the drivers stand alone, without bacal_estimator):
-    the handlers ``rclpy.init`` installs raise KeyboardInterrupt inside rclpy's message
-    conversion (``take_message``: 'Unable to convert call argument') and shut the context down
-    from another thread while a poll still publishes. Here the port is closed and the node
-    destroyed before the context goes.
-    """
-
-    def __init__(self) -> None:
-        self.signum = 0
-
-    def install(self) -> None:
-        """Handle SIGINT and SIGTERM from now on."""
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            signal.signal(sig, self._handler)
-
-    def _handler(self, signum: int, frame: object) -> None:
-        self.signum = signum
+def _start(node: TurntableNode) -> bool:
+    return not node.params['autostart'] or autostart(node)
 
 
 def main(args: list[str] | None = None) -> int:
     """Run the driver until SIGINT or SIGTERM; with ``autostart`` configure and activate first."""
-    stop = StopRequest()
-    stop.install()
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    try:
-        node = TurntableDriver()
-    except ParameterException as exc:
-        print(f'turntable_driver: bad parameter: {exc}', file=sys.stderr)
-        rclpy.try_shutdown()
-        return 2
-    try:
-        if node.get_parameter('autostart').value:
-            if node.trigger_configure() != TransitionCallbackReturn.SUCCESS:
-                node.get_logger().error('autostart: configure failed, see above')
-                return 1
-            if node.trigger_activate() != TransitionCallbackReturn.SUCCESS:
-                node.get_logger().error('autostart: activate failed')
-                return 1
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        # The handler runs between Python bytecodes, so the wait must return now and then.
-        while not stop.signum:
-            executor.spin_once(timeout_sec=SPIN_TIMEOUT_S)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        node.close_port()
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return run_node('turntable_driver', TurntableNode, args, start=_start,
+                    close=TurntableNode.close_port)
 
 
 if __name__ == '__main__':
