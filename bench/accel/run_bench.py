@@ -30,7 +30,8 @@ from ament_index_python.packages import get_package_prefix
 import numpy as np
 
 from bacal_accel.averaging import WindowAccumulator
-from bacal_accel.protocol import encode_frame, Frame, FrameDecoder
+from bacal_accel.codec import Frame
+from bacal_accel.frame1 import encode_frame, FrameDecoder
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2] / 'ros2_ws' / 'src' / 'bacal_accel'
                        / 'test'))
@@ -49,7 +50,7 @@ def frames_bytes(n: int, first_seq: int, rate_hz: float, seed: int) -> list[byte
     period_us = 1e6 / rate_hz
     return [encode_frame(Frame(seq=(first_seq + i) % 65536,
                                tick_us=int(i * period_us) % (1 << 32),
-                               counts=(int(c[0]), int(c[1]), int(c[2])), temperature_raw=2500))
+                               counts=(int(c[0]), int(c[1]), int(c[2])), temperature_c=25.0))
             for i, c in enumerate(counts)]
 
 

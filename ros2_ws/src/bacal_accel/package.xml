@@ -7,6 +7,8 @@
   <maintainer email="bacal@example.org">bacal developers</maintainer>
   <license>Apache-2.0</license>
 
+  <exec_depend>bacal_core</exec_depend>
+  <exec_depend>bacal_ros</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
@@ -19,6 +21,7 @@
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-hypothesis</test_depend>
+  <test_depend>python3-yaml</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

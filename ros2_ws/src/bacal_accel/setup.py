@@ -23,7 +23,7 @@ setup(
     extras_require={'test': ['pytest']},
     entry_points={
         'console_scripts': [
-            'accel_driver = bacal_accel.accel_driver:main',
+            'accel_driver = bacal_accel.accel_node:main',
         ],
     },
 )

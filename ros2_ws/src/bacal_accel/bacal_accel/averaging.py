@@ -30,7 +30,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import numpy.typing as npt
 
-from bacal_accel.protocol import check_scale, Received, Status, TEMPERATURE_LSB_C
+from bacal_accel.codec import check_scale, Received, Status
 
 COVARIANCE_METHODS: tuple[str, ...] = ('white', 'batch_means')
 DEFAULT_REJECT_MASK = int(Status.OVER_RANGE_X | Status.OVER_RANGE_Y | Status.OVER_RANGE_Z
@@ -223,7 +223,7 @@ class WindowAccumulator:
         self.n_batches = int(n_batches)
         self.stats = WindowStats()
         self._counts = np.zeros((self.n_samples, 3), dtype=np.int64)
-        self._temperature = np.zeros(self.n_samples, dtype=np.int64)
+        self._temperature_c = np.zeros(self.n_samples)
         self._bits = [(int(s), str(s.name).lower()) for s in Status]
         self._restart()
 
@@ -249,7 +249,7 @@ class WindowAccumulator:
         Parameters
         ----------
         received : Received
-            A frame from :class:`bacal_accel.protocol.FrameDecoder`.
+            A frame from the dialect's :class:`bacal_accel.codec.StreamDecoder`.
 
         Returns
         -------
@@ -269,7 +269,7 @@ class WindowAccumulator:
         if i == 0:
             self._first_seq = frame.seq
         self._counts[i] = frame.counts
-        self._temperature[i] = frame.temperature_raw
+        self._temperature_c[i] = frame.temperature_c
         self._status |= status
         self._fill = i + 1
         if self._fill < self.n_samples:
@@ -286,4 +286,4 @@ class WindowAccumulator:
         return Window(mean_mps2=wm.mean * self.scale, cov_mps2=wm.cov * self.scale ** 2,
                       n=self.n_samples, first_seq=first_seq, last_seq=frame.seq,
                       last_tick_us=frame.tick_us,
-                      temperature_c=float(self._temperature.mean()) * TEMPERATURE_LSB_C)
+                      temperature_c=float(self._temperature_c.mean()))

@@ -6,7 +6,8 @@ import pytest
 
 from bacal_accel.averaging import (covariance_of_mean_batch_means, covariance_of_mean_white,
                                    DEFAULT_REJECT_MASK, window_mean, WindowAccumulator)
-from bacal_accel.protocol import encode_frame, Frame, FrameDecoder, Received, Status
+from bacal_accel.codec import Frame, Received, Status
+from bacal_accel.frame1 import encode_frame, FrameDecoder
 
 SIGMA = np.array([[4.0, 1.2, -0.8],
                   [1.2, 2.0, 0.3],
@@ -111,7 +112,7 @@ def test_correlated_noise_white_underestimates_batch_means_does_not():
 
 def rec(seq, counts=(10, 20, 30), status=0, missing=0, jump=False):
     return Received(Frame(seq=seq, tick_us=seq * 10000, counts=counts, status=status,
-                          temperature_raw=2000), missing, jump)
+                          temperature_c=20.0), missing, jump)
 
 
 def feed(acc, items):

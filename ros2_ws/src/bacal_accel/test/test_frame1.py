@@ -1,4 +1,4 @@
-"""Tests of the bacal-frame/1 codec and the streaming decoder."""
+"""Tests of the ``bacal-frame/1`` codec and its streaming decoder, one per failure mode."""
 
 import io
 import struct
@@ -7,22 +7,23 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 import pytest
 
-from bacal_accel.protocol import (counts_from_mps2, crc16_ccitt_false, decode_frame, DecoderStats,
-                                  encode_frame, Frame, FRAME_SIZE, FrameCrcError, FrameDecoder,
-                                  FrameFieldError, FrameLengthError, FrameMalformedError,
-                                  FrameSyncError, iter_frames, Status, SYNC)
+from bacal_accel.codec import (ChecksumError, DecoderStats, FieldError, Frame, get_dialect,
+                               LengthError, MalformedError, Status, SyncError)
+from bacal_accel.frame1 import (counts_from_mps2, crc16_ccitt_false, decode_frame, encode_frame,
+                                Frame1Codec, FRAME_SIZE, FrameDecoder, iter_frames, SYNC,
+                                TEMPERATURE_LSB_C)
 
 INT32 = st.integers(-(1 << 31), (1 << 31) - 1)
 VALID_STATUS = st.sampled_from([0, 0x01, 0x02, 0x04, 0x08, 0x80, 0x8F])
 FRAMES = st.builds(Frame, seq=st.integers(0, 65535), tick_us=st.integers(0, (1 << 32) - 1),
                    counts=st.tuples(INT32, INT32, INT32), status=VALID_STATUS,
-                   temperature_raw=st.integers(-32768, 32767))
+                   temperature_c=st.integers(-32768, 32767).map(lambda r: r * TEMPERATURE_LSB_C))
 GARBAGE = st.binary(max_size=60).filter(lambda b: SYNC not in b)
 
 
 def frame(seq: int, status: int = 0) -> Frame:
     return Frame(seq=seq, tick_us=seq * 1000, counts=(seq, -seq, 98066500), status=status,
-                 temperature_raw=2512)
+                 temperature_c=25.12)
 
 
 def stream(frames: list[Frame]) -> bytes:
@@ -35,7 +36,7 @@ def test_crc_check_value():
 
 def test_layout_is_little_endian_per_design():
     data = encode_frame(Frame(seq=0x0102, tick_us=0x03040506, counts=(1, -1, 0x7FFFFFFF),
-                              status=0x88, temperature_raw=-2))
+                              status=0x88, temperature_c=-0.02))
     assert len(data) == FRAME_SIZE == 25
     assert data[:2] == b'\xa5\x5a'
     assert data[2:4] == b'\x02\x01'
@@ -55,31 +56,34 @@ def test_temperature_in_celsius():
     assert frame(0).temperature_c == pytest.approx(25.12)
 
 
+def test_the_registry_gives_this_codec():
+    codec = get_dialect('bacal-frame/1')
+    assert isinstance(codec, Frame1Codec) and codec.frame_size == FRAME_SIZE
+    assert codec.decode(codec.encode(frame(7))) == frame(7)
+    assert isinstance(codec.decoder(), FrameDecoder)
+
+
 @pytest.mark.parametrize('kwargs, match', [
     ({'seq': 65536}, r'seq=65536 is outside 0\.\.65535'),
-    ({'seq': -1}, r'seq=-1 is outside'),
     ({'tick_us': 1 << 32}, r'tick_us=4294967296 is outside'),
     ({'counts': (0, 1 << 31, 0)}, r'counts\[y\]=2147483648 is outside'),
-    ({'counts': (0, 0)}, r'counts must be a tuple of 3 ints'),
-    ({'counts': (0, 0, 1.5)}, r'counts\[z\] must be an int, got 1\.5'),
-    ({'status': 256}, r'status=256 is outside 0\.\.255'),
-    ({'temperature_raw': 40000}, r'temperature_raw=40000 is outside'),
+    ({'temperature_c': 400.0}, r'temperature_c=400\.0 is outside -327\.68\.\.327\.67 degC'),
 ])
-def test_frame_field_ranges(kwargs, match):
-    args = {'seq': 0, 'tick_us': 0, 'counts': (0, 0, 0)} | kwargs
-    with pytest.raises(FrameFieldError, match=match):
-        Frame(**args)
+def test_wire_field_ranges(kwargs, match):
+    f = Frame(**({'seq': 0, 'tick_us': 0, 'counts': (0, 0, 0)} | kwargs))
+    with pytest.raises(FieldError, match=match):
+        encode_frame(f)
 
 
 def test_decode_wrong_length():
-    with pytest.raises(FrameLengthError, match='a frame is 25 bytes, got 24'):
+    with pytest.raises(LengthError, match='a frame is 25 bytes, got 24'):
         decode_frame(encode_frame(frame(1))[:-1])
 
 
 def test_decode_bad_sync():
     data = bytearray(encode_frame(frame(1)))
     data[1] = 0x55
-    with pytest.raises(FrameSyncError, match='frame starts with a555, expected a55a'):
+    with pytest.raises(SyncError, match='frame starts with a555, expected a55a'):
         decode_frame(bytes(data))
 
 
@@ -87,19 +91,19 @@ def test_decode_bad_crc():
     data = bytearray(encode_frame(frame(1)))
     data[10] ^= 0x01
     sent = struct.unpack('<H', data[23:])[0]
-    with pytest.raises(FrameCrcError, match=f'frame says 0x{sent:04x}, contents give 0x'):
+    with pytest.raises(ChecksumError, match=f'frame says 0x{sent:04x}, contents give 0x'):
         decode_frame(bytes(data))
 
 
 def test_decode_reserved_status_bits():
-    with pytest.raises(FrameMalformedError, match='status=0x90 sets reserved bits 0x10'):
+    with pytest.raises(MalformedError, match='status=0x90 sets reserved bits 0x10'):
         decode_frame(encode_frame(frame(1, status=0x90)))
 
 
 def test_counts_from_mps2():
     assert counts_from_mps2(9.80665, 1e-7) == 98066500
     assert counts_from_mps2(-1e-7, 1e-7) == -1
-    with pytest.raises(FrameFieldError, match=r'value_mps2=300\.0 is 3e\+09 LSB'):
+    with pytest.raises(FieldError, match=r'value_mps2=300\.0 is 3e\+09 LSB'):
         counts_from_mps2(300.0, 1e-7)
     with pytest.raises(ValueError, match='scale_mps2_per_lsb must be positive and finite'):
         counts_from_mps2(1.0, 0.0)

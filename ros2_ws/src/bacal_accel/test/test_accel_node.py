@@ -1,4 +1,4 @@
-"""The installed accel_driver as a process, fed over a pty by a small frame generator."""
+"""The installed accel_driver (``bacal_accel.accel_node``) as a process, fed over a pty."""
 
 import os
 from pathlib import Path
@@ -13,7 +13,8 @@ import numpy as np
 import pytest
 from rosgraph_msgs.msg import Clock
 
-from bacal_accel.protocol import counts_from_mps2, encode_frame, Frame, Status
+from bacal_accel.codec import Frame, Status
+from bacal_accel.frame1 import counts_from_mps2, encode_frame
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from accel_listener import Listener  # noqa: E402, I100
@@ -70,7 +71,7 @@ def noisy_frames(rng, first_seq, n, offset=None):
             y = y + offset[i]
         counts = tuple(counts_from_mps2(v, SCALE) for v in y)
         seq = (first_seq + i) % 65536
-        frames.append(Frame(seq=seq, tick_us=seq * 5000, counts=counts, temperature_raw=2500))
+        frames.append(Frame(seq=seq, tick_us=seq * 5000, counts=counts, temperature_c=25.0))
     return frames
 
 
@@ -89,7 +90,7 @@ def start_driver(processes, executable, port: Path, *extra: str, autostart: bool
         '-p', f'sample_rate_hz:={RATE_HZ}',
         '-p', f'window_s:={WINDOW_S}', '-p', 'covariance_method:=white',
         '-p', 'diagnostics_period_s:=0.2', '-p', 'frame_id:=block_test',
-        '-p', 'reconnect_initial_s:=0.05', '-p', 'reconnect_max_s:=0.2', *extra])
+        '-p', 'reconnect_min_s:=0.05', '-p', 'reconnect_max_s:=0.2', *extra])
 
 
 def test_driver_publishes_clean_windows_and_counts_rejections(
@@ -105,7 +106,7 @@ def test_driver_publishes_clean_windows_and_counts_rejections(
         # a window mean: a window that contained one would fail the z-test below
         frames = noisy_frames(rng, 65300, n, offset={250: 0.5, 550: 0.5})
         frames[550] = Frame(frames[550].seq, frames[550].tick_us, frames[550].counts,
-                            status=int(Status.SELF_TEST_FAULT), temperature_raw=2500)
+                            status=int(Status.SELF_TEST_FAULT), temperature_c=25.0)
         chunks = [encode_frame(f) for f in frames]
         corrupt = bytearray(chunks[250])
         corrupt[9] ^= 0x10
@@ -209,17 +210,19 @@ def test_driver_stamps_with_the_simulated_clock_and_waits_for_it(processes, exec
         pty.close()
 
 
-def test_driver_without_its_port_says_so_and_configures_once_it_appears(
+def test_driver_without_its_port_says_so_and_connects_once_it_appears(
         processes, executable, wait_for, listener, tmp_path):
+    # a port missing at configure is a link failure retried with backoff, as on the turntable
     link = tmp_path / 'accel'
     start_driver(processes, executable, link)
-    d = wait_for(lambda: listener.diagnostics().get('link_state') == 'closed'
+    d = wait_for(lambda: listener.diagnostics().get('link_state') == 'connecting'
+                 and int(listener.diagnostics().get('open_failures', '0')) >= 2
                  and listener.diagnostics(), 30, what='diagnostics of the missing port')
-    assert d['active'] == 'false'
+    assert d['active'] == 'true' and d['connects'] == '0'
     pty = Pty(link)
     try:
-        wait_for(lambda: listener.diagnostics().get('active') == 'true', 10,
-                 what='autostart to configure and activate once the port exists')
+        wait_for(lambda: listener.diagnostics().get('link_state') == 'connected', 10,
+                 what='the driver to open the port once it exists')
         rng = np.random.default_rng(8)
         pty.send([encode_frame(f) for f in noisy_frames(rng, 0, 100)], 4 * RATE_HZ)
         wait_for(lambda: len(listener.windows()) == 1, 10, what='a window')

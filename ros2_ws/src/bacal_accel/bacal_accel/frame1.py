@@ -1,4 +1,4 @@
-"""Accelerometer-block frame protocol ``bacal-frame/1``: codec and streaming decoder.
+"""The default accelerometer-block dialect ``bacal-frame/1``: codec and streaming decoder.
 
 The block electronics send fixed-size binary frames at a fixed rate. All fields are
 little-endian; a frame is 25 bytes (docs/DESIGN.md §4.2):
@@ -10,22 +10,27 @@ offset  type        field
 2       uint16      sequence counter, +1 per frame, wraps 65535 -> 0
 4       uint32      device tick, microseconds of device time, wraps
 8       3 x int32   channel outputs x, y, z in device LSB (nominal scale from configuration)
-20      uint8       status bits (:class:`Status`); bits 4-6 are reserved and must be 0
+20      uint8       status bits (:class:`~bacal_accel.codec.Status`); bits 4-6 are reserved, 0
 21      int16       block temperature in units of 0.01 degC
 23      uint16      CRC-16/CCITT-FALSE (poly 0x1021, init 0xFFFF) over bytes 2..22
 ======  ==========  ==========================================================================
 
-:func:`encode_frame` and :func:`decode_frame` convert one frame; :class:`FrameDecoder` cuts a
-byte stream that may hold garbage, cut frames and lost frames into frames and counts what it
-rejects. The module works on bytes only: the transport (pyserial, a pty, a file) is the caller's.
+:func:`encode_frame` and :func:`decode_frame` convert one
+:class:`~bacal_accel.codec.Frame`; :class:`FrameDecoder` cuts a byte stream that may hold
+garbage, cut frames and lost frames into frames and counts what it rejects. :class:`Frame1Codec`
+is the :class:`~bacal_accel.codec.AccelCodec` of this dialect. The module works on bytes only:
+the transport (pyserial, a pty, a file) is the caller's.
 """
 
 import binascii
-from dataclasses import dataclass
-import enum
-import math
 import struct
-from typing import BinaryIO, Iterator, NamedTuple
+from typing import BinaryIO, Iterator
+
+from bacal_accel.codec import (AccelCodec, check_int, check_scale, ChecksumError, DecoderStats,
+                               FieldError, Frame, LengthError, MalformedError, Received,
+                               STATUS_DEFINED, StreamDecoder, SyncError)
+
+NAME = 'bacal-frame/1'
 
 SYNC = b'\xa5\x5a'
 FRAME_SIZE = 25
@@ -34,52 +39,14 @@ SEQ_MODULO = 1 << 16
 TICK_MODULO = 1 << 32
 INT32_MIN = -(1 << 31)
 INT32_MAX = (1 << 31) - 1
-DEFAULT_SCALE_MPS2_PER_LSB = 1e-7
+INT16_MIN = -(1 << 15)
+INT16_MAX = (1 << 15) - 1
 TEMPERATURE_LSB_C = 0.01
+STATUS_RESERVED = 0xFF & ~STATUS_DEFINED
 
 _BODY = struct.Struct('<HI3iBh')
 _CRC = struct.Struct('<H')
 _CRC_OFFSET = FRAME_SIZE - _CRC.size
-
-
-class Status(enum.IntFlag):
-    """Status bits of a frame."""
-
-    OVER_RANGE_X = 0x01
-    OVER_RANGE_Y = 0x02
-    OVER_RANGE_Z = 0x04
-    TEMPERATURE_NOT_SETTLED = 0x08
-    SELF_TEST_FAULT = 0x80
-
-
-STATUS_DEFINED = int(Status.OVER_RANGE_X | Status.OVER_RANGE_Y | Status.OVER_RANGE_Z
-                     | Status.TEMPERATURE_NOT_SETTLED | Status.SELF_TEST_FAULT)
-STATUS_RESERVED = 0xFF & ~STATUS_DEFINED
-STATUS_BIT_NAMES: dict[int, str] = {int(s): str(s.name).lower() for s in Status}
-
-
-class FrameError(ValueError):
-    """Base of every error of the frame protocol."""
-
-
-class FrameFieldError(FrameError):
-    """A field value does not fit its wire type."""
-
-
-class FrameLengthError(FrameError):
-    """A buffer given as one frame does not have the frame size."""
-
-
-class FrameSyncError(FrameError):
-    """A frame does not start with the sync word."""
-
-
-class FrameCrcError(FrameError):
-    """The CRC of a frame does not match its contents."""
-
-
-class FrameMalformedError(FrameError):
-    """A frame with a valid CRC holds values the protocol does not define."""
 
 
 def crc16_ccitt_false(data: bytes) -> int:
@@ -98,52 +65,14 @@ def crc16_ccitt_false(data: bytes) -> int:
     return binascii.crc_hqx(data, CRC_INIT)
 
 
-def _check_range(name: str, value: int, low: int, high: int) -> None:
-    if isinstance(value, bool) or not isinstance(value, int):
-        raise FrameFieldError(f'{name} must be an int, got {value!r}')
-    if not low <= value <= high:
-        raise FrameFieldError(f'{name}={value} is outside {low}..{high}')
-
-
-@dataclass(frozen=True)
-class Frame:
-    """One frame as sent by the block electronics, in wire units.
-
-    Parameters
-    ----------
-    seq : int
-        Sequence counter, 0..65535.
-    tick_us : int
-        Device tick, microseconds of device time, 0..2**32-1.
-    counts : tuple of 3 int
-        Channel outputs x, y, z in device LSB, each int32.
-    status : int
-        Status bits (:class:`Status`), 0..255. Reserved bits may be set here (to emulate a
-        faulty device); :func:`decode_frame` rejects them.
-    temperature_raw : int
-        Block temperature in 0.01 degC, int16.
-    """
-
-    seq: int
-    tick_us: int
-    counts: tuple[int, int, int]
-    status: int = 0
-    temperature_raw: int = 0
-
-    def __post_init__(self) -> None:
-        _check_range('seq', self.seq, 0, SEQ_MODULO - 1)
-        _check_range('tick_us', self.tick_us, 0, TICK_MODULO - 1)
-        if not isinstance(self.counts, tuple) or len(self.counts) != 3:
-            raise FrameFieldError(f'counts must be a tuple of 3 ints, got {self.counts!r}')
-        for axis, value in zip('xyz', self.counts):
-            _check_range(f'counts[{axis}]', value, INT32_MIN, INT32_MAX)
-        _check_range('status', self.status, 0, 0xFF)
-        _check_range('temperature_raw', self.temperature_raw, -(1 << 15), (1 << 15) - 1)
-
-    @property
-    def temperature_c(self) -> float:
-        """Block temperature in degC."""
-        return self.temperature_raw * TEMPERATURE_LSB_C
+def temperature_raw(temperature_c: float) -> int:
+    """Return the wire value of a temperature, in 0.01 degC (int16); `FieldError` beyond it."""
+    raw = round(temperature_c / TEMPERATURE_LSB_C)
+    if not INT16_MIN <= raw <= INT16_MAX:
+        raise FieldError(f'temperature_c={temperature_c!r} is outside '
+                         f'{INT16_MIN * TEMPERATURE_LSB_C:g}..{INT16_MAX * TEMPERATURE_LSB_C:g} '
+                         f'degC')
+    return raw
 
 
 def encode_frame(frame: Frame) -> bytes:
@@ -152,21 +81,30 @@ def encode_frame(frame: Frame) -> bytes:
     Parameters
     ----------
     frame : Frame
-        The frame; its fields are range-checked when it is made.
+        The frame; its values must fit the wire fields.
 
     Returns
     -------
     bytes
         ``FRAME_SIZE`` bytes.
+
+    Raises
+    ------
+    FieldError
+        A value does not fit its wire field (the message names the field and the value).
     """
+    check_int('seq', frame.seq, 0, SEQ_MODULO - 1)
+    check_int('tick_us', frame.tick_us, 0, TICK_MODULO - 1)
+    for axis, value in zip('xyz', frame.counts):
+        check_int(f'counts[{axis}]', value, INT32_MIN, INT32_MAX)
     body = _BODY.pack(frame.seq, frame.tick_us, *frame.counts, frame.status,
-                      frame.temperature_raw)
+                      temperature_raw(frame.temperature_c))
     return SYNC + body + _CRC.pack(crc16_ccitt_false(body))
 
 
 def _unpack(buf: bytes | bytearray | memoryview, offset: int) -> Frame:
     seq, tick, x, y, z, status, temperature = _BODY.unpack_from(buf, offset + len(SYNC))
-    return Frame(seq, tick, (x, y, z), status, temperature)
+    return Frame(seq, tick, (x, y, z), status, temperature * TEMPERATURE_LSB_C)
 
 
 def _crc_ok(buf: bytes | bytearray | memoryview, offset: int) -> tuple[bool, int, int]:
@@ -190,37 +128,28 @@ def decode_frame(data: bytes) -> Frame:
 
     Raises
     ------
-    FrameLengthError
+    LengthError
         ``data`` is not ``FRAME_SIZE`` bytes long.
-    FrameSyncError
+    SyncError
         ``data`` does not start with :data:`SYNC`.
-    FrameCrcError
+    ChecksumError
         The CRC does not match (the message gives the sent and the computed CRC).
-    FrameMalformedError
+    MalformedError
         Reserved status bits are set.
     """
     if len(data) != FRAME_SIZE:
-        raise FrameLengthError(f'a frame is {FRAME_SIZE} bytes, got {len(data)}')
+        raise LengthError(f'a frame is {FRAME_SIZE} bytes, got {len(data)}')
     if data[:len(SYNC)] != SYNC:
-        raise FrameSyncError(f'frame starts with {bytes(data[:2]).hex()}, expected {SYNC.hex()}')
+        raise SyncError(f'frame starts with {bytes(data[:2]).hex()}, expected {SYNC.hex()}')
     ok, computed, sent = _crc_ok(data, 0)
     if not ok:
-        raise FrameCrcError(
+        raise ChecksumError(
             f'CRC mismatch: frame says 0x{sent:04x}, contents give 0x{computed:04x}')
     frame = _unpack(data, 0)
     if frame.status & STATUS_RESERVED:
         reserved = frame.status & STATUS_RESERVED
-        raise FrameMalformedError(
-            f'status=0x{frame.status:02x} sets reserved bits 0x{reserved:02x}')
+        raise MalformedError(f'status=0x{frame.status:02x} sets reserved bits 0x{reserved:02x}')
     return frame
-
-
-def check_scale(scale_mps2_per_lsb: float) -> float:
-    """Return the nominal scale if it is a positive finite number, else raise ``ValueError``."""
-    if not (isinstance(scale_mps2_per_lsb, (int, float)) and 0.0 < scale_mps2_per_lsb < math.inf):
-        raise ValueError(
-            f'scale_mps2_per_lsb must be positive and finite, got {scale_mps2_per_lsb!r}')
-    return float(scale_mps2_per_lsb)
 
 
 def counts_from_mps2(value_mps2: float, scale_mps2_per_lsb: float) -> int:
@@ -240,58 +169,20 @@ def counts_from_mps2(value_mps2: float, scale_mps2_per_lsb: float) -> int:
 
     Raises
     ------
-    FrameFieldError
+    FieldError
         The value does not fit an int32 at this scale (over-range: the caller decides how the
         device saturates and flags it).
     """
     counts = value_mps2 / check_scale(scale_mps2_per_lsb)
     if not INT32_MIN <= counts <= INT32_MAX:
-        raise FrameFieldError(
+        raise FieldError(
             f'value_mps2={value_mps2!r} is {counts:.6g} LSB at scale {scale_mps2_per_lsb!r}, '
             f'outside the int32 range')
     return int(round(counts))
 
 
-class Received(NamedTuple):
-    """A frame delivered by :class:`FrameDecoder` with what the decoder knows about its place."""
-
-    frame: Frame
-    missing_before: int
-    """Sequence numbers skipped between the previous delivered frame and this one (0: none)."""
-    seq_jump: bool = False
-    """The sequence counter went backwards or repeated before this frame."""
-
-    @property
-    def continuous(self) -> bool:
-        """Whether this frame directly follows the previous delivered one."""
-        return self.missing_before == 0 and not self.seq_jump
-
-
-@dataclass
-class DecoderStats:
-    """Counters of a :class:`FrameDecoder`; every byte received ends in exactly one of them.
-
-    ``frames_dropped`` counts sequence numbers missing from the delivered stream whatever the
-    cause (lost on the link, or arrived corrupt or malformed), ``seq_gaps`` the places where
-    such a gap occurred, ``seq_jumps`` the places where the counter went backwards or repeated
-    (a device restart or a duplicated frame: no count of lost frames is possible there).
-    ``resyncs`` counts the times bytes had to be discarded before a valid frame was found
-    (the stream started mid-frame, garbage, a corrupt or a cut frame).
-    """
-
-    bytes_received: int = 0
-    bytes_discarded: int = 0
-    frames_ok: int = 0
-    frames_corrupt: int = 0
-    frames_malformed: int = 0
-    frames_dropped: int = 0
-    seq_gaps: int = 0
-    seq_jumps: int = 0
-    resyncs: int = 0
-
-
-class FrameDecoder:
-    """Cut a byte stream into frames; resynchronise after garbage and count every rejection.
+class FrameDecoder(StreamDecoder):
+    """Cut a ``bacal-frame/1`` stream into frames; resynchronise and count every rejection.
 
     The decoder expects a frame at its current position. If the bytes there start with the
     sync word and carry a valid CRC, the frame is taken (and rejected as malformed if reserved
@@ -424,3 +315,22 @@ def iter_frames(stream: BinaryIO, decoder: FrameDecoder | None = None,
         if not data:
             return
         yield from decoder.feed(data)
+
+
+class Frame1Codec(AccelCodec):
+    """The :class:`~bacal_accel.codec.AccelCodec` of ``bacal-frame/1``."""
+
+    name = NAME
+    frame_size = FRAME_SIZE
+
+    def encode(self, frame: Frame) -> bytes:
+        """Return the wire bytes of ``frame`` (:func:`encode_frame`)."""
+        return encode_frame(frame)
+
+    def decode(self, data: bytes) -> Frame:
+        """Decode exactly one frame (:func:`decode_frame`)."""
+        return decode_frame(data)
+
+    def decoder(self) -> FrameDecoder:
+        """Return a new :class:`FrameDecoder`."""
+        return FrameDecoder()
