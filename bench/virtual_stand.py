@@ -6,7 +6,7 @@
    (physics, noise, frame encoding, pty writes) with a reader draining the accel pty, 0.3 s
    simulated steps.
 2. Paced run at speeds 30 and 100 (the node's loop shape: advance every 10 ms of wall time),
-   with a reader thread decoding the accel pty with ``bacal_accel.protocol.FrameDecoder``:
+   with a reader thread decoding the accel pty with ``bacal_accel.frame1.FrameDecoder``:
    frames per wall second delivered and every decoder error counter.
 Prints a markdown table (committed as bench/virtual_stand.md).
 """
@@ -21,7 +21,7 @@ import time
 
 import serial
 
-from bacal_accel.protocol import FrameDecoder
+from bacal_accel.frame1 import FrameDecoder
 from bacal_sim.scenario import load_scenario
 from bacal_sim.stand import VirtualStand
 

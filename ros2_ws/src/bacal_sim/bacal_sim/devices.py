@@ -3,8 +3,8 @@
 Both work on bytes and simulated time only: the caller moves bytes between them and a transport
 (:class:`bacal_sim.ptylink.PtyPort`, or a test buffer). The turntable emulator answers
 ``bacal-scpi/1`` with the device-side parser and reply formatters of
-:mod:`bacal_turntable.protocol`; the block emulator encodes ``bacal-frame/1`` with
-:mod:`bacal_accel.protocol`. Faults (corrupt bytes, dropped frames) are armed here and counted.
+:mod:`bacal_turntable.scpi`; the block emulator encodes ``bacal-frame/1`` with
+:mod:`bacal_accel.frame1`. Faults (corrupt bytes, dropped frames) are armed here and counted.
 """
 
 import math
@@ -12,16 +12,15 @@ import math
 import numpy as np
 import numpy.typing as npt
 
-from bacal_accel.protocol import (encode_frame, Frame, FRAME_SIZE, SEQ_MODULO, Status,
-                                  TEMPERATURE_LSB_C, TICK_MODULO)
+from bacal_accel.codec import Frame, Status
+from bacal_accel.frame1 import encode_frame, FRAME_SIZE, SEQ_MODULO, TICK_MODULO
 from bacal_sim.scenario import AccelConfig, TableConfig
 from bacal_sim.table import Table
 from bacal_turntable.codec import CommandError, FramingError, Identity, LineSplitter, Measurement
 from bacal_turntable.codec import Status as TableStatus
-from bacal_turntable.protocol import (format_ack, format_angle, format_error, format_identity,
-                                      format_measurement, format_status, format_system_error,
-                                      MAX_LINE, parse_command, QUEUE_OVERFLOW, Request,
-                                      SETTINGS_CONFLICT)
+from bacal_turntable.scpi import (format_ack, format_angle, format_error, format_identity,
+                                  format_measurement, format_status, format_system_error, MAX_LINE,
+                                  parse_command, QUEUE_OVERFLOW, Request, SETTINGS_CONFLICT)
 
 #: Errors kept for SYST:ERR? (SCPI error queue); a further one replaces the newest by -350.
 ERROR_QUEUE = 10
@@ -145,7 +144,6 @@ class AccelEmulator:
         self.frames_dropped_fault = 0
         self.frames_corrupted_fault = 0
         self.over_range_frames = 0
-        self.temperature_raw = int(round(config.temperature_c / TEMPERATURE_LSB_C))
 
     def power_on(self, t: float) -> None:
         """Switch on at ``t``: sequence and device tick restart at zero."""
@@ -202,7 +200,7 @@ class AccelEmulator:
                 status |= int(Status.TEMPERATURE_NOT_SETTLED)
             frame = encode_frame(Frame(int(index[i] % SEQ_MODULO), int(ticks[i]),
                                        (int(counts[i, 0]), int(counts[i, 1]),
-                                        int(counts[i, 2])), status, self.temperature_raw))
+                                        int(counts[i, 2])), status, cfg.temperature_c))
             if self.corrupt_remaining > 0:
                 self.corrupt_remaining -= 1
                 self.frames_corrupted_fault += 1

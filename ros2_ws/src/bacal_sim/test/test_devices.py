@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 import serial
 
-from bacal_accel.protocol import FRAME_SIZE, FrameDecoder
+from bacal_accel.frame1 import FRAME_SIZE, FrameDecoder
 from bacal_sim.scenario import parse_scenario
 from bacal_sim.stand import VirtualStand
-from bacal_turntable.protocol import parse_measurement
+from bacal_turntable.scpi import parse_measurement
 
 
 def _stand(data, tmp_path, seed=7):
@@ -145,7 +145,7 @@ def test_accel_stream_decodes_without_errors_at_the_configured_rate(short_data, 
     assert [f.seq for f in frames[:3]] == [0, 1, 2]
     ticks = np.diff([f.tick_us for f in frames])
     assert set(ticks.tolist()) == {10_000}
-    assert all(f.temperature_raw == 4500 for f in frames)
+    assert all(f.temperature_c == pytest.approx(45.0) for f in frames)
     warm = [bool(f.status & 0x08) for f in frames]
     assert all(warm[:2000]) and not any(warm[2001:])  # warm-up of 20 s after power-on
 

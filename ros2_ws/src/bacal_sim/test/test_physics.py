@@ -6,7 +6,7 @@ import numpy as np
 import numpy.testing as npt
 import pytest
 
-from bacal_accel.protocol import FrameDecoder
+from bacal_accel.frame1 import FrameDecoder
 from bacal_core.model import block_output, predict
 from bacal_core.units import ARCSEC, G0, UG
 from bacal_sim.physics import (BiasProcess, BlockNoise, BlockTruth, OUTPUT_AXES, torsion_output,
