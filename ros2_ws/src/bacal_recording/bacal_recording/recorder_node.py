@@ -16,12 +16,9 @@ import sys
 from typing import Any, Iterable
 
 from diagnostic_msgs.msg import DiagnosticArray
-from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 import rclpy
 from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
-from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSProfile,
                        ReliabilityPolicy)
@@ -37,9 +34,10 @@ from bacal_ros.msgtypes import message_class
 
 #: Messages held while the node clock is still zero (sim time before the first /clock).
 MAX_PENDING = 10000
-#: The recorder's parameters (read-only: set them at start); ``topics`` is declared apart,
-#: a string array not being a ParameterSpec kind.
+#: The recorder's parameters (read-only: set them at start).
 PARAMETERS = (
+    ParameterSpec('topics', 'string_array', list(selection.DEFAULT_TOPICS), 'topic names '
+                  'recorded, with every topic under them (absolute names)'),
     ParameterSpec('output_dir', 'string', '', 'rosbag2 directory to create (must not exist); '
                   'empty: rosbag2_YYYY_MM_DD-HH_MM_SS in the working directory'),
     ParameterSpec('discovery_period_s', 'double', 0.5, 'how often the graph is searched for '
@@ -57,9 +55,6 @@ PARAMETERS = (
     ParameterSpec('scenario', 'string', '', 'scenario of the run (name or YAML text) stored '
                   'in the recording; empty: none'),
 )
-TOPICS_DESCRIPTOR = ParameterDescriptor(
-    type=ParameterType.PARAMETER_STRING_ARRAY, read_only=True,
-    description='topic names recorded, with every topic under them (absolute names)')
 
 
 def _duration_dict(duration: Duration) -> dict:
@@ -120,10 +115,8 @@ class RecorderNode(Node):
 
     def _declare_parameters(self) -> dict[str, Any]:
         """Declare every parameter; return the checked values by name."""
-        given = self.declare_parameter('topics', list(selection.DEFAULT_TOPICS),
-                                       TOPICS_DESCRIPTOR).value
-        settings = {'topics': selection.check_topics(list(given))}
-        settings.update(params.declare(self, PARAMETERS))
+        settings = params.declare(self, PARAMETERS)
+        settings['topics'] = selection.check_topics(settings['topics'])
         return settings
 
     def _open_writer(self, settings: dict[str, Any]) -> BagWriter:
@@ -228,22 +221,8 @@ class RecorderNode(Node):
 
 
 def main(args: list[str] | None = None) -> int:
-    stop = ros_main.init(args)
-    node = None
-    try:
-        node = RecorderNode()
-        ros_main.spin_until_stopped(node, stop)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (ValueError, BagError, ParameterException) as exc:
-        print(f'recorder: {exc}', file=sys.stderr)
-        return 1
-    finally:
-        if node is not None:
-            node.close()
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return ros_main.run_node('recorder', RecorderNode, args, errors=(ValueError, BagError),
+                             close=RecorderNode.close)
 
 
 if __name__ == '__main__':

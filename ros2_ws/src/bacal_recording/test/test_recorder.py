@@ -163,7 +163,7 @@ def test_recorder_refuses_an_existing_output(processes, executable, tmp_path):
     out.mkdir()
     result = processes.run('recorder', [str(executable('bacal_recording', 'recorder')),
                                         '--ros-args', '-p', f'output_dir:={out}'], timeout=30)
-    assert result.returncode == 1
+    assert result.returncode == 2
     assert f'recorder: {out}: exists already' in result.stderr
     assert 'Traceback' not in result.stderr
 
@@ -172,7 +172,7 @@ def test_recorder_refuses_relative_topic_names(processes, executable, tmp_path):
     result = processes.run('recorder', [str(executable('bacal_recording', 'recorder')),
                                         '--ros-args', '-p', f'output_dir:={tmp_path / "rec"}',
                                         '-p', 'topics:=[bacal]'], timeout=30)
-    assert result.returncode == 1
+    assert result.returncode == 2
     assert "recorder: topics must be absolute topic names (at least one), got ['bacal']" in \
         result.stderr
     assert not (tmp_path / 'rec').exists()
@@ -183,7 +183,7 @@ def test_recorder_refuses_an_unreadable_stand_file(processes, executable, tmp_pa
     result = processes.run('recorder', [str(executable('bacal_recording', 'recorder')),
                                         '--ros-args', '-p', f'output_dir:={tmp_path / "rec"}',
                                         '-p', f'stand_params_file:={missing}'], timeout=30)
-    assert result.returncode == 1
+    assert result.returncode == 2
     assert f"recorder: stand_params_file '{missing}' cannot be read" in result.stderr
     assert 'Traceback' not in result.stderr
     assert not (tmp_path / 'rec').exists()
