@@ -111,7 +111,7 @@ def test_writer_refuses_to_overwrite_and_bad_arguments(tmp_path):
     ([0.5], [0.0], [0.0], True),
 ])
 def test_fast_cdr_empty_float64_sequence_pitfall(position, velocity, effort, rosbags_ok):
-    """Pin which JointState shapes the rosbags reader rejects (ARCHITECTURE.md 4.4).
+    """Pin which JointState shapes the rosbags reader rejects (docs/interface.md §4).
 
     ``rclpy.serialization.serialize_message`` (Fast-CDR) aligns an empty float64[] to 8 bytes
     after its length; rosbags does not, so its size check fails. The same messages as received

@@ -13,17 +13,18 @@ import math
 import numpy as np
 import pytest
 
-from bacal_accel.protocol import FrameDecoder
+from bacal_accel.frame1 import FrameDecoder
 from bacal_core.geometry import log_so3
 from bacal_core.method.solver import EstimatorOptions
+from bacal_core.parameters import PARAMETER_NAMES
 from bacal_core.pipeline import calibrate
 from bacal_core.run.dwell import Dwell, RunData
 from bacal_core.uncertainty.covariance import Priors
-from bacal_core.units import ARCSEC, PARAMETER_NAMES
+from bacal_core.units import ARCSEC
 from bacal_sim.physics import known_stand
 from bacal_sim.scenario import parse_scenario
 from bacal_sim.stand import VirtualStand
-from bacal_turntable.protocol import parse_measurement
+from bacal_turntable.scpi import parse_measurement
 
 
 def _dwell(stand, face, angle_deg, t, settle, dwell, lsb):
@@ -86,7 +87,7 @@ def test_two_face_estimate_recovers_the_truth(short_data, power):
                        Priors(lambda_sigma_arcsec=0.5, delta_sigma_arcsec=0.5, g_sigma_ppm=1.0,
                               chi_sigma_arcsec=0.5 if told['chi_mode'] == 'fixed' else None))
     assert result.estimate.converged
-    truth = stand.truth_document()
+    truth = stand.truth().to_dict()
     jumps = [n for n in truth['parameters'] if n.startswith('jump2_')]
     assert len(jumps) == (3 if power == 'cycled' else 0)
     value = dict(zip(result.names, result.value))
