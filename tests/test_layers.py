@@ -56,7 +56,7 @@ MODULES = {name: path for package in ALLOWED for name, path in package_modules(p
 
 
 def imports(path: Path) -> set[str]:
-    """Return the absolute names ``path`` imports (``from a.b import c`` gives a.b and a.b.c)."""
+    """Return the absolute names imported by ``path`` (``from a.b import c``: a.b and a.b.c)."""
     tree = ast.parse(path.read_text(), str(path))
     names = set()
     for node in ast.walk(tree):

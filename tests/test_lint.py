@@ -10,7 +10,7 @@ from test_layers import DRIVER_PACKAGES, MODULES  # noqa: E402, I100
 
 
 def pure_modules() -> dict[str, Path]:
-    """The pure cores by package: all of bacal_core, the drivers' modules but their nodes."""
+    """Return the pure cores by package: all of bacal_core, the drivers' modules but nodes."""
     return {name: path for name, path in MODULES.items()
             if name.startswith('bacal_core') or (name.split('.')[0] in DRIVER_PACKAGES
                                                  and not name.endswith('_node'))}

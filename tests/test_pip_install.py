@@ -7,6 +7,7 @@ environment's site-packages, and its pins come from requirements.lock.
 """
 
 from pathlib import Path
+import shutil
 import subprocess
 import sys
 
@@ -24,13 +25,17 @@ pytestmark = pytest.mark.slow
 
 @pytest.fixture(scope='module')
 def plain_venv(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """A venv holding bacal_core and its dependencies only, installed with pip."""
-    venv = tmp_path_factory.mktemp('plain') / 'venv'
+    """Give a venv holding bacal_core and its dependencies only, installed with pip."""
+    root = tmp_path_factory.mktemp('plain')
+    venv = root / 'venv'
+    # pip builds in the source folder (build/, *.egg-info): give it a copy, not the workspace.
+    source = shutil.copytree(REPO / 'ros2_ws' / 'src' / 'bacal_core', root / 'bacal_core',
+                             ignore=shutil.ignore_patterns('__pycache__', 'test'))
     base = getattr(sys, '_base_executable', sys.executable)
     subprocess.run([base, '-m', 'venv', str(venv)], check=True)
     done = subprocess.run([str(venv / 'bin' / 'python'), '-m', 'pip', 'install', '--quiet',
                            '--disable-pip-version-check', '-c', str(REPO / 'requirements.lock'),
-                           str(REPO / 'ros2_ws' / 'src' / 'bacal_core')],
+                           str(source)],
                           capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, done.stderr[-3000:]
     return venv
