@@ -14,7 +14,7 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 import yaml
 
-from bacal_ros import main as ros_main
+from bacal_ros.main import init, spin_until_stopped
 from bacal_ros.msgtypes import message_class
 
 
@@ -46,7 +46,7 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
 
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(sys.argv[1:] if argv is None else argv)
-    stop = ros_main.init()
+    stop = init()
     node = rclpy.create_node('bacal_echo')
     received = 0
     try:
@@ -83,7 +83,7 @@ def main(argv: list[str] | None = None) -> int:
         def done() -> bool:
             return (args.count > 0 and received >= args.count) or time.monotonic() > deadline
 
-        if ros_main.spin_until_stopped(node, stop, done) or received >= args.count > 0:
+        if spin_until_stopped(node, stop, done) or received >= args.count > 0:
             return 0
         print(f'echo: {received} of {args.count} messages on {args.topic} within '
               f'{args.timeout:g} s', file=sys.stderr)

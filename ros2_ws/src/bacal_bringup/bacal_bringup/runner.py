@@ -78,6 +78,9 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
                              '/bacal/turntable/target (its drive_table parameter)')
     parser.add_argument('--timeout', type=float, default=8 * 3600.0, metavar='S',
                         help='give up after S seconds (default 8 h, the stability window)')
+    parser.add_argument('--link-timeout', type=float, default=30.0, metavar='S',
+                        help='end the run when a driver has published no data S seconds after '
+                             'activation, naming its link state (default 30)')
     return parser.parse_args(argv)
 
 
@@ -161,6 +164,7 @@ def run(args: argparse.Namespace) -> int:
             session.start(command)
         session.activate_drivers(('turntable_driver', 'accel_driver'), timeout=60.0,
                                  listeners=DATA_LISTENERS)
+        session.wait_for_data(timeout=args.link_timeout)
         operator = Operator(session)
         operator.mount(1)
         deadline = time.monotonic() + args.timeout

@@ -12,12 +12,15 @@ import os
 from pathlib import Path
 import signal
 import time
-from typing import Any, Callable
+from typing import Any, Callable, Mapping
 
+from diagnostic_msgs.msg import DiagnosticArray
 from lifecycle_msgs.msg import State, Transition
 from lifecycle_msgs.srv import ChangeState, GetState
 import rclpy
+from rclpy.client import Client
 from rclpy.signals import SignalHandlerOptions
+from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import String
 
 from bacal_bringup.graph import NodeCommand
@@ -30,6 +33,7 @@ from bacal_core.report.render import write_report
 from bacal_core.report.sections import summary_line
 from bacal_core.run import topics
 from bacal_core.run.status import RunStatus, StatusError
+from bacal_ros import qos
 from bacal_ros.main import StopRequest
 from bacal_ros.qos import LATCHED
 
@@ -199,8 +203,46 @@ class RunSession:
                                    f'({", ".join(str(paths[k]) for k in missing)})')
             self.spin(0.1)
 
+    def wait_for_data(self, timeout: float) -> None:
+        """Wait until both drivers publish data; else name the driver and its link state.
+
+        A driver whose port cannot be opened stays active and retries it with backoff (a
+        controller may come up after the stand PC); the operator is told here instead of
+        waiting at the first position for readings that never come.
+        """
+        sources = {'turntable_driver': (JointState, topics.ANGLE),
+                   'accel_driver': (Imu, topics.SPECIFIC_FORCE)}
+        seen: set[str] = set()
+        link: dict[str, str] = {}
+
+        def on_diagnostics(msg: DiagnosticArray) -> None:
+            for status in msg.status:
+                name = status.name.split(':')[0].lstrip('/')
+                if name in sources:
+                    link[name] = status.message
+
+        def on_data(name: str) -> Callable[[Any], None]:
+            return lambda _msg: seen.add(name)
+
+        subscriptions = [self.node.create_subscription(kind, topic, on_data(name), qos.DATA)
+                         for name, (kind, topic) in sources.items()]
+        subscriptions.append(self.node.create_subscription(
+            DiagnosticArray, topics.DIAGNOSTICS, on_diagnostics, qos.DIAGNOSTICS))
+        try:
+            deadline = time.monotonic() + timeout
+            while len(seen) < len(sources):
+                if time.monotonic() > deadline:
+                    name = next(n for n in sources if n not in seen)
+                    state = link.get(name, 'no diagnostics either')
+                    raise SessionError(f'/{name} published no data within {timeout:g} s: '
+                                       f'{state}')
+                self.spin(0.1)
+        finally:
+            for subscription in subscriptions:
+                self.node.destroy_subscription(subscription)
+
     def activate_drivers(self, names: tuple[str, ...], timeout: float,
-                         listeners: dict[str, tuple[str, ...]] | None = None) -> None:
+                         listeners: Mapping[str, tuple[str, ...]] | None = None) -> None:
         """Bring lifecycle nodes to active: configure all (opens the ports), then activate.
 
         Parameters
@@ -249,8 +291,8 @@ class RunSession:
             self.node.destroy_client(get)
             self.node.destroy_client(change)
 
-    def _transition(self, name: str, get, change, transition: int, goal: int,
-                    deadline: float) -> None:
+    def _transition(self, name: str, get: Client, change: Client, transition: int,
+                    goal: int, deadline: float) -> None:
         state = self._call(get, GetState.Request(), deadline, name).current_state.id
         if state == goal or (goal == State.PRIMARY_STATE_INACTIVE
                              and state == State.PRIMARY_STATE_ACTIVE):
@@ -267,7 +309,7 @@ class RunSession:
             raise SessionError(f'/{name} failed to {what}{last} (see '
                                f'{self.out / "logs" / (child + ".log")})')
 
-    def _call(self, client, request, deadline: float, name: str):
+    def _call(self, client: Client, request: Any, deadline: float, name: str) -> Any:
         future = client.call_async(request)
         while not future.done():
             if time.monotonic() > deadline:

@@ -48,12 +48,12 @@ def test_a_port_that_cannot_be_opened_ends_the_run_with_one_line(tmp_path, execu
     result = subprocess.run([str(executable('bacal_bringup', 'run')), '--config', str(config),
                              '--turntable-port', str(tmp_path / 'no_such_tty'), '--accel-port',
                              str(tmp_path / 'no_such_tty_either'), '--output',
-                             str(tmp_path / 'run')],
+                             str(tmp_path / 'run'), '--link-timeout', '5'],
                             env=ros_env, capture_output=True, text=True, timeout=120)
     assert result.returncode == 1, result.stderr
-    # the table driver may keep retrying its port in the background; the block driver cannot
-    assert re.match(r'run: /(turntable|accel)_driver failed to configure: .*no_such_tty',
-                    result.stderr), result.stderr
+    # both drivers keep retrying their ports; the run names the first without data and why
+    assert re.match(r'run: /(turntable|accel)_driver published no data within 5 s: '
+                    r'link .*no_such_tty', result.stderr), result.stderr
     assert result.stderr.count('\n') == 1 and 'Traceback' not in result.stderr
 
 

@@ -27,7 +27,7 @@ from bacal_core.recording.errors import BagError
 from bacal_core.recording.metadata import TopicInfo
 from bacal_core.recording.reader import Bag
 from bacal_core.run.topics import CLOCK
-from bacal_ros import main as ros_main
+from bacal_ros.main import init, StopRequest
 from bacal_ros.msgtypes import message_class
 
 
@@ -79,7 +79,7 @@ class Player(Node):
     """Republish a recording."""
 
     def __init__(self, recording: Bag, topics: list[str] | None,
-                 stop: ros_main.StopRequest | None = None) -> None:
+                 stop: StopRequest | None = None) -> None:
         super().__init__('bacal_play')
         self.recording = recording
         self.stop = stop
@@ -167,7 +167,7 @@ class Player(Node):
 
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(sys.argv[1:] if argv is None else argv)
-    stop = ros_main.init()
+    stop = init()
     node = None
     try:
         recording = Bag(args.bag)

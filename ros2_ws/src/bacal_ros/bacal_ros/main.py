@@ -137,7 +137,7 @@ def run_node(name: str, factory: Callable[[], N], args: list[str] | None = None,
     try:
         try:
             node = factory()
-        except (ParameterError, ParameterException, *errors) as exc:
+        except (ParameterError, ParameterException) + errors as exc:
             print(f'{name}: {exc}', file=sys.stderr)
             return EXIT_BAD_PARAMETER
         if start is not None and not start(node):

@@ -8,10 +8,10 @@ LATCHED = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL,
 #: Latched history (run inputs): a late joiner or a restarted node gets every message.
 HISTORY = QoSProfile(depth=1000, durability=DurabilityPolicy.TRANSIENT_LOCAL,
                      reliability=ReliabilityPolicy.RELIABLE)
-#: Data (angle readings, specific-force windows): reliable and deep, because a message the
-#: estimator lost but the recorder kept would make a replay decide on other data than the run.
+#: Data (angle readings; the subscriptions of both data topics): reliable and deep, because a
+#: message the estimator lost but the recorder kept would make a replay decide on other data.
 DATA = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
-#: Event streams (dwell records): reliable, a hundred deep.
+#: Event streams (specific-force windows, dwell records): reliable, a hundred deep.
 EVENTS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
 #: Commands (table target): reliable, only the newest matters.
 COMMAND = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE)

@@ -111,17 +111,20 @@ class VirtualStandNode(Node):
         self.face_pub = self.create_publisher(UInt8, topics.FACE, LATCHED)
         self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, DIAGNOSTICS)
         self.inbox: queue.Queue[tuple[str, float]] = queue.Queue()
-        self.create_subscription(Float64, topics.NEXT_ANGLE,
-                                 lambda m: self.inbox.put(('next_angle', m.data)), LATCHED)
-        self.create_subscription(UInt8, topics.FACE_REQUEST,
-                                 lambda m: self.inbox.put(('face_request', float(m.data))),
-                                 LATCHED)
+        self.create_subscription(Float64, topics.NEXT_ANGLE, self._on_next_angle, LATCHED)
+        self.create_subscription(UInt8, topics.FACE_REQUEST, self._on_face_request, LATCHED)
         self.faces_announced: list[int] = []
         self._lost_reported = 0
         self.stop_event = threading.Event()
         self.failure: BaseException | None = None
         self.lock = threading.Lock()
         self.thread = threading.Thread(target=self._run, name='virtual_stand_sim', daemon=True)
+
+    def _on_next_angle(self, msg: Float64) -> None:
+        self.inbox.put(('next_angle', msg.data))
+
+    def _on_face_request(self, msg: UInt8) -> None:
+        self.inbox.put(('face_request', float(msg.data)))
 
     def start(self) -> bool:
         """Open the ptys, write the truth and stand file, start simulating; False on failure."""
