@@ -3,6 +3,10 @@ Stand geometry and forward model of the two-face method (docs/method.md §1-§2)
 
 Internal units: accelerations in g0, scale errors dimensionless, angles rad, k in 1/g0.
 The 24-parameter order and the blocks are `bacal_core.parameters`.
+
+The module is a little over 500 lines because the forward model (eq. 1.1, 2.1), the exact
+coefficient map 2.2 and its Jacobian share the same intermediate quantities and must change
+together when a term is added; split, every model change would touch three files.
 """
 
 from dataclasses import dataclass, field

@@ -5,7 +5,8 @@ calibration-file naming and reporting units, the true stand quantities and what 
 attestation reports about them, the noise and drift of the block, the table and its angle error,
 the operator and a list of injected faults. Every key is required except ``torsion`` (absent:
 off), ``faults`` (absent: none) and ``plan`` (a suggestion for the estimator); unknown keys are an
-error, so a typo never silently falls back to a default.
+error, so a typo never silently falls back to a default. The module is the one definition of
+the format (dataclasses, parser and checks side by side), hence its length of about 600 lines.
 """
 
 from dataclasses import dataclass, field

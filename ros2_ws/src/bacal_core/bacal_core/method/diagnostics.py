@@ -11,6 +11,8 @@
 The per-face coefficients of the residuals are fitted with ``kalman`` (information form), the
 same step (a) the estimator uses; the bias jumps and the harmonics are fitted jointly with all
 the estimated parameters (`extended_fit`), so the parameters cannot absorb part of them.
+The tests share that joint fit and the residual bookkeeping, which is why they stay in one
+module of slightly over 500 lines.
 """
 
 from dataclasses import dataclass, field
