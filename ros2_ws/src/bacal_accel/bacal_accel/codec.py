@@ -17,9 +17,10 @@ degC, the status as :class:`Status` bits (a dialect maps its own flags onto them
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
 import enum
-import importlib
 import math
 from typing import NamedTuple
+
+from bacal_ros.dialects import DialectRegistry
 
 
 class ProtocolError(ValueError):
@@ -210,37 +211,16 @@ class AccelCodec(ABC):
 KNOWN_DIALECTS: dict[str, str] = {
     'bacal-frame/1': 'bacal_accel.frame1:Frame1Codec',
 }
-_REGISTERED: dict[str, type[AccelCodec]] = {}
 
 
-def register_dialect(codec_class: type[AccelCodec]) -> type[AccelCodec]:
-    """Register a codec class under its ``name`` (usable as a class decorator)."""
-    if not codec_class.name:
-        raise DialectError(f'codec_class {codec_class.__name__} has no name')
+def _check_frame_size(codec_class: type[AccelCodec]) -> None:
     if codec_class.frame_size < 1:
         raise DialectError(f'codec_class {codec_class.__name__} has frame_size='
                            f'{codec_class.frame_size!r}, expected at least 1 byte')
-    _REGISTERED[codec_class.name] = codec_class
-    return codec_class
 
 
-def dialect_names() -> list[str]:
-    """Return the names of every known or registered dialect, sorted."""
-    return sorted(set(KNOWN_DIALECTS) | set(_REGISTERED))
-
-
-def get_dialect(name: str) -> AccelCodec:
-    """Return a codec instance of the dialect ``name``.
-
-    Raises
-    ------
-    DialectError
-        If no dialect of that name is known; the message lists the known ones.
-    """
-    if name not in _REGISTERED and name in KNOWN_DIALECTS:
-        module_name, class_name = KNOWN_DIALECTS[name].split(':')
-        register_dialect(getattr(importlib.import_module(module_name), class_name))
-    if name not in _REGISTERED:
-        raise DialectError(f'protocol {name!r} is not a known accelerometer dialect '
-                           f'(known: {", ".join(dialect_names())})')
-    return _REGISTERED[name]()
+DIALECTS = DialectRegistry[AccelCodec]('accelerometer', KNOWN_DIALECTS, DialectError,
+                                       _check_frame_size)
+register_dialect = DIALECTS.register
+dialect_names = DIALECTS.names
+get_dialect = DIALECTS.get

@@ -81,7 +81,7 @@ def test_a_codec_without_a_frame_size_is_refused():
 
 
 def test_a_registered_dialect_is_found_by_name(monkeypatch):
-    monkeypatch.setattr(codec, '_REGISTERED', dict(codec._REGISTERED))
+    monkeypatch.setattr(codec.DIALECTS, 'registered', dict(codec.DIALECTS.registered))
 
     @register_dialect
     class Echo(AccelCodec):

@@ -13,9 +13,10 @@ Angles in this module are degrees and velocities deg/s, as on the wire; the node
 
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
-import importlib
 import math
 from typing import Protocol
+
+from bacal_ros.dialects import DialectRegistry
 
 
 class ProtocolError(Exception):
@@ -342,34 +343,7 @@ class TableClient:
 KNOWN_DIALECTS: dict[str, str] = {
     'bacal-scpi/1': 'bacal_turntable.scpi:ScpiCodec',
 }
-_REGISTERED: dict[str, type[TableCodec]] = {}
-
-
-def register_dialect(codec_class: type[TableCodec]) -> type[TableCodec]:
-    """Register a codec class under its ``name`` (usable as a class decorator)."""
-    if not codec_class.name:
-        raise ValueError(f'codec_class {codec_class.__name__} has no name')
-    _REGISTERED[codec_class.name] = codec_class
-    return codec_class
-
-
-def dialect_names() -> list[str]:
-    """Return the names of every known or registered dialect, sorted."""
-    return sorted(set(KNOWN_DIALECTS) | set(_REGISTERED))
-
-
-def get_dialect(name: str) -> TableCodec:
-    """Return a codec instance of the dialect ``name``.
-
-    Raises
-    ------
-    ValueError
-        If no dialect of that name is known; the message lists the known ones.
-    """
-    if name not in _REGISTERED and name in KNOWN_DIALECTS:
-        module_name, class_name = KNOWN_DIALECTS[name].split(':')
-        register_dialect(getattr(importlib.import_module(module_name), class_name))
-    if name not in _REGISTERED:
-        raise ValueError(f'protocol {name!r} is not a known turntable dialect '
-                         f'(known: {", ".join(dialect_names())})')
-    return _REGISTERED[name]()
+DIALECTS = DialectRegistry[TableCodec]('turntable', KNOWN_DIALECTS, ValueError)
+register_dialect = DIALECTS.register
+dialect_names = DIALECTS.names
+get_dialect = DIALECTS.get
