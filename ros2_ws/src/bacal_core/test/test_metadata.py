@@ -13,10 +13,11 @@ def test_unparsable_metadata_is_a_bag_format_error(tmp_path):
         Bag(tmp_path)
 
 
-def test_sqlite3_recording_is_a_bag_format_error(tmp_path):
+def test_an_unknown_storage_is_a_bag_format_error(tmp_path):
     (tmp_path / 'metadata.yaml').write_text(
-        'rosbag2_bagfile_information:\n  version: 9\n  storage_identifier: sqlite3\n')
-    with pytest.raises(BagFormatError, match="storage_identifier 'sqlite3' is not"):
+        'rosbag2_bagfile_information:\n  version: 9\n  storage_identifier: hdf5\n')
+    with pytest.raises(BagFormatError, match="storage_identifier 'hdf5' is not supported "
+                                             r"\(only 'mcap' and 'sqlite3'\)"):
         Bag(tmp_path)
 
 

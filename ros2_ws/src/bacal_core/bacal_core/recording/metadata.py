@@ -16,6 +16,8 @@ from bacal_core.recording.errors import BagFormatError, PathLike
 
 METADATA_FILE = 'metadata.yaml'
 ROSBAG2_VERSION = 9
+#: The rosbag2 storage plugins whose files can be read.
+STORAGE_IDENTIFIERS = ('mcap', 'sqlite3')
 ROS_DISTRO = 'jazzy'
 #: Name of the MCAP metadata record that repeats ``custom_data`` inside the file.
 BACAL_METADATA_RECORD = 'bacal'
@@ -91,7 +93,7 @@ def read_info(directory: Path) -> dict | None:
     ------
     BagFormatError
         When the file is not YAML, has no such mapping, names another storage than MCAP or
-        compresses whole files.
+        sqlite3 or compresses whole files.
     """
     meta = directory / METADATA_FILE
     if not meta.exists():
@@ -105,12 +107,12 @@ def read_info(directory: Path) -> dict | None:
         raise BagFormatError(meta, 'no rosbag2_bagfile_information mapping')
     info = doc['rosbag2_bagfile_information']
     storage = info.get('storage_identifier')
-    if storage != 'mcap':
+    if storage not in STORAGE_IDENTIFIERS:
         raise BagFormatError(meta, f'storage_identifier {storage!r} is not supported (only '
-                             "'mcap'; convert the recording with rosbags-convert)")
+                             + ' and '.join(repr(s) for s in STORAGE_IDENTIFIERS) + ')')
     if info.get('compression_mode') == 'file':
         raise BagFormatError(meta, 'file-compressed recordings are not supported; '
-                             'decompress the .mcap files first')
+                             'decompress the storage files first')
     return info
 
 

@@ -1,103 +1,122 @@
-"""Read rosbag2 recordings (metadata.yaml + MCAP, profile ``ros2``, CDR messages) without ROS.
+"""Read rosbag2 recordings (metadata.yaml + MCAP or sqlite3 storage, CDR messages) without ROS.
 
-Decoding uses the ``ros2msg`` schema stored in the recording itself (mcap-ros2-support), so a
-recording decodes without the ROS packages that produced it, whichever recorder wrote it
-(bacal's, ``ros2 bag record``, the ``rosbags`` writer). The replay tool and ``play`` build on
-this API::
+Decoding uses the message definition stored in the recording itself (MCAP ``ros2msg`` schemas,
+sqlite3 ``message_definitions``; else the installed one, ``sqlite3_file``) with
+mcap-ros2-support, so a recording decodes without the ROS packages that produced it, whichever
+recorder wrote it (bacal's, ``ros2 bag record``, the ``rosbags`` writer). The replay, play and
+info tools build on this API::
 
-    with Bag(path) as bag:                  # a rosbag2 directory or a bare .mcap file
+    with Bag(path) as bag:                  # a rosbag2 directory, or a bare .mcap or .db3 file
         bag.path                            # Path given
-        bag.files                           # [Path] of the .mcap files, in recording order
+        bag.files                           # [Path] of the storage files, in recording order
+        bag.storage_identifier              # 'mcap' or 'sqlite3'
         bag.info                            # dict: rosbag2_bagfile_information of metadata.yaml,
                                             #   None when there is none (writer died)
-        bag.topics                          # {name: metadata.TopicInfo}
+        bag.topics                          # {name: metadata.TopicInfo}, message_count counted
+                                            #   from the data (zero-count topics included)
+        bag.time_range                      # storage.TimeRange of the log times, None if empty
+        bag.ros_distro                      # str, '' when nothing says
         bag.metadata                        # {key: str}: metadata.yaml custom_data merged with
                                             #   the MCAP metadata record 'bacal'; the recorder
                                             #   stores software_version, recorder, started_utc,
                                             #   stand_parameters (the YAML text),
                                             #   stand_params_file and scenario (when given)
-        bag.mcap_metadata                   # {record name: {key: str}} of every MCAP metadata
+        bag.mcap_metadata                   # {record name: {key: str}} embedded in the files
         for topic, log_time_ns, msg in bag.messages(topics=None):
             ...                             # decoded messages in log-time order
         for raw in bag.raw_messages(topics=None):
             raw.topic, raw.log_time_ns, raw.publish_time_ns, raw.type_name, raw.data  # CDR bytes
-        bag.warnings                        # [str]: what was lost (truncated tail, bad CRC)
+        bag.warnings                        # [str]: what was lost (truncated tail, bad CRC, a
+                                            #   topic skipped for its schema)
         bag.lost_bytes                      # bytes of incomplete records skipped at file ends
 
     read_messages(path, topics=None)        # shorthand: list of (topic, log_time_ns, msg)
 
-A file whose writer died is read up to its last complete chunk (``recovery``). Errors are
-``errors.BagError`` subclasses naming the path and the problem.
+A file whose writer died is read up to its last complete chunk (``recovery``). A topic whose
+schema is missing or does not parse is skipped by ``messages`` with one warning naming it and
+why; the other topics decode. Errors are ``errors.BagError`` subclasses naming the path and the
+problem.
 """
 
+import contextlib
 import heapq
+import io
 import logging
 from pathlib import Path
-from typing import Any, Callable, Iterable, Iterator, NamedTuple
+from typing import Any, Callable, Iterable, Iterator
 
-from mcap.records import Message, Schema
+from mcap.records import Schema
 from mcap_ros2.decoder import DecoderFactory
 
 from bacal_core.recording.errors import (BagDecodeError, BagFormatError, BagNotFoundError,
                                          PathLike)
+from bacal_core.recording.mcap_file import McapFile
 from bacal_core.recording.metadata import (BACAL_METADATA_RECORD, custom_data, METADATA_FILE,
-                                           parse_qos_profiles, read_info, TopicInfo,
-                                           topics_from_info)
-from bacal_core.recording.recovery import (check_magic, file_messages, FileScan,
-                                           top_level_records)
-from bacal_core.recording.schema import ros_type_name
+                                           read_info, TopicInfo, topics_from_info)
+from bacal_core.recording.sqlite3_file import Sqlite3File
+from bacal_core.recording.storage import (find_storage_files, RawMessage, storage_of,
+                                          StorageFile, StoredMessage, SUFFIXES, TimeRange)
 
 LOG = logging.getLogger(__name__)
 
 
-class RawMessage(NamedTuple):
-    """One recorded message, undecoded (CDR bytes as received)."""
+def open_storage(path: Path, storage_identifier: str) -> StorageFile:
+    """Open one storage file of the given storage ('mcap' or 'sqlite3').
 
-    topic: str
-    log_time_ns: int
-    publish_time_ns: int
-    type_name: str
-    data: bytes
+    Raises
+    ------
+    BagFormatError
+        When the storage is another, or the file is not of it.
+    BagNotFoundError
+        When the file cannot be read.
+    """
+    if storage_identifier == 'mcap':
+        return McapFile(path)
+    if storage_identifier == 'sqlite3':
+        return Sqlite3File(path)
+    raise BagFormatError(path, f'storage_identifier {storage_identifier!r} is not supported '
+                         "(only 'mcap' and 'sqlite3')")
 
 
 class Bag:
-    """A rosbag2 recording (directory) or a bare MCAP file, opened for reading.
+    """A rosbag2 recording (directory) or a bare storage file, opened for reading.
 
     Parameters
     ----------
     path : str or os.PathLike
-        A rosbag2 directory (``metadata.yaml`` + ``.mcap`` files; without ``metadata.yaml``
-        every ``*.mcap`` in it is read, in name order) or a single ``.mcap`` file.
+        A rosbag2 directory (``metadata.yaml`` + storage files, several when split; without
+        ``metadata.yaml`` every ``.mcap`` and ``.db3`` in it is read, in name order) or a
+        single ``.mcap`` or ``.db3`` file.
 
     Raises
     ------
     BagNotFoundError
-        When ``path`` does not exist or a directory holds no ``.mcap`` file.
+        When ``path`` does not exist or a directory holds no storage file.
     BagFormatError
-        When a file is not MCAP or metadata.yaml is unreadable or names another storage.
+        When a file is not of its storage or metadata.yaml is unreadable or names another
+        storage.
     """
 
     def __init__(self, path: PathLike) -> None:
         self.path = Path(path)
         self.info: dict | None = None
         self.warnings: list[str] = []
-        self._scans: list[FileScan] | None = None
-        self._light: list[FileScan] | None = None
         self._decoders: dict[tuple[str, bytes], Callable[[bytes], Any]] = {}
+        self._skipped: set[str] = set()
         if not self.path.exists():
             raise BagNotFoundError(self.path, 'no such file or directory')
         self.files = self._find_files() if self.path.is_dir() else [self.path]
-        for f in self.files:
-            check_magic(f)
+        storage = (self.info or {}).get('storage_identifier')
+        self._storage = [open_storage(f, storage or storage_of(f)) for f in self.files]
 
     def _find_files(self) -> list[Path]:
-        """Return the ``.mcap`` files of the directory (reading metadata.yaml into ``info``)."""
+        """Return the storage files of the directory (reading metadata.yaml into ``info``)."""
         self.info = read_info(self.path)
         if self.info is None:
-            files = sorted(self.path.glob('*.mcap'))
+            files = find_storage_files(self.path)
             if not files:
                 raise BagNotFoundError(self.path, 'directory holds neither metadata.yaml nor '
-                                       'any .mcap file')
+                                       'any ' + ' or '.join(SUFFIXES.values()) + ' file')
             return files
         names = self.info.get('relative_file_paths') or []
         if not isinstance(names, list) or not names:
@@ -122,50 +141,37 @@ class Bag:
 
     # -- metadata ---------------------------------------------------------------------------
 
-    def _scan(self) -> list[FileScan]:
-        """Scan every file once, chunks decompressed (channels, per-channel counts)."""
-        if self._scans is None:
-            self._scans = []
-            for f in self.files:
-                scan = FileScan(f)
-                for _ in file_messages(scan, None, count_only=True):
-                    pass
-                self._scans.append(scan)
-                self._add_warnings(scan)
-        return self._scans
-
-    def _top_level(self) -> list[FileScan]:
-        """Scan the top-level records only (metadata, damage): no chunk is decompressed."""
-        if self._scans is not None:
-            return self._scans
-        if self._light is None:
-            self._light = []
-            for f in self.files:
-                scan = FileScan(f)
-                for _ in top_level_records(scan):
-                    pass
-                self._light.append(scan)
-                self._add_warnings(scan)
-        return self._light
-
-    def _add_warnings(self, scan: FileScan) -> None:
-        for w in scan.warnings:
+    def _warn(self, warnings: Iterable[str]) -> None:
+        for w in warnings:
             if w not in self.warnings:
                 self.warnings.append(w)
                 LOG.warning(w)
 
+    def _collect(self) -> None:
+        for s in self._storage:
+            self._warn(s.warnings)
+
+    @property
+    def storage_identifier(self) -> str:
+        """The storage of the files: 'mcap' or 'sqlite3'."""
+        stated = (self.info or {}).get('storage_identifier')
+        return str(stated) if stated else self._storage[0].storage_identifier
+
     @property
     def lost_bytes(self) -> int:
         """Bytes of incomplete records skipped at the ends of the files."""
-        return sum(s.lost_bytes for s in self._top_level())
+        lost = sum(s.lost_bytes for s in self._storage)
+        self._collect()
+        return lost
 
     @property
     def mcap_metadata(self) -> dict[str, dict[str, str]]:
-        """Every MCAP metadata record, by name (later files override earlier ones)."""
+        """Every metadata record embedded in the files, by name (later files override)."""
         out: dict[str, dict[str, str]] = {}
-        for s in self._top_level():
-            for name, values in s.metadata.items():
+        for s in self._storage:
+            for name, values in s.embedded_metadata().items():
                 out.setdefault(name, {}).update(values)
+        self._collect()
         return out
 
     @property
@@ -181,24 +187,41 @@ class Bag:
         return out
 
     @property
+    def ros_distro(self) -> str:
+        """The ROS distribution that wrote the recording ('' when nothing says)."""
+        stated = (self.info or {}).get('ros_distro')
+        if stated:
+            return str(stated)
+        return self.mcap_metadata.get('rosbag2', {}).get('ROS_DISTRO', '')
+
+    @property
     def topics(self) -> dict[str, TopicInfo]:
-        """Recorded topics by name (from metadata.yaml when present, else from the MCAP)."""
-        if self.info is not None and self.info.get('topics_with_message_count') is not None:
-            return topics_from_info(self.path / METADATA_FILE, self.info)
+        """Recorded topics by name, counts from the data (metadata.yaml topics included)."""
         out: dict[str, TopicInfo] = {}
-        for s in self._scan():
-            for cid, ch in s.channels.items():
-                schema = s.schemas.get(ch.schema_id)
-                qos = parse_qos_profiles(s.path, ch.topic,
-                                         ch.metadata.get('offered_qos_profiles', ''))
-                prev = out.get(ch.topic)
-                count = s.counts.get(cid, 0) + (prev.message_count if prev else 0)
-                out[ch.topic] = TopicInfo(
-                    name=ch.topic, type_name=ros_type_name(schema.name if schema else ''),
-                    serialization_format=ch.message_encoding, offered_qos_profiles=qos,
-                    type_description_hash=ch.metadata.get('topic_type_hash', ''),
-                    message_count=count)
-        return out
+        if self.info is not None and self.info.get('topics_with_message_count') is not None:
+            for name, t in topics_from_info(self.path / METADATA_FILE, self.info).items():
+                out[name] = TopicInfo(t.name, t.type_name, t.serialization_format,
+                                      t.offered_qos_profiles, t.type_description_hash, 0)
+        counts: dict[str, int] = {}
+        for s in self._storage:
+            for name, t in s.topics().items():
+                counts[name] = counts.get(name, 0) + t.message_count
+                if name not in out:
+                    out[name] = t
+        self._collect()
+        return {name: TopicInfo(t.name, t.type_name, t.serialization_format,
+                                t.offered_qos_profiles, t.type_description_hash,
+                                counts.get(name, 0))
+                for name, t in out.items()}
+
+    @property
+    def time_range(self) -> TimeRange | None:
+        """Earliest and latest log time over the files (None: no message)."""
+        ranges = [r for r in (s.time_range() for s in self._storage) if r is not None]
+        self._collect()
+        if not ranges:
+            return None
+        return TimeRange(min(r.start_ns for r in ranges), max(r.end_ns for r in ranges))
 
     # -- messages ---------------------------------------------------------------------------
 
@@ -215,22 +238,28 @@ class Bag:
         RawMessage
             Ties in log time keep the recorded order.
         """
-        for raw, _, _ in self._raw_with_schema(topics):
-            yield raw
+        for stored in self._stored(topics):
+            yield stored.raw
 
     def messages(self, topics: Iterable[str] | None = None) -> Iterator[tuple[str, int, Any]]:
         """Iterate ``(topic, log_time_ns, message)`` decoded, in log-time order.
 
         The message objects have the field names of the ROS message (``msg.header.stamp.sec``,
-        ``msg.position[0]``); sequences and fixed arrays decode as lists.
+        ``msg.position[0]``); sequences and fixed arrays decode as lists. A topic without a
+        usable schema is skipped with one warning (``warnings``).
 
         Raises
         ------
         BagDecodeError
             When a message does not decode with its topic's schema (names topic, type, time).
         """
-        for msg, schema, encoding in self._raw_with_schema(topics):
-            decoder = self._decoder(msg, schema, encoding)
+        for stored in self._stored(topics):
+            msg = stored.raw
+            if msg.topic in self._skipped:
+                continue
+            decoder = self._decoder(stored)
+            if decoder is None:
+                continue
             try:
                 decoded = decoder(msg.data)
             except Exception as exc:  # noqa: B902 - the decoder raises bare struct/index errors
@@ -239,47 +268,55 @@ class Bag:
                                      f'{type(exc).__name__}: {exc}') from None
             yield msg.topic, msg.log_time_ns, decoded
 
-    def _raw_with_schema(self, topics: Iterable[str] | None
-                         ) -> Iterator[tuple[RawMessage, Schema | None, str]]:
+    def _stored(self, topics: Iterable[str] | None) -> Iterator[StoredMessage]:
         wanted = None if topics is None else set(topics)
         compressed = (self.info or {}).get('compression_mode') == 'message'
-        scans = [FileScan(f) for f in self.files]
-        streams = [_keyed(i, s, file_messages(s, wanted)) for i, s in enumerate(scans)]
-        for _, _, _, scan, msg in heapq.merge(*streams):
-            channel = scan.channels[msg.channel_id]
-            schema = scan.schemas.get(channel.schema_id)
-            data = bytes(msg.data)
+        streams = [_keyed(i, s.messages(wanted)) for i, s in enumerate(self._storage)]
+        for _, _, _, stored in heapq.merge(*streams):
             if compressed:
-                data = _zstd_decompress(scan.path, channel.topic, data)
-            raw = RawMessage(channel.topic, msg.log_time, msg.publish_time,
-                             ros_type_name(schema.name if schema else ''), data)
-            yield raw, schema, channel.message_encoding
-        if self._scans is None:
-            self._scans = scans
-        for s in scans:
-            self._add_warnings(s)
+                raw = stored.raw._replace(data=_zstd_decompress(self.path, stored.raw.topic,
+                                                                stored.raw.data))
+                stored = stored._replace(raw=raw)
+            yield stored
+        self._collect()
 
-    def _decoder(self, msg: RawMessage, schema: Schema | None,
-                 encoding: str) -> Callable[[bytes], Any]:
-        if encoding != 'cdr':
-            raise BagDecodeError(self.path, f'topic {msg.topic}: message encoding {encoding!r} '
-                                 "is not 'cdr'")
-        if schema is None or schema.encoding != 'ros2msg':
-            got = 'no schema' if schema is None else f'schema encoding {schema.encoding!r}'
-            raise BagDecodeError(self.path, f'topic {msg.topic} ({msg.type_name}): {got}; only '
-                                 "'ros2msg' schemas decode")
+    def _decoder(self, stored: StoredMessage) -> Callable[[bytes], Any] | None:
+        """Return the decoder of a message's topic; None (topic skipped, warned) without one."""
+        msg, schema = stored.raw, stored.schema
+        problem = ''
+        if stored.encoding != 'cdr':
+            problem = f"message encoding {stored.encoding!r} is not 'cdr'"
+        elif schema is None:
+            problem = f'no schema: {stored.no_schema}'
+        elif schema.encoding != 'ros2msg':
+            problem = f"schema encoding {schema.encoding!r}; only 'ros2msg' schemas decode"
+        if problem:
+            return self._skip(msg, problem)
+        assert schema is not None
         key = (schema.name, bytes(schema.data))
         decoder = self._decoders.get(key)
         if decoder is None:
             try:
-                found = DecoderFactory().decoder_for('cdr', schema)
+                decoder = _parse(schema)
             except Exception as exc:  # noqa: B902 - the schema parser raises assorted errors
-                raise BagDecodeError(self.path, f'topic {msg.topic}: schema {schema.name} does '
-                                     f'not parse: {exc}') from None
-            assert found is not None
-            decoder = found
+                return self._skip(msg, f'schema {schema.name} does not parse: '
+                                  f'{type(exc).__name__}: {exc}')
             self._decoders[key] = decoder
         return decoder
+
+    def _skip(self, msg: RawMessage, problem: str) -> None:
+        self._skipped.add(msg.topic)
+        self._warn([f'{self.path}: topic {msg.topic} ({msg.type_name or "no type"}) skipped: '
+                    f'{problem}'])
+
+
+def _parse(schema: Schema) -> Callable[[bytes], Any]:
+    """Return the CDR decoder of a ``ros2msg`` schema (the parser's own printout silenced)."""
+    with contextlib.redirect_stderr(io.StringIO()), contextlib.redirect_stdout(io.StringIO()):
+        decoder = DecoderFactory().decoder_for('cdr', schema)
+    if decoder is None:
+        raise ValueError('mcap-ros2-support offers no decoder for it')
+    return decoder
 
 
 def read_messages(path: PathLike, topics: Iterable[str] | None = None
@@ -289,11 +326,11 @@ def read_messages(path: PathLike, topics: Iterable[str] | None = None
         return list(bag.messages(topics))
 
 
-def _keyed(index: int, scan: FileScan, messages: Iterator[Message]
-           ) -> Iterator[tuple[int, int, int, FileScan, Message]]:
+def _keyed(index: int, messages: Iterator[StoredMessage]
+           ) -> Iterator[tuple[int, int, int, StoredMessage]]:
     """Key one file's messages for the merge: log time, then file, then order in the file."""
-    for seq, msg in enumerate(messages):
-        yield msg.log_time, index, seq, scan, msg
+    for seq, stored in enumerate(messages):
+        yield stored.raw.log_time_ns, index, seq, stored
 
 
 def _zstd_decompress(path: Path, topic: str, data: bytes) -> bytes:

@@ -27,7 +27,7 @@ MCAP_MAGIC = b'\x89MCAP0\r\n'
 
 @dataclass
 class FileScan:
-    """What a scan of one MCAP file found (schemas, channels, metadata, damage)."""
+    """What a scan of one MCAP file found: schemas, channels, metadata, counts, times, damage."""
 
     path: Path
     profile: str = ''
@@ -35,6 +35,8 @@ class FileScan:
     channels: dict[int, Channel] = field(default_factory=dict)
     metadata: dict[str, dict[str, str]] = field(default_factory=dict)
     counts: dict[int, int] = field(default_factory=dict)
+    first_ns: int | None = None
+    last_ns: int | None = None
     complete: bool = False
     lost_bytes: int = 0
     warnings: list[str] = field(default_factory=list)
@@ -117,6 +119,10 @@ def file_messages(scan: FileScan, wanted: set[str] | None,
                     unknown[r.channel_id] = unknown.get(r.channel_id, 0) + 1
                     continue
                 scan.counts[r.channel_id] = scan.counts.get(r.channel_id, 0) + 1
+                if scan.first_ns is None or r.log_time < scan.first_ns:
+                    scan.first_ns = r.log_time
+                if scan.last_ns is None or r.log_time > scan.last_ns:
+                    scan.last_ns = r.log_time
                 if count_only or (wanted is not None and channel.topic not in wanted):
                     continue
                 heapq.heappush(heap, (r.log_time, seq, r))
