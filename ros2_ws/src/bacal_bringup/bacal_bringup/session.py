@@ -15,18 +15,15 @@ import time
 from typing import Any, Callable, Mapping
 
 from diagnostic_msgs.msg import DiagnosticArray
-from lifecycle_msgs.msg import State, Transition
-from lifecycle_msgs.srv import ChangeState, GetState
 import rclpy
-from rclpy.client import Client
 from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import String
 
-from bacal_bringup.graph import NodeCommand
+from bacal_bringup.activation import activate_drivers, ActivationError
+from bacal_bringup.graph import driver_configs, NodeCommand
 from bacal_bringup.progress import ProgressView
-from bacal_bringup.supervisor import (choose_domain_id, installed_executable, Supervisor,
-                                      SupervisorError)
+from bacal_bringup.supervisor import choose_domain_id, Supervisor, SupervisorError
 from bacal_core.files.truth import read_truth, TruthError
 from bacal_core.report.content import from_calibration, load_calibration, ReportError
 from bacal_core.report.render import write_report
@@ -34,12 +31,9 @@ from bacal_core.report.sections import summary_line
 from bacal_core.run import topics
 from bacal_core.run.status import RunStatus, StatusError
 from bacal_ros import qos
+from bacal_ros.host import HostError, installed_executable
 from bacal_ros.main import StopRequest
 from bacal_ros.qos import LATCHED
-
-#: The data topics the estimator decides on; the recorder must hear them from the first message.
-DATA_LISTENERS = {topics.ANGLE: ('bacal_recorder', 'bacal_estimator'),
-                  topics.SPECIFIC_FORCE: ('bacal_recorder', 'bacal_estimator')}
 
 
 class SessionError(RuntimeError):
@@ -79,13 +73,10 @@ STOP = Interrupt()
 def shipped_driver_configs() -> dict[str, Path]:
     """Return the drivers' installed parameter files (``turntable``, ``accel``)."""
     from ament_index_python.packages import get_package_share_directory
-    configs = {}
-    for key, package, name in (('turntable', 'bacal_turntable', 'turntable.yaml'),
-                               ('accel', 'bacal_accel', 'accel.yaml')):
-        path = Path(get_package_share_directory(package)) / 'config' / name
+    configs = driver_configs(get_package_share_directory)
+    for path in configs.values():
         if not path.is_file():
             raise SessionError(f'{path} is not installed; run ./bacal build')
-        configs[key] = path
     return configs
 
 
@@ -157,7 +148,7 @@ class RunSession:
         """Start one process of the graph."""
         try:
             self.supervisor.start(command.name, command.argv(self.lookup), command.stop_rank)
-        except SupervisorError as exc:
+        except (HostError, SupervisorError) as exc:
             raise SessionError(str(exc)) from None
         if command.node_name:
             self._child_of_node[command.node_name] = command.name
@@ -243,7 +234,7 @@ class RunSession:
 
     def activate_drivers(self, names: tuple[str, ...], timeout: float,
                          listeners: Mapping[str, tuple[str, ...]] | None = None) -> None:
-        """Bring lifecycle nodes to active: configure all (opens the ports), then activate.
+        """Bring the lifecycle drivers to active (`bacal_bringup.activation.activate_drivers`).
 
         Parameters
         ----------
@@ -252,70 +243,21 @@ class RunSession:
         timeout : float
             Wall seconds for each step.
         listeners : dict, optional
-            Topic → node names that must have subscribed to it before the drivers go active,
-            so that the recorder holds every message the estimator decides on (a replay of
-            the recording then reproduces the live run).
+            Topic → node names that must have subscribed to it before the drivers go active.
         """
-        clients = {}
-        deadline = time.monotonic() + timeout
-        for name in names:
-            get = self.node.create_client(GetState, f'/{name}/get_state')
-            change = self.node.create_client(ChangeState, f'/{name}/change_state')
-            while not (get.service_is_ready() and change.service_is_ready()):
-                if time.monotonic() > deadline:
-                    raise SessionError(f'lifecycle node /{name} did not come up within '
-                                       f'{timeout:g} s; see {self.out / "logs"}')
-                self.spin(0.1)
-            clients[name] = (get, change)
-        for name in names:
-            self._transition(name, *clients[name], Transition.TRANSITION_CONFIGURE,
-                             State.PRIMARY_STATE_INACTIVE, deadline)
-        deadline = time.monotonic() + timeout
-        for topic, nodes in (listeners or {}).items():
-            while True:
-                infos = self.node.get_subscriptions_info_by_topic(topic)
-                subscribed = {i.node_name for i in infos}
-                missing = [n for n in nodes if n not in subscribed]
-                if not missing:
-                    break
-                if time.monotonic() > deadline:
-                    raise SessionError(f'{", ".join(missing)} did not subscribe to {topic} '
-                                       f'within {timeout:g} s; see {self.out / "logs"}')
-                self.spin(0.1)
-        deadline = time.monotonic() + timeout
-        for name in names:
-            self._transition(name, *clients[name], Transition.TRANSITION_ACTIVATE,
-                             State.PRIMARY_STATE_ACTIVE, deadline)
-            self.view.message(f'{name}: active')
-        for get, change in clients.values():
-            self.node.destroy_client(get)
-            self.node.destroy_client(change)
-
-    def _transition(self, name: str, get: Client, change: Client, transition: int,
-                    goal: int, deadline: float) -> None:
-        state = self._call(get, GetState.Request(), deadline, name).current_state.id
-        if state == goal or (goal == State.PRIMARY_STATE_INACTIVE
-                             and state == State.PRIMARY_STATE_ACTIVE):
-            return
-        request = ChangeState.Request()
-        request.transition.id = transition
-        if not self._call(change, request, deadline, name).success:
-            child = self._child_of_node.get(name, name)
+        try:
+            activate_drivers(self.node, self.spin, names, timeout, listeners,
+                             on_active=lambda name: self.view.message(f'{name}: active'))
+        except ActivationError as exc:
+            logs = self.out / 'logs'
+            if not exc.driver:
+                raise SessionError(f'{exc}; see {logs}') from None
+            child = self._child_of_node.get(exc.driver, exc.driver)
             time.sleep(0.2)  # let the node's error line reach its log
             lines = [ln.strip() for ln in self.supervisor.log_tail(child, 5).splitlines()
                      if ln.strip()]
             last = f': {lines[-1]}' if lines else ''
-            what = 'configure' if transition == Transition.TRANSITION_CONFIGURE else 'activate'
-            raise SessionError(f'/{name} failed to {what}{last} (see '
-                               f'{self.out / "logs" / (child + ".log")})')
-
-    def _call(self, client: Client, request: Any, deadline: float, name: str) -> Any:
-        future = client.call_async(request)
-        while not future.done():
-            if time.monotonic() > deadline:
-                raise SessionError(f'/{name}: no answer from {client.srv_name}')
-            self.spin(0.05)
-        return future.result()
+            raise SessionError(f'{exc}{last} (see {logs / (child + ".log")})') from None
 
     def wait_for_calibration(self, timeout: float) -> Path:
         """Wait for the estimator's result and its ``calibration.yaml``; return the path."""

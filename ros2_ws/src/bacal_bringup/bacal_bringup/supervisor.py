@@ -13,14 +13,14 @@ Pure: no rclpy; times are monotonic wall-clock seconds.
 
 import ctypes
 from dataclasses import dataclass
-import fcntl
 import os
 from pathlib import Path
 import signal
 import subprocess
-import tempfile
 import time
-from typing import IO, Iterable, Mapping, Sequence
+from typing import IO, Iterable, Mapping
+
+from bacal_ros.host import DomainLease, HostError, RUN_DOMAIN_IDS
 
 
 PR_SET_PDEATHSIG = 1
@@ -36,20 +36,6 @@ def _interrupt_when_orphaned() -> None:
 
 class SupervisorError(RuntimeError):
     """A child cannot be started, or a domain id cannot be chosen; the message says which."""
-
-
-def installed_executable(package: str, executable: str) -> Path:
-    """Return where ``ros2 run package executable`` finds the executable (ament index)."""
-    from ament_index_python.packages import get_package_prefix, PackageNotFoundError
-    try:
-        prefix = Path(get_package_prefix(package))
-    except PackageNotFoundError:
-        raise SupervisorError(f'package {package} is not installed; run ./bacal build') from None
-    path = prefix / 'lib' / package / executable
-    if not (path.is_file() and os.access(path, os.X_OK)):
-        raise SupervisorError(f'{package}/{executable} is not installed at {path}; '
-                              'run ./bacal build')
-    return path
 
 
 @dataclass
@@ -154,65 +140,6 @@ class Supervisor:
         return '\n'.join(path.read_text(errors='replace').splitlines()[-lines:])
 
 
-#: Lock files of leased domain ids, ``<id>.lock``; shared by the test fixtures and the runs.
-DOMAIN_LOCK_DIR = Path(tempfile.gettempdir()) / 'bacal-ros-domains'
-#: Domain ids the runs (``bacal run``, ``bacal demo``) lease; the test fixtures lease 1..100.
-RUN_DOMAIN_IDS = range(101, 200)
-
-
-class DomainLease:
-    """A ROS_DOMAIN_ID held by a lock file, so concurrent demos and tests never share one.
-
-    The lock files are ``DOMAIN_LOCK_DIR/<id>.lock``; the lease is also a context manager that
-    releases the id on exit.
-
-    Parameters
-    ----------
-    candidates : sequence of int
-        Domain ids to try, in order from ``start``, wrapping around.
-    start : int
-        Index (modulo the number of candidates) of the first candidate tried, so that
-        concurrent users spread over the candidates instead of racing for the first.
-    """
-
-    def __init__(self, candidates: Sequence[int] = RUN_DOMAIN_IDS, start: int = 0) -> None:
-        self.handle: IO[str] | None = None
-        self.domain_id: int | None = None
-        DOMAIN_LOCK_DIR.mkdir(exist_ok=True)
-        for i in range(len(candidates)):
-            domain = candidates[(start + i) % len(candidates)]
-            handle = open(DOMAIN_LOCK_DIR / f'{domain}.lock', 'w')
-            try:
-                fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
-            except BlockingIOError:
-                handle.close()
-                continue
-            self.handle, self.domain_id = handle, domain
-            return
-        raise SupervisorError(f'every candidate ROS_DOMAIN_ID ({_describe(candidates)}) is '
-                              'held by another run or test')
-
-    def release(self) -> None:
-        """Give the domain id back."""
-        if self.handle is not None:
-            fcntl.flock(self.handle, fcntl.LOCK_UN)
-            self.handle.close()
-            self.handle = None
-
-    def __enter__(self) -> 'DomainLease':
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.release()
-
-
-def _describe(candidates: Sequence[int]) -> str:
-    """Name the candidate ids compactly: ``1..100`` for a range of step 1, else the list."""
-    if isinstance(candidates, range) and candidates.step == 1 and len(candidates) > 1:
-        return f'{candidates[0]}..{candidates[-1]}'
-    return ', '.join(str(c) for c in candidates)
-
-
 def choose_domain_id(env: Mapping[str, str]) -> tuple[int, DomainLease | None]:
     """Respect ROS_DOMAIN_ID if set (validated 0..232), else lease a free one (101..199)."""
     raw = env.get('ROS_DOMAIN_ID', '').strip()
@@ -226,7 +153,7 @@ def choose_domain_id(env: Mapping[str, str]) -> tuple[int, DomainLease | None]:
         return value, None
     try:
         lease = DomainLease(RUN_DOMAIN_IDS)
-    except SupervisorError as exc:
+    except HostError as exc:
         raise SupervisorError(f'{exc}; set ROS_DOMAIN_ID to choose one') from None
     assert lease.domain_id is not None
     return lease.domain_id, lease

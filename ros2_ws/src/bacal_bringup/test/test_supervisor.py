@@ -6,8 +6,8 @@ import time
 
 import pytest
 
-from bacal_bringup.supervisor import (choose_domain_id, DomainLease, installed_executable,
-                                      Supervisor, SupervisorError)
+from bacal_bringup.supervisor import choose_domain_id, Supervisor, SupervisorError
+from bacal_ros.host import DomainLease, HostError, installed_executable
 
 # A child that records when SIGINT reached it and exits ``delay`` seconds later.
 CHILD = r"""
@@ -114,31 +114,13 @@ def test_leased_domain_ids_are_exclusive():
         lease.release()
 
 
-def test_lease_starts_at_the_given_index_and_wraps_around():
-    # 200..202: leased by neither the test fixtures (1..100) nor the runs (101..199).
-    with DomainLease(range(200, 203), start=4) as first, \
-            DomainLease(range(200, 203), start=4) as second, \
-            DomainLease(range(200, 203), start=4) as third:
-        assert [first.domain_id, second.domain_id, third.domain_id] == [201, 202, 200]
-    assert first.handle is None and third.handle is None
-    with DomainLease(range(200, 203), start=1) as again:
-        assert again.domain_id == 201
-
-
-def test_lease_fails_when_every_candidate_is_held():
-    with DomainLease(range(200, 202)), DomainLease(range(200, 202)):
-        with pytest.raises(SupervisorError, match=r'every candidate ROS_DOMAIN_ID '
-                           r'\(200\.\.201\) is held by another run or test'):
-            DomainLease(range(200, 202))
-
-
 def test_installed_executable_is_where_ros2_run_looks():
     path = installed_executable('bacal_bringup', 'demo')
     assert path.parts[-3:] == ('lib', 'bacal_bringup', 'demo')
-    with pytest.raises(SupervisorError, match=r'package no_such_pkg is not installed; '
+    with pytest.raises(HostError, match=r'package no_such_pkg is not installed; '
                        r'run \./bacal build'):
         installed_executable('no_such_pkg', 'demo')
-    with pytest.raises(SupervisorError, match=r'bacal_bringup/no_such_exe is not installed at '
+    with pytest.raises(HostError, match=r'bacal_bringup/no_such_exe is not installed at '
                        r'.*/lib/bacal_bringup/no_such_exe; run \./bacal build'):
         installed_executable('bacal_bringup', 'no_such_exe')
 

@@ -1,7 +1,6 @@
 """Tests of the ``design`` command-line tool (plan accuracy, docs/method.md §6.4)."""
 
 import re
-import subprocess
 
 import pytest
 
@@ -36,10 +35,3 @@ def test_bad_step_is_one_line_and_status_1(capsys):
     err = capsys.readouterr().err
     assert err.count('\n') == 1
     assert err.startswith('design: half_range_deg=45 is not a whole number of step_deg=7')
-
-
-def test_installed_executable(executable):
-    done = subprocess.run([str(executable('bacal_estimator', 'design')), '--step-deg', '45'],
-                          capture_output=True, text=True, timeout=120)
-    assert done.returncode == 0, done.stderr
-    assert 'plan thesis: 12 positions' in done.stdout

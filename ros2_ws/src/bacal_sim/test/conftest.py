@@ -1,4 +1,7 @@
-"""Fixtures of the virtual-stand tests: scenario data to modify, quiet scenarios."""
+"""Fixtures of the virtual-stand tests: scenario data to modify, quiet scenarios.
+
+The process fixtures come from the bacal test plugin, ``bacal_ros.testing``.
+"""
 
 import copy
 from pathlib import Path
@@ -7,6 +10,8 @@ import pytest
 import yaml
 
 from bacal_sim.scenario import parse_scenario, Scenario
+
+pytest_plugins = ['bacal_ros.testing']
 
 SCENARIOS = Path(__file__).resolve().parents[1] / 'scenarios'
 

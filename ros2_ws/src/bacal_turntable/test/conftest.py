@@ -1,0 +1,3 @@
+"""The bacal test plugin (ROS domain per test, process fixtures), also under ``colcon test``."""
+
+pytest_plugins = ['bacal_ros.testing']
