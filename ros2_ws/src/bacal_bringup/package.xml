@@ -7,23 +7,25 @@
   <maintainer email="bacal@example.org">bacal developers</maintainer>
   <license>Apache-2.0</license>
 
+  <!-- the graph starts the executables of every package -->
   <exec_depend>bacal_turntable</exec_depend>
   <exec_depend>bacal_accel</exec_depend>
+  <exec_depend>bacal_recording</exec_depend>
+  <exec_depend>bacal_estimator</exec_depend>
+  <exec_depend>bacal_sim</exec_depend>
   <exec_depend>bacal_core</exec_depend>
   <exec_depend>bacal_ros</exec_depend>
-  <exec_depend>bacal_estimator</exec_depend>
-  <exec_depend>bacal_recording</exec_depend>
-  <exec_depend>bacal_sim</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>std_msgs</exec_depend>
+  <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>lifecycle_msgs</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>ament_index_python</exec_depend>
-  <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>launch</exec_depend>
   <exec_depend>launch_ros</exec_depend>
+  <exec_depend>ros2launch</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 

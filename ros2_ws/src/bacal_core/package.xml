@@ -11,8 +11,18 @@
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
+  <!-- pip-only rosdep keys: filterpy; mcap-ros2-support, which brings mcap and zstandard -->
+  <exec_depend>python3-filterpy-pip</exec_depend>
+  <exec_depend>mcap-ros2-support</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
+  <!-- the recordings of the tests are written and checked with the ROS serializer and rosbags -->
+  <test_depend>python3-rosbags-pip</test_depend>
+  <test_depend>rclpy</test_depend>
+  <test_depend>builtin_interfaces</test_depend>
+  <test_depend>diagnostic_msgs</test_depend>
+  <test_depend>sensor_msgs</test_depend>
+  <test_depend>std_msgs</test_depend>
 
   <export>
     <build_type>ament_python</build_type>
