@@ -23,8 +23,11 @@ setup(
     extras_require={'test': ['pytest']},
     entry_points={
         'console_scripts': [
+            'activate = bacal_bringup.activate:main',
             'demo = bacal_bringup.demo:main',
             'echo = bacal_bringup.echo:main',
+            'foxglove = bacal_bringup.foxglove_node:main',
+            'face = bacal_bringup.face_node:main',
             'monitor = bacal_bringup.monitor:main',
             'run = bacal_bringup.runner:main',
             'set_face = bacal_bringup.set_face:main',

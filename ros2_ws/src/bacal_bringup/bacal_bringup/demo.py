@@ -21,10 +21,10 @@ import time
 
 from rclpy.executors import ExternalShutdownException
 
-from bacal_bringup.graph import NodeCommand, stand_graph, STOP_FIRST
+from bacal_bringup.graph import (DATA_LISTENERS, demo_graph, DRIVER_NODES, virtual_stand,
+                                 VIRTUAL_STAND_FILE, VirtualStandFiles)
 from bacal_bringup.progress import ProgressView
-from bacal_bringup.session import (DATA_LISTENERS, RunSession, SessionError,
-                                   shipped_driver_configs, STOP)
+from bacal_bringup.session import RunSession, SessionError, shipped_driver_configs, STOP
 
 DEFAULT_SPEED = 40.0
 
@@ -58,14 +58,13 @@ def scenario_file(name: str | None) -> Path:
     return share / f'{name or "default"}.yaml'
 
 
-def sim_command(scenario: Path, speed: float, out: Path) -> NodeCommand:
-    """Return the virtual stand's command: ptys in ``out/tty``, truth to ``out/truth.yaml``."""
-    return NodeCommand('virtual_stand', 'bacal_sim', 'virtual_stand',
-                       extra_args=('--scenario', str(scenario), '--speed', repr(speed),
-                                   '--tty-dir', str(out / 'tty'),
-                                   '--truth-out', str(out / 'truth.yaml'),
-                                   '--params-out', str(out / 'stand.yaml')),
-                       stop_rank=STOP_FIRST)
+def virtual_stand_file() -> Path:
+    """Return the installed ``virtual_stand.yaml``: the virtual stand's stand parameters."""
+    from ament_index_python.packages import get_package_share_directory
+    path = Path(get_package_share_directory('bacal_bringup')) / 'config' / VIRTUAL_STAND_FILE
+    if not path.is_file():
+        raise SessionError(f'{path} is not installed; run ./bacal build')
+    return path
 
 
 def run_demo(args: argparse.Namespace) -> int:
@@ -85,21 +84,17 @@ def run_demo(args: argparse.Namespace) -> int:
     with RunSession(out, view) as session:
         view.message(f'bacal demo: ROS_DOMAIN_ID={session.domain_id}, speed {args.speed:g}x, '
                      f'scenario {scenario}, output {out}')
-        session.start(sim_command(scenario, args.speed, out))
-        ports = session.wait_for_paths({'turntable': out / 'tty' / 'turntable',
-                                        'accel': out / 'tty' / 'accel',
-                                        'stand parameters': out / 'stand.yaml'}, timeout=60.0)
-        for command in stand_graph(ports['stand parameters'], out,
-                                   str(ports['turntable']), str(ports['accel']),
-                                   use_sim_time=True, driver_configs=shipped_driver_configs()):
+        session.start(virtual_stand(scenario, args.speed, out))
+        files = VirtualStandFiles.of(out)
+        session.wait_for_paths(files.waited_for(), timeout=60.0)
+        for command in demo_graph(out, virtual_stand_file(), shipped_driver_configs()):
             session.start(command)
-        session.activate_drivers(('turntable_driver', 'accel_driver'), timeout=60.0,
-                                 listeners=DATA_LISTENERS)
+        session.activate_drivers(DRIVER_NODES, timeout=60.0, listeners=DATA_LISTENERS)
         t0 = time.monotonic()
         session.wait_for_calibration(timeout=args.timeout)
         wall = time.monotonic() - t0
         session.stop_graph()
-        truth = out / 'truth.yaml'
+        truth = files.truth
         if not truth.is_file():
             view.message(f'warning: the virtual stand wrote no truth ({truth}); the report '
                          'cannot compare the estimate with it')

@@ -1,20 +1,40 @@
-"""The node graph of a run, as commands: one place for what ``demo`` and ``run`` start.
+"""The node graph of a run, as commands: the one definition of what a run starts.
 
-Both start the same graph as separate processes — turntable driver, accelerometer driver,
-estimator, recorder — and the demo adds the virtual stand in front of it. The launch file
-``stand.launch.py`` starts the same nodes with the same parameters on a ROS install. Node
-parameters go on the command line (``--ros-args -p name:=value`` and ``--params-file``), exactly
-as ``ros2 run`` would pass them.
+``./bacal run``, ``./bacal demo`` and both launch files start this graph — turntable driver,
+accelerometer driver, estimator, recorder, and for the demo the virtual stand in front of it —
+with the same executables, node names, parameter files and parameters: the front doors start
+the commands as processes (``bacal_bringup.session``), the launch files turn them into
+``launch_ros`` actions (``bacal_bringup.launch_graph``). Node parameters go on the command line
+(``--ros-args -p name:=value`` and ``--params-file``), exactly as ``ros2 run`` would pass them.
 
-Pure: no rclpy. Executables are found by a lookup function (the ament index at run time).
+The drivers are never autostarted: they are configured and activated once the recorder and the
+estimator subscribe to the data topics (`DATA_LISTENERS`, ``bacal_bringup.activation``), so the
+recording holds every message the estimator decides on and a replay reproduces the live run.
+
+Pure: no rclpy. Executables and shared files are found by lookup functions (the ament index at
+run time).
 """
 
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
+from bacal_core.run import topics
+
 #: Stop ranks: the supervisor stops rank 0 first, the recorder (rank 1) last.
 STOP_FIRST, STOP_LAST = 0, 1
+#: The lifecycle drivers, in the order they are configured and activated.
+DRIVER_NODES = ('turntable_driver', 'accel_driver')
+#: The data topics the estimator decides on; the recorder must hear them from the first message.
+DATA_LISTENERS = {topics.ANGLE: ('bacal_recorder', 'bacal_estimator'),
+                  topics.SPECIFIC_FORCE: ('bacal_recorder', 'bacal_estimator')}
+#: ``driver_configs`` key → (package, file in its ``config/``): each driver's shipped parameters.
+DRIVER_CONFIGS = {'turntable': ('bacal_turntable', 'turntable.yaml'),
+                  'accel': ('bacal_accel', 'accel.yaml')}
+#: The virtual stand's stand parameter file, in bacal_bringup's ``config/``.
+VIRTUAL_STAND_FILE = 'virtual_stand.yaml'
+#: Wall seconds the activator waits for each step (nodes up, subscriptions, transitions).
+ACTIVATION_TIMEOUT_S = 60.0
 
 
 @dataclass(frozen=True)
@@ -29,6 +49,7 @@ class NodeCommand:
     extra_args: tuple[str, ...] = ()
     stop_rank: int = STOP_FIRST
     node_name: str = ''
+    lifecycle: bool = False
 
     def argv(self, lookup: Callable[[str, str], Path]) -> list[str]:
         """Return the command line, with the executable found by ``lookup(pkg, exe)``."""
@@ -43,6 +64,28 @@ class NodeCommand:
         return args
 
 
+@dataclass(frozen=True)
+class VirtualStandFiles:
+    """What the virtual stand creates in a demo's run directory (the graph needs them)."""
+
+    turntable_port: Path
+    accel_port: Path
+    stand_file: Path
+    truth: Path
+
+    @classmethod
+    def of(cls, out: Path) -> 'VirtualStandFiles':
+        """Return the files of run directory ``out``: ptys in ``tty/``, ``stand.yaml``."""
+        out = Path(out)
+        return cls(out / 'tty' / 'turntable', out / 'tty' / 'accel', out / 'stand.yaml',
+                   out / 'truth.yaml')
+
+    def waited_for(self) -> dict[str, Path]:
+        """Return the files the graph cannot start without, by what they are."""
+        return {'turntable': self.turntable_port, 'accel': self.accel_port,
+                'stand parameters': self.stand_file}
+
+
 def ros_value(value: Any) -> str:
     """Format a parameter value for ``-p name:=value`` (YAML syntax, as rcl parses it)."""
     if isinstance(value, bool):
@@ -55,16 +98,19 @@ def ros_value(value: Any) -> str:
     return text if text and all(c.isalnum() or c in '/._-' for c in text) else repr(text)
 
 
-def _with(first: Path | None, files: tuple[Path, ...]) -> tuple[Path, ...]:
-    return files if first is None else (Path(first), *files)
+def driver_configs(share: Callable[[str], Path]) -> dict[str, Path]:
+    """Return the drivers' shipped parameter files, ``share(package)`` being its share dir."""
+    return {key: Path(share(package)) / 'config' / name
+            for key, (package, name) in DRIVER_CONFIGS.items()}
 
 
 def stand_graph(params_file: Path, output_dir: Path, turntable_port: str | None,
                 accel_port: str | None, use_sim_time: bool,
                 estimator_parameters: dict[str, Any] | None = None,
-                driver_configs: dict[str, Path] | None = None) -> list[NodeCommand]:
+                driver_configs: dict[str, Path] | None = None,
+                base_params: Path | None = None) -> list[NodeCommand]:
     """
-    Return the four nodes of a run, recorder first so it sees every message from the start.
+    Return the nodes of a run, recorder first so it sees every message from the start.
 
     Parameters
     ----------
@@ -82,26 +128,79 @@ def stand_graph(params_file: Path, output_dir: Path, turntable_port: str | None,
     driver_configs : dict, optional
         ``turntable``/``accel`` → the driver's shipped parameter file, read before
         ``params_file`` (so the stand file and the ports given here override it).
+    base_params : Path, optional
+        A parameter file every node reads before ``params_file`` (the demo's
+        ``virtual_stand.yaml`` under the scenario's stand file).
     """
     common = {'use_sim_time': use_sim_time}
-    files = (Path(params_file),)
+    files = _with(base_params, (Path(params_file),))
     configs = driver_configs or {}
     table = {} if turntable_port is None else {'port': turntable_port}
     accel = {} if accel_port is None else {'port': accel_port}
     return [
         NodeCommand('recorder', 'bacal_recording', 'recorder', params_files=files,
-                    parameters={**common, 'output_dir': str(Path(output_dir) / 'recording')},
+                    parameters={**common, 'output_dir': str(Path(output_dir) / 'recording'),
+                                'stand_params_file': str(Path(params_file).resolve())},
                     stop_rank=STOP_LAST, node_name='bacal_recorder'),
+        # the long-lived owner of /bacal/run/face: operators and set_face set its parameter
+        NodeCommand('face', 'bacal_bringup', 'face', parameters=common,
+                    node_name=topics.FACE_OWNER.lstrip('/')),
         NodeCommand('turntable', 'bacal_turntable', 'turntable_driver',
                     params_files=_with(configs.get('turntable'), files),
                     parameters={**common, **table, 'autostart': False},
-                    node_name='turntable_driver'),
+                    node_name=DRIVER_NODES[0], lifecycle=True),
         NodeCommand('accel', 'bacal_accel', 'accel_driver',
                     params_files=_with(configs.get('accel'), files),
                     parameters={**common, **accel, 'autostart': False},
-                    node_name='accel_driver'),
+                    node_name=DRIVER_NODES[1], lifecycle=True),
         NodeCommand('estimator', 'bacal_estimator', 'estimator', params_files=files,
                     parameters={**common, 'output_dir': str(output_dir),
                                 **(estimator_parameters or {})},
                     node_name='bacal_estimator'),
     ]
+
+
+def virtual_stand(scenario: Path, speed: float, out: Path) -> NodeCommand:
+    """Return the virtual stand's command: ptys, truth and stand file as `VirtualStandFiles`."""
+    files = VirtualStandFiles.of(out)
+    return NodeCommand('virtual_stand', 'bacal_sim', 'virtual_stand',
+                       extra_args=('--scenario', str(scenario), '--speed', repr(float(speed)),
+                                   '--tty-dir', str(files.turntable_port.parent),
+                                   '--truth-out', str(files.truth),
+                                   '--params-out', str(files.stand_file)),
+                       node_name='virtual_stand')
+
+
+def demo_graph(out: Path, virtual_stand_file: Path,
+               driver_configs: dict[str, Path] | None = None) -> list[NodeCommand]:
+    """
+    Return the run graph of a demo, started once the virtual stand's files exist.
+
+    Parameters
+    ----------
+    out : Path
+        Run directory of the demo (the virtual stand's ``tty/`` and ``stand.yaml`` are there).
+    virtual_stand_file : Path
+        The installed ``virtual_stand.yaml``; the scenario's ``stand.yaml`` is read over it.
+    driver_configs : dict, optional
+        As for `stand_graph`.
+    """
+    files = VirtualStandFiles.of(out)
+    return stand_graph(files.stand_file, out, str(files.turntable_port), str(files.accel_port),
+                       use_sim_time=True, driver_configs=driver_configs,
+                       base_params=virtual_stand_file)
+
+
+def activator(timeout_s: float = ACTIVATION_TIMEOUT_S) -> NodeCommand:
+    """Return the command that activates the drivers once `DATA_LISTENERS` subscribed.
+
+    The front doors do this step in-process (``RunSession.activate_drivers``); under launch this
+    one-shot process does it (``ros2 run bacal_bringup activate``).
+    """
+    return NodeCommand('activate', 'bacal_bringup', 'activate',
+                       extra_args=('--timeout', repr(float(timeout_s))),
+                       node_name='bacal_activate')
+
+
+def _with(first: Path | None, files: tuple[Path, ...]) -> tuple[Path, ...]:
+    return files if first is None else (Path(first), *files)

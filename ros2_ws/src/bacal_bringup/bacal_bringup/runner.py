@@ -12,9 +12,10 @@ on the real serial ports, with the system clock. The operator is guided on the t
 4. when the estimator publishes the calibration: the graph stops (recorder last) and the report
    is written.
 
-The level readings go to the estimator's ``level_arcsec`` parameter through the
-``rcl_interfaces/srv/SetParameters`` service; the face goes on ``/bacal/run/face``. Ctrl-C stops
-every process, the recorder last, and keeps the recording.
+The level readings go to the estimator's ``level_arcsec`` parameter and the face to the face
+node's ``face`` parameter (which publishes it, latched, on ``/bacal/run/face``), both through
+the ``rcl_interfaces/srv/SetParameters`` service. Ctrl-C stops every process, the recorder
+last, and keeps the recording.
 """
 
 import argparse
@@ -27,17 +28,16 @@ from typing import Callable
 
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
+from rclpy.client import Client
 from rclpy.executors import ExternalShutdownException
-from std_msgs.msg import UInt8
 import yaml
 
-from bacal_bringup.graph import stand_graph
+from bacal_bringup.face_node import face_request, SERVICE as FACE_SERVICE
+from bacal_bringup.graph import DATA_LISTENERS, DRIVER_NODES, stand_graph
 from bacal_bringup.progress import ProgressView
-from bacal_bringup.session import (DATA_LISTENERS, RunSession, SessionError,
-                                   shipped_driver_configs, STOP)
+from bacal_bringup.session import RunSession, SessionError, shipped_driver_configs, STOP
 from bacal_core.run import topics
 from bacal_core.run.status import RunStatus
-from bacal_ros.qos import LATCHED
 
 ESTIMATOR_NODE = '/bacal_estimator'
 
@@ -90,40 +90,44 @@ class Operator:
     def __init__(self, session: RunSession, ask: Callable[[str], str] = input) -> None:
         self.session = session
         self.ask = ask
-        self.face_pub = session.node.create_publisher(UInt8, topics.FACE, LATCHED)
         self.params = session.node.create_client(SetParameters,
                                                  f'{ESTIMATOR_NODE}/set_parameters')
+        self.face_owner = session.node.create_client(SetParameters, FACE_SERVICE)
         self.levels = [math.nan, math.nan]
         self.face = 0
 
     def publish_face(self, face: int) -> None:
-        """Publish the face on /bacal/run/face (transient local)."""
+        """Set the face on the face node, which publishes it on /bacal/run/face (latched)."""
         self.face = face
-        self.face_pub.publish(UInt8(data=face))
+        self._set(self.face_owner, face_request(face), f'face {face}')
         self.session.view.message(f'face {face} published on {topics.FACE}')
 
     def set_level(self, face: int, value: float) -> None:
         """Set λ of ``face`` in the estimator's ``level_arcsec`` [λ₁, λ₂]."""
         self.levels[face - 1] = value
         known = [0.0 if math.isnan(v) else v for v in self.levels]
-        deadline = time.monotonic() + 30.0
-        while not self.params.service_is_ready():
-            if time.monotonic() > deadline:
-                raise SessionError(f'{ESTIMATOR_NODE}/set_parameters is not available; is the '
-                                   'estimator running?')
-            self.session.spin(0.1)
         request = SetParameters.Request()
         request.parameters = [Parameter(name='level_arcsec', value=ParameterValue(
             type=ParameterType.PARAMETER_DOUBLE_ARRAY, double_array_value=known))]
-        future = self.params.call_async(request)
+        self._set(self.params, request, f'level_arcsec={known}')
+        self.session.view.message(f'level_arcsec set to {known} on {ESTIMATOR_NODE}')
+
+    def _set(self, client: Client, request: SetParameters.Request, what: str) -> None:
+        """Call a node's ``set_parameters`` within 30 s; SessionError unless it accepts."""
+        node = client.srv_name.rsplit('/', 1)[0]
+        deadline = time.monotonic() + 30.0
+        while not client.service_is_ready():
+            if time.monotonic() > deadline:
+                raise SessionError(f'{client.srv_name} is not available; is {node} running?')
+            self.session.spin(0.1)
+        future = client.call_async(request)
         while not future.done():
             if time.monotonic() > deadline:
-                raise SessionError(f'{ESTIMATOR_NODE} did not answer set_parameters')
+                raise SessionError(f'{node} did not answer set_parameters')
             self.session.spin(0.05)
         result = future.result().results[0]
         if not result.successful:
-            raise SessionError(f'the estimator rejected level_arcsec={known}: {result.reason}')
-        self.session.view.message(f'level_arcsec set to {known} on {ESTIMATOR_NODE}')
+            raise SessionError(f'{node} rejected {what}: {result.reason}')
 
     def mount(self, face: int) -> None:
         """Guide the (re-)mount on ``face``: level reading, parameter, face message."""
@@ -162,7 +166,7 @@ def run(args: argparse.Namespace) -> int:
                                    estimator_parameters={'drive_table': bool(args.drive)},
                                    driver_configs=shipped):
             session.start(command)
-        session.activate_drivers(('turntable_driver', 'accel_driver'), timeout=60.0,
+        session.activate_drivers(DRIVER_NODES, timeout=60.0,
                                  listeners=DATA_LISTENERS)
         session.wait_for_data(timeout=args.link_timeout)
         operator = Operator(session)

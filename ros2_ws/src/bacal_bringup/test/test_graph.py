@@ -2,7 +2,8 @@
 
 from pathlib import Path
 
-from bacal_bringup.graph import ros_value, stand_graph, STOP_LAST
+from bacal_bringup.graph import (activator, DATA_LISTENERS, demo_graph, DRIVER_NODES, ros_value,
+                                 stand_graph, STOP_LAST, virtual_stand, VirtualStandFiles)
 
 
 def lookup(package: str, executable: str) -> Path:
@@ -11,8 +12,8 @@ def lookup(package: str, executable: str) -> Path:
 
 def test_recorder_is_started_first_and_stopped_last():
     nodes = stand_graph(Path('/s.yaml'), Path('/run'), '/dev/ttyA', '/dev/ttyB', True)
-    assert [n.name for n in nodes] == ['recorder', 'turntable', 'accel', 'estimator']
-    assert [n.stop_rank for n in nodes] == [STOP_LAST, 0, 0, 0]
+    assert [n.name for n in nodes] == ['recorder', 'face', 'turntable', 'accel', 'estimator']
+    assert [n.stop_rank for n in nodes] == [STOP_LAST, 0, 0, 0, 0]
 
 
 def test_command_lines_are_those_ros2_run_would_get():
@@ -27,9 +28,36 @@ def test_command_lines_are_those_ros2_run_would_get():
     estimator = nodes['estimator'].argv(lookup)
     assert 'output_dir:=/run' in estimator and 'drive_table:=true' in estimator
     assert 'output_dir:=/run/recording' in nodes['recorder'].argv(lookup)
+    # the recorder stores this file, whatever else launch passes with --params-file
+    assert 'stand_params_file:=/s.yaml' in nodes['recorder'].argv(lookup)
+    assert nodes['face'].argv(lookup) == ['/opt/bacal_bringup/face', '--ros-args',
+                                          '-p', 'use_sim_time:=false']
 
 
 def test_parameter_values_use_yaml_syntax():
     assert ros_value([0.1, -0.2]) == '[0.1, -0.2]'
     assert ros_value('socket://host:5000') == "'socket://host:5000'"
     assert ros_value(3) == '3'
+
+
+def test_drivers_are_lifecycle_nodes_activated_by_the_activator():
+    nodes = {n.name: n for n in stand_graph(Path('/s.yaml'), Path('/run'), None, None, False)}
+    drivers = [n for n in nodes.values() if n.lifecycle]
+    assert tuple(n.node_name for n in drivers) == DRIVER_NODES
+    assert all(n.parameters['autostart'] is False for n in drivers)
+    assert activator(12.0).argv(lookup) == ['/opt/bacal_bringup/activate', '--timeout', '12.0']
+    listeners = {n for names in DATA_LISTENERS.values() for n in names}
+    assert listeners <= {n.node_name for n in nodes.values()}
+
+
+def test_demo_graph_reads_the_virtual_stand_file_under_the_scenario_stand_file():
+    out = Path('/demo')
+    files = VirtualStandFiles.of(out)
+    sim = virtual_stand(Path('/s/short.yaml'), 100, out).argv(lookup)
+    for path in (files.turntable_port.parent, files.truth, files.stand_file):
+        assert str(path) in sim
+    nodes = {n.name: n for n in demo_graph(out, Path('/share/virtual_stand.yaml'))}
+    assert nodes['estimator'].params_files == (Path('/share/virtual_stand.yaml'),
+                                               files.stand_file)
+    assert nodes['turntable'].parameters['port'] == str(files.turntable_port)
+    assert all(n.parameters['use_sim_time'] is True for n in nodes.values())

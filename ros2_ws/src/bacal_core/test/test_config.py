@@ -12,7 +12,8 @@ from bacal_core.run.config import (format_parameter_file, group_names, GROUPS,
 from bacal_core.run.settings import RunSettings
 from bacal_core.units import ARCSEC
 
-STAND_YAML = Path(__file__).resolve().parents[2] / 'bacal_bringup' / 'config' / 'stand.yaml'
+STAND_YAML = (Path(__file__).resolve().parents[2] / 'bacal_bringup' / 'config'
+              / 'virtual_stand.yaml')
 REQUIRED = {'delta_arcsec': 25.0, 'g_local_mps2': 9.8192, 'level_arcsec': [0.3, -0.2]}
 
 

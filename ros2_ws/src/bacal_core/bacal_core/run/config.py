@@ -2,12 +2,12 @@
 
 The estimator node declares its ROS 2 parameters from :data:`PARAMETERS` (descriptors with
 description, unit, range, read-only flag) and the replay tool parses the same ROS 2 parameter
-file (``bacal_bringup/config/stand.yaml``) with :func:`load_parameter_file`, so both read the
-same names with the same checks; :func:`format_parameter_file` writes that file (the virtual
-stand's for its scenario too). Each parameter's ``group`` (`GROUPS`) says what it configures, and
-:class:`StandConfig` turns the values into the method's inputs: the `Stand`, the run settings and
-plan (the ``run`` group, which replay compares with the live run's), the estimator options and the
-consider priors.
+file (shape of ``bacal_bringup/config/virtual_stand.yaml``) with :func:`load_parameter_file`,
+so both read the same names with the same checks; :func:`format_parameter_file` writes that file
+(the virtual stand's for its scenario too). Each parameter's ``group`` (`GROUPS`) says what it
+configures, and :class:`StandConfig` turns the values into the method's inputs: the `Stand`, the
+run settings and plan (the ``run`` group, which replay compares with the live run's), the
+estimator options and the consider priors.
 
 Pure module: no rclpy. Types follow ROS 2 parameter typing: a ``double`` must be written as a
 float (``45.0``, not ``45``), as rclpy would refuse the integer.
@@ -79,6 +79,11 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
           'of a dwell mean, ug', unit='ug', low=0.0, high=1000.0, group='run'),
     _spec('reorder_horizon_s', 'double', 1.0, 'how far both data streams must be past a '
           'message before it is processed, s', unit='s', low=0.0, high=60.0, group='run'),
+    _spec('second_reading_tolerance_arcsec', 'double', 0.0, 'table read by the operator '
+          '(turntable protocol bacal-display/1): each dwell waits for the reading typed when '
+          'its averaging ends and is rejected when it differs from the first by more than this, '
+          'arcsec; 0: the table has a data link (no second reading)', unit='arcsec', low=0.0,
+          high=3600.0, group='run'),
     # plan
     _spec('plan', 'string', 'thesis', "run plan: 'thesis' (each angle once) or "
           "'time_symmetric' (forward and back, every angle twice)", choices=PLAN_NAMES,
@@ -236,7 +241,7 @@ class StandConfig:
             missing.append("chi_arcsec (chi_mode is 'fixed')")
         if missing:
             raise StandConfigError(f'required stand parameter(s) not set: {", ".join(missing)} '
-                                   '(see bacal_bringup/config/stand.yaml)')
+                                   '(see bacal_bringup/config/virtual_stand.yaml)')
         values = {}
         for spec in PARAMETERS:
             value = given.get(spec.name)

@@ -1,15 +1,19 @@
-# Stand parameters of the bacal estimator (docs/interface.md §2), read by the estimator node
-# (--ros-args --params-file stand.yaml) and by `./bacal replay BAG --params-file stand.yaml`.
+# The virtual stand's stand parameters: the stand file of `./bacal demo` and demo.launch.py, read
+# by every node under the stand file the virtual stand writes for its scenario (which sets the
+# scenario's attested quantities and plan over these). Every parameter of the estimator is here
+# with a comment (docs/interface.md §2); the values of delta_arcsec, g_local_mps2 and level_arcsec
+# are what the default scenario tells the estimator, NOT a real stand's. For the real stand copy
+# this file, enter the attested values and give it to `./bacal run --config STAND.yaml` or to
+# `ros2 launch bacal_bringup stand.launch.py params_file:=STAND.yaml`.
 # The section key is the node name; rename it to '/**' to give the same values to every node.
 # ROS 2 typing: write floats with a decimal point (45.0, not 45), or the node refuses them.
-# Values here are the virtual stand's; on the real stand enter the attested ones.
 bacal_estimator:
   ros__parameters:
     # --- stand (must be known; docs/method.md §1.6, §3.2) ---
     gamma_deg: 45.0                 # nominal angle between each face trace and the table axis, deg
-    delta_arcsec: 25.0              # attested Delta: horizontal angle between faces minus 2 gamma, arcsec
-    g_local_mps2: 9.8192            # local gravity from the gravimetric survey, m/s^2 (St Petersburg)
-    level_arcsec: [0.0, 0.0]        # [lambda_1, lambda_2] face-3 level readings per set-up, arcsec; settable during the run
+    delta_arcsec: 25.3              # attested Delta: horizontal angle between faces minus 2 gamma, arcsec
+    g_local_mps2: 9.81921           # local gravity from the gravimetric survey, m/s^2 (St Petersburg)
+    level_arcsec: [0.1, -0.2]       # [lambda_1, lambda_2] face-3 level readings per set-up, arcsec; settable during the run
     chi_mode: estimate              # axis elevation chi: 'estimate' (biases continuous) or 'fixed' (per-face biases)
     chi_arcsec: 0.0                 # attested chi, arcsec; required when chi_mode is 'fixed', unused otherwise
     # --- dwell detection ---
@@ -23,6 +27,7 @@ bacal_estimator:
     variance_alpha: 0.0001          # false-rejection probability of the window-variance test per channel
     noise_floor_ug: 0.5             # flicker floor B of the block's Allan deviation, added as B^2 to each dwell's variance, ug
     reorder_horizon_s: 1.0          # both streams must be this far past a message before it is used, s
+    second_reading_tolerance_arcsec: 0.0  # display-only table (driver protocol bacal-display/1): reject a dwell whose end reading differs from its first by more, arcsec (e.g. 2.0); 0: the table has a data link
     # --- plan ---
     plan: thesis                    # 'thesis' (0 +-45 and 180 +-45, each once) or 'time_symmetric'
     plan_step_deg: 15.0             # step between positions, deg

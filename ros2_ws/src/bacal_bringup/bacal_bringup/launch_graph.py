@@ -1,0 +1,147 @@
+"""The run graph (``bacal_bringup.graph``) as ``launch`` actions, for the two launch files.
+
+`node_action` turns one `NodeCommand` into a ``launch_ros`` ``Node`` (``LifecycleNode`` for a
+driver) with the same executable, node name, parameter files (in order) and parameters as the
+front doors pass on the command line. The graph's guarantees hold under launch too: the drivers
+are activated by the ``activate`` process once the recorder and the estimator listen
+(`activator_actions`); a graph node that exits ends the launch (as a dead child ends
+``./bacal run``); the recorder gets the longest SIGINT-to-SIGTERM time, and itself keeps
+recording after a stop request until the data publishers have left (its ``stop_grace_s``).
+
+``launch`` and ``launch_ros`` are imported inside the functions: they exist only where
+``ros2 launch`` runs, and the rest of the package (and its tests) must not need them.
+"""
+
+from pathlib import Path
+from typing import Any, Callable, Iterable
+
+from bacal_bringup.graph import NodeCommand, STOP_LAST
+
+#: Seconds from launch's SIGINT to its SIGTERM, and on to SIGKILL, for the recorder (its
+#: ``stop_grace_s`` and the recording's finish must fit) and for every other node.
+RECORDER_SIGTERM_S, RECORDER_SIGKILL_S = 20.0, 10.0
+NODE_SIGTERM_S, NODE_SIGKILL_S = 5.0, 5.0
+#: Wall seconds a demo launch waits for the virtual stand's ptys and stand file.
+FILES_TIMEOUT_S = 60.0
+FILES_POLL_S = 0.2
+
+
+class LaunchArgumentError(RuntimeError):
+    """A launch argument is missing or wrong; launch prints the message as one line."""
+
+
+def share(package: str) -> Path:
+    """Return a package's installed share directory (the ament index)."""
+    from ament_index_python.packages import get_package_share_directory
+    return Path(get_package_share_directory(package))
+
+
+def argument(context: Any, name: str) -> str:
+    """Return the value of launch argument ``name`` in ``context``."""
+    from launch.substitutions import LaunchConfiguration
+    return LaunchConfiguration(name).perform(context)
+
+
+def flag(context: Any, name: str) -> bool:
+    """Return a ``true``/``false`` launch argument; LaunchArgumentError for anything else."""
+    text = argument(context, name).strip().lower()
+    if text not in ('true', 'false'):
+        raise LaunchArgumentError(f'{name}:={text} must be true or false')
+    return text == 'true'
+
+
+def stand_file(context: Any, launch_file: str, name: str = 'params_file') -> Path:
+    """Return the stand parameter file of argument ``name``; refuse a launch without one."""
+    text = argument(context, name).strip()
+    if not text:
+        raise LaunchArgumentError(f'{launch_file}: no stand file: give {name}:=STAND.yaml, the '
+                                  "stand's attested delta_arcsec, g_local_mps2, level_arcsec")
+    path = Path(text).expanduser().resolve()
+    if not path.is_file():
+        raise LaunchArgumentError(f'{launch_file}: {name}:={text}: no such file')
+    return path
+
+
+def _shutdown(reason: str) -> Any:
+    from launch.actions import EmitEvent
+    from launch.events import Shutdown
+    return EmitEvent(event=Shutdown(reason=reason))
+
+
+def _end_launch(reason: Callable[[int], str | None]) -> Callable[[Any, Any], list[Any]]:
+    """Return an ``on_exit`` handler: shut the launch down with ``reason(returncode)``.
+
+    Nothing when ``reason`` gives None or when launch is shutting down already (a second
+    Shutdown event makes launch_ros log an error).
+    """
+    def on_exit(event: Any, context: Any) -> list[Any]:
+        text = reason(event.returncode)
+        return [] if text is None or context.is_shutdown else [_shutdown(text)]
+
+    return on_exit
+
+
+def node_action(command: NodeCommand, end_launch_on_exit: bool = True) -> Any:
+    """Return the ``launch_ros`` action that starts ``command`` as ``ros2 run`` would.
+
+    Parameters
+    ----------
+    command : NodeCommand
+        One process of the graph.
+    end_launch_on_exit : bool
+        Shut the whole launch down when this process exits (a graph node that dies ends the
+        run, as under ``./bacal run``).
+    """
+    from launch_ros.actions import LifecycleNode, Node
+    last = command.stop_rank == STOP_LAST
+    options: dict[str, Any] = {
+        'package': command.package, 'executable': command.executable, 'output': 'screen',
+        'parameters': [*(str(p) for p in command.params_files),
+                       *([dict(command.parameters)] if command.parameters else [])],
+        'arguments': list(command.extra_args),
+        'sigterm_timeout': str(RECORDER_SIGTERM_S if last else NODE_SIGTERM_S),
+        'sigkill_timeout': str(RECORDER_SIGKILL_S if last else NODE_SIGKILL_S)}
+    if end_launch_on_exit:
+        options['on_exit'] = _end_launch(lambda code: f'{command.name} exited with status {code}')
+    if command.lifecycle:
+        return LifecycleNode(name=command.node_name, namespace='', **options)
+    if command.node_name:
+        options['name'] = command.node_name
+    return Node(**options)
+
+
+def activator_actions(command: NodeCommand) -> list[Any]:
+    """Return the activator's action and the handler that ends the launch if it fails."""
+    from launch.actions import RegisterEventHandler
+    from launch.event_handlers import OnProcessExit
+    action = node_action(command, end_launch_on_exit=False)
+    on_exit = _end_launch(
+        lambda code: None if code == 0 else f'{command.name} exited with status {code}')
+    return [action, RegisterEventHandler(OnProcessExit(target_action=action, on_exit=on_exit))]
+
+
+def graph_actions(commands: Iterable[NodeCommand], activate: NodeCommand) -> list[Any]:
+    """Return the actions of a run graph and of its activator."""
+    return [*(node_action(c) for c in commands), *activator_actions(activate)]
+
+
+def when_files_exist(paths: dict[str, Path], then: Callable[[], list[Any]],
+                     timeout_s: float = FILES_TIMEOUT_S) -> Any:
+    """Return an action that runs ``then()``'s actions once every path exists.
+
+    Polls every `FILES_POLL_S` seconds without blocking launch; ends the launch with one line
+    naming the missing files after ``timeout_s``.
+    """
+    from launch.actions import OpaqueFunction, TimerAction
+    polls = max(1, int(timeout_s / FILES_POLL_S))
+
+    def poll(context: Any, left: int) -> list[Any]:
+        missing = [k for k, p in paths.items() if not Path(p).exists()]
+        if not missing:
+            return then()
+        if left <= 0:
+            return [_shutdown(f'{", ".join(missing)} did not appear within {timeout_s:g} s')]
+        return [TimerAction(period=FILES_POLL_S, actions=[
+            OpaqueFunction(function=poll, args=[left - 1])])]
+
+    return OpaqueFunction(function=poll, args=[polls])
