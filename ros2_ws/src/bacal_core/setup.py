@@ -3,7 +3,8 @@ from setuptools import find_packages, setup
 package_name = 'bacal_core'
 
 # One file for two installers: colcon (ament_python, ROS 2 Jazzy) and plain pip into a venv
-# without ROS, where the console commands are bacal-replay, bacal-report and bacal-design.
+# without ROS, where the console commands are bacal-replay, bacal-report, bacal-design and
+# bacal-info.
 setup(
     name=package_name,
     version='0.1.0',
@@ -27,6 +28,7 @@ setup(
             'bacal-replay = bacal_core.tools.replay:main',
             'bacal-report = bacal_core.tools.report:main',
             'bacal-design = bacal_core.tools.design:main',
+            'bacal-info = bacal_core.tools.info:main',
         ],
     },
 )

@@ -17,13 +17,15 @@ setup(
     zip_safe=True,
     maintainer='bacal developers',
     maintainer_email='bacal@example.org',
-    description='Recorder and player nodes of bacal runs (rosbag2 directories, MCAP).',
+    description='Recorder and player nodes of bacal runs (rosbag2 directories, MCAP), and '
+                'info on any rosbag2 recording.',
     license='Apache-2.0',
     extras_require={'test': ['pytest']},
     entry_points={
         'console_scripts': [
             'recorder = bacal_recording.recorder_node:main',
             'play = bacal_recording.play_node:main',
+            'info = bacal_core.tools.info:main',
         ],
     },
 )

@@ -48,7 +48,8 @@ def playback_qos(info: TopicInfo) -> QoSProfile:
 
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(prog='play', description=__doc__.split('\n')[0])
-    parser.add_argument('bag', help='rosbag2 directory or .mcap file')
+    parser.add_argument('bag', help='rosbag2 recording: directory (MCAP or sqlite3, split or '
+                        'not), or a .mcap or .db3 file')
     parser.add_argument('--speed', type=float, default=1.0,
                         help='playback speed, multiple of the recorded rate (default 1)')
     parser.add_argument('--topics', nargs='+', default=None,

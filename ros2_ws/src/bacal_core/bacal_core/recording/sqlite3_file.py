@@ -136,11 +136,10 @@ class Sqlite3File:
             stored = [(enc, text) for enc, text in stored if text]
             if stored:
                 encoding, text = stored[0]
-                found = (Schema(0, type_name, encoding, text.encode()), '')
+                found = (_schema(type_name, encoding, text), '')
             else:
                 try:
-                    text = message_definition(type_name)
-                    found = (Schema(0, type_name, 'ros2msg', text.encode()), '')
+                    found = (_schema(type_name, 'ros2msg', message_definition(type_name)), '')
                 except ValueError as exc:
                     found = (None, f'the file stores no definition of it and none is installed '
                                    f'({exc})')
@@ -160,3 +159,7 @@ class Sqlite3File:
             if rows and rows[0][0]:
                 out['ROS_DISTRO'] = str(rows[0][0])
         return {'rosbag2': out} if out else {}
+
+
+def _schema(type_name: str, encoding: str, text: str) -> Schema:
+    return Schema(id=0, name=type_name, encoding=encoding, data=text.encode())

@@ -1,7 +1,8 @@
 """Re-estimate a recorded run: ``./bacal replay BAG --params-file STAND.yaml --output CAL.yaml``.
 
-The recording (a rosbag2 directory or a bare ``.mcap``, read with ``bacal_core.recording.reader``)
-goes through the same run logic and the same method as the live estimator node. Parameters, lowest
+The recording (any rosbag2 recording: MCAP or sqlite3 storage, split or not, with or without
+metadata.yaml, or a bare ``.mcap``/``.db3`` file, read with ``bacal_core.recording.reader``) goes
+through the same run logic and the same method as the live estimator node. Parameters, lowest
 precedence first: the stand parameter file stored in the recording's metadata, the parameters the
 live estimator published on ``/bacal/estimator/run_inputs`` (they include ``level_arcsec`` set
 during the run), ``--params-file``, then the model-option flags (``--drift``, ``--chi fixed``,
@@ -59,7 +60,7 @@ class Recording:
 
 def read_recording(path: Path) -> Recording:
     """
-    Read the topics the estimator uses from a rosbag2 directory or ``.mcap`` file.
+    Read the face, run inputs and stored parameters of a recording (``Bag`` accepts any).
 
     Raises
     ------
@@ -87,11 +88,12 @@ def read_recording(path: Path) -> Recording:
     return rec
 
 
-def data_messages(path: Path) -> Iterator[tuple[str, int, Any]]:
-    """Stream the table and accelerometer messages of a recording (second pass, no copy)."""
+def data_messages(rec: Recording) -> Iterator[tuple[str, int, Any]]:
+    """Stream the table and accelerometer messages (second pass, no copy); warnings to ``rec``."""
     try:
-        with Bag(path) as bag:
+        with Bag(rec.path) as bag:
             yield from bag.messages((topics.ANGLE, topics.SPECIFIC_FORCE))
+            rec.warnings += [w for w in bag.warnings if w not in rec.warnings]
     except BagError as exc:
         raise ReplayError(str(exc), 3) from None
 
@@ -182,14 +184,15 @@ def run_logic_on(rec: Recording, config: StandConfig, all_dwells: bool = False) 
                 rejected += 1
 
     count = 0
-    for topic, _, msg in data_messages(rec.path):
+    for topic, _, msg in data_messages(rec):
         count += 1
         if topic in first and stamp_to_ns(msg.header.stamp) < first[topic]:
             continue
         consume(add_joint_state(logic, msg) if topic == topics.ANGLE else add_imu(logic, msg))
     if count == 0:
+        lost = ''.join(f'; {w}' for w in rec.warnings)
         raise ReplayError(f'{rec.path}: no {topics.ANGLE} or {topics.SPECIFIC_FORCE} messages in '
-                          'the recording', 4)
+                          f'the recording{lost}', 4)
     consume(logic.flush())
     records = list(logic.records)
     if all_dwells:
@@ -227,9 +230,9 @@ def check_faces(path: Path, run: ReplayRun, rec: Recording) -> None:
 
 def parse_args(argv: list[str]) -> argparse.Namespace:
     parser = argparse.ArgumentParser(
-        prog='replay', description='Re-estimate a recorded calibration run (rosbag2 directory '
-        "or .mcap) with the live estimator's run logic and method.")
-    parser.add_argument('bag', type=Path, help='rosbag2 directory or .mcap file')
+        prog='replay', description='Re-estimate a recorded calibration run (rosbag2 directory, '
+        "MCAP or sqlite3, or a .mcap/.db3 file) with the live estimator's run logic and method.")
+    parser.add_argument('bag', type=Path, help='rosbag2 directory, or a .mcap or .db3 file')
     parser.add_argument('--params-file', type=Path, metavar='STAND.yaml',
                         help='stand parameter file; overrides what the recording holds')
     parser.add_argument('--output', type=Path, metavar='CAL.yaml',
