@@ -4,7 +4,9 @@ The node runs :class:`bacal_sim.stand.VirtualStand` in a simulation thread paced
 clock (simulated time = speed x wall time since the start), serves the turntable pty as soon as
 the driver writes to it, writes accelerometer frames in batches, publishes ``/clock`` from
 simulated time, and plays the operator: it reads ``/bacal/run/next_angle`` and
-``/bacal/run/face_request`` and publishes ``/bacal/run/face``. Drivers open
+``/bacal/run/face_request`` and tells each face it mounts to the graph's face node
+(``/bacal_face``, its ``face`` parameter, as ``set_face`` does), which publishes it on
+``/bacal/run/face``; faces wait, in order, until that node is up. Drivers open
 ``<tty_dir>/turntable`` and ``<tty_dir>/accel``. The node itself runs on the system clock.
 
     ros2 run bacal_sim virtual_stand --scenario short --speed 30 --tty-dir /tmp/stand \\
@@ -25,7 +27,10 @@ import time
 from ament_index_python.packages import get_package_share_directory
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray
+from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+from rcl_interfaces.srv import SetParameters
 from rclpy.node import Node
+from rclpy.task import Future
 from rclpy.utilities import remove_ros_args
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64, UInt8
@@ -58,6 +63,10 @@ PARAMETERS = (
                   unit='s', low=0.0, high=4.0e9),
 )
 DEFAULTS = {spec.name: spec.default for spec in PARAMETERS}
+#: How often the faces the operator announced are handed to the face node, wall s.
+FACE_POLL_S = 0.05
+#: Wall seconds a face may wait for the face node before a warning (and between warnings).
+FACE_WAIT_WARN_S = 10.0
 
 
 def scenario_path(name: str) -> Path:
@@ -108,7 +117,12 @@ class VirtualStandNode(Node):
         self.scenario = load_scenario(scenario_path(values['scenario']))
         self.stand = VirtualStand(self.scenario, self.seed, self.tty_dir)
         self.clock_pub = self.create_publisher(Clock, topics.CLOCK, 10)
-        self.face_pub = self.create_publisher(UInt8, topics.FACE, LATCHED)
+        self.face_client = self.create_client(SetParameters,
+                                              f'{topics.FACE_OWNER}/set_parameters')
+        self.face_outbox: queue.Queue[int] = queue.Queue()
+        self.face_call: Future | None = None
+        self.face_waiting_since: float | None = None
+        self.create_timer(FACE_POLL_S, self._send_face)
         self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, DIAGNOSTICS)
         self.inbox: queue.Queue[tuple[str, float]] = queue.Queue()
         self.create_subscription(Float64, topics.NEXT_ANGLE, self._on_next_angle, LATCHED)
@@ -125,6 +139,33 @@ class VirtualStandNode(Node):
 
     def _on_face_request(self, msg: UInt8) -> None:
         self.inbox.put(('face_request', float(msg.data)))
+
+    def _send_face(self) -> None:
+        """Set the next announced face on the face node once the last one was accepted."""
+        if self.face_call is not None:
+            if not self.face_call.done():
+                return
+            result = self.face_call.result()
+            if result is not None and not result.results[0].successful:
+                self.get_logger().error(f'operator: {topics.FACE_OWNER} refused the face: '
+                                        f'{result.results[0].reason}')
+            self.face_call = None
+        if self.face_outbox.empty():
+            return
+        if not self.face_client.service_is_ready():
+            now = time.monotonic()
+            if self.face_waiting_since is None:
+                self.face_waiting_since = now
+            elif now - self.face_waiting_since > FACE_WAIT_WARN_S:
+                self.get_logger().warn(f'operator: waiting for {topics.FACE_OWNER} to tell it '
+                                       'the face', throttle_duration_sec=FACE_WAIT_WARN_S)
+            return
+        self.face_waiting_since = None
+        face = self.face_outbox.get_nowait()
+        request = SetParameters.Request()
+        request.parameters = [Parameter(name='face', value=ParameterValue(
+            type=ParameterType.PARAMETER_INTEGER, integer_value=face))]
+        self.face_call = self.face_client.call_async(request)
 
     def start(self) -> bool:
         """Open the ptys, write the truth and stand file, start simulating; False on failure."""
@@ -194,7 +235,7 @@ class VirtualStandNode(Node):
                             self.stand.on_face_request(t, int(value))
                     faces = self.stand.advance(t)
                 for face in faces:
-                    self.face_pub.publish(UInt8(data=face))
+                    self.face_outbox.put(face)
                     self.faces_announced.append(face)
                     self.get_logger().info(f'operator: face {face}'
                                            + (' (re-mounting)' if face == 0 else ' mounted'))

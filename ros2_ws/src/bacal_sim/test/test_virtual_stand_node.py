@@ -42,6 +42,8 @@ def _start_stand(processes, executable, tmp_path, scenario, speed):
 def test_clock_runs_at_speed_and_face_1_is_announced(processes, executable, tmp_path,
                                                      wait_for):
     speed = 20.0
+    # the simulated operator tells the face to the graph's face node, as set_face does
+    processes.start('face', [str(executable('bacal_bringup', 'face'))])
     proc = _start_stand(processes, executable, tmp_path, SCENARIOS / 'short.yaml', speed)
     wait_for(lambda: (tmp_path / 'tty' / 'accel').is_symlink() or proc.poll() is not None,
              timeout=30, what='the accel pty')
