@@ -40,7 +40,9 @@ def test_truncated_file_reads_every_complete_chunk(recording, tmp_path):
     assert sum(n for _, n in layout) == len(written)
     assert len({n for _, n in layout}) >= 1 and len(layout) > 5
     cut_file = tmp_path / 'cut.mcap'
+    # every byte of the head, of the footer and the closing magic, and a spread in between
     offsets = sorted(set(list(range(0, 64)) + list(range(64, len(data), 97))
+                         + list(range(len(data) - 40, len(data)))
                          + [e - 1 for e, _ in layout] + [e for e, _ in layout]))
     boundaries = {e for e, _ in layout}
     for cut in offsets:

@@ -240,8 +240,12 @@ def top_level_records(scan: FileScan) -> Iterator[Any]:
                 elif isinstance(rec, Metadata):
                     scan.metadata[rec.name] = dict(rec.metadata)
                 elif isinstance(rec, Footer):
-                    scan.complete = True
-                    return
+                    tail = f.read(len(MCAP_MAGIC))
+                    if tail == MCAP_MAGIC:
+                        scan.complete = True
+                        return
+                    offset, problem = size - len(tail), 'ends inside the closing MCAP magic'
+                    break
                 else:
                     yield rec
             else:
