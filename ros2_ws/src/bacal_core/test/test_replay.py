@@ -4,63 +4,22 @@ from pathlib import Path
 import subprocess
 import sys
 
-from builtin_interfaces.msg import Time
 import pytest
-from rclpy.serialization import serialize_message
-from sensor_msgs.msg import Imu, JointState
-from std_msgs.msg import String, UInt8
 import yaml
 
 from bacal_core.pipeline import calibrate
-from bacal_core.recording.writer import BagWriter
 from bacal_core.run.config import load_parameter_file, StandConfig
 from bacal_core.run.logic import RunLogic
 from bacal_core.tools.replay import main
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+from bag_checks import RUN_TOPICS, run_items, split, write_bag, write_rosbags  # noqa: E402, I100
 from run_streams import feed, NS, Streams, synthetic_run, TRUTH  # noqa: E402, I100
 
 REPO = Path(__file__).resolve().parents[4]
 STAND = {'delta_arcsec': 25.0, 'g_local_mps2': 9.8192, 'level_arcsec': [0.0, 0.0],
          'settle_s': 1.0, 'dwell_s': 4.0, 'min_windows': 4, 'min_coverage': 0.75,
          'plan_step_deg': 45.0, 'max_angle_gap_s': 1.0, 'reorder_horizon_s': 0.5}
-
-
-def stamp(t_ns):
-    sec, nanosec = divmod(t_ns, NS)
-    return Time(sec=sec, nanosec=nanosec)
-
-
-def write_bag(path: Path, events, run_inputs=(), stand_text=None) -> Path:
-    custom = {'stand_parameters': stand_text} if stand_text else {}
-    writer = BagWriter(path, custom_data=custom)
-    for name, kind in (('/bacal/turntable/angle', 'sensor_msgs/msg/JointState'),
-                       ('/bacal/accel/specific_force', 'sensor_msgs/msg/Imu'),
-                       ('/bacal/run/face', 'std_msgs/msg/UInt8'),
-                       ('/bacal/estimator/run_inputs', 'std_msgs/msg/String')):
-        writer.add_topic(name, kind)
-    out = []
-    for kind, t, *payload in events:
-        if kind == 'angle':
-            msg = JointState(name=['turntable'], position=[payload[0]], velocity=[payload[1]])
-            msg.header.stamp = stamp(t)
-            out.append((t + 1_000_000, '/bacal/turntable/angle', msg))
-        elif kind == 'accel':
-            msg = Imu()
-            msg.header.stamp = stamp(t)
-            y = payload[0]
-            msg.linear_acceleration.x, msg.linear_acceleration.y = y[0], y[1]
-            msg.linear_acceleration.z = y[2]
-            msg.linear_acceleration_covariance = [float(v) for v in payload[1].ravel()]
-            out.append((t + 1_000_000, '/bacal/accel/specific_force', msg))
-        else:
-            out.append((t, '/bacal/run/face', UInt8(data=payload[0])))
-    for t, entry in run_inputs:
-        out.append((t, '/bacal/estimator/run_inputs', String(data=yaml.safe_dump(entry))))
-    for t, topic, msg in sorted(out, key=lambda e: e[0]):
-        writer.write(topic, t, serialize_message(msg))
-    writer.close()
-    return path
 
 
 def params(tmp_path: Path, **extra) -> Path:
@@ -233,3 +192,29 @@ def test_a_malformed_run_input_entry_is_refused_naming_it(tmp_path, capsys):
     assert code == 3
     assert err.startswith(f'replay: {bag}: /bacal/estimator/run_inputs message at log time '
                           '5000000000 ns is not a run-input entry: ')
+
+
+@pytest.mark.parametrize('layout', ['sqlite3', 'split mcap', 'split mcap without metadata.yaml',
+                                    'split sqlite3'])
+def test_split_and_sqlite3_recordings_re_estimate_like_the_mcap_one(tmp_path, capsys, layout):
+    streams = synthetic_run()
+    calibrations = {}
+    reference = write_bag(tmp_path / 'mcap', streams.events())
+    items = run_items(streams.events())
+    storage = layout.split()[-1] if 'without' not in layout else 'mcap'
+    if layout.startswith('split'):
+        half = len(items) // 2
+        bag = split(tmp_path / 'split', [
+            write_rosbags(tmp_path / 'part_0', items[:half], RUN_TOPICS, storage),
+            write_rosbags(tmp_path / 'part_1', items[half:], RUN_TOPICS, storage)])
+        if 'without' in layout:
+            (bag / 'metadata.yaml').unlink()
+    else:
+        bag = write_rosbags(tmp_path / 'db3', items, RUN_TOPICS, 'sqlite3')
+    for name, path in (('mcap', reference), (layout, bag)):
+        out = tmp_path / f'{name}.yaml'
+        code, _, err = run([path, '--params-file', params(tmp_path), '--output', out], capsys)
+        assert code == 0, err
+        assert err.startswith('replay: 12 dwells'), err
+        calibrations[name] = yaml.safe_load(out.read_text())['parameters']
+    assert calibrations[layout] == calibrations['mcap']
