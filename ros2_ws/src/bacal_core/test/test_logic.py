@@ -402,3 +402,94 @@ def test_table_readings_may_pause_for_the_part_of_the_dwell_the_windows_may_miss
     assert re.fullmatch(r'table readings missing for 2\.[56]00 s > 2 s \(the longer of '
                         r'max_angle_gap_s 1 and \(1 - min_coverage\) \* dwell_s\)',
                         rejected[0].reason), rejected[0].reason
+
+
+# --- a table read by the operator (second_reading_tolerance_arcsec > 0) ---------------------
+
+READ = RunSettings(**{**SETTINGS.__dict__, 'second_reading_tolerance_arcsec': 2.0})
+
+
+def typed(s: Streams, readings: list[tuple[float, float]]) -> list[tuple]:
+    """Return the events of ``s`` with its angles as the display driver publishes them.
+
+    ``readings`` are (time [s], reading [deg]) typed by the operator; each poll of ``s`` carries
+    the newest one, with velocity 0 at the first poll after it was typed and NaN on repeats.
+    """
+    polls = []
+    pending = sorted(readings)
+    last = None
+    for stamp, _, _ in s.angle:
+        fresh = False
+        while pending and pending[0][0] * NS <= stamp:
+            last, fresh = math.radians(pending.pop(0)[1]), True
+        if last is not None:
+            polls.append(('angle', stamp, last, 0.0 if fresh else math.nan))
+    others = [('accel', *e) for e in s.accel] + [('face', *e) for e in s.face]
+    return sorted(polls + others, key=lambda e: (e[1], e[0]))
+
+
+def read_run(second_deg: float, third: tuple[float, float] | None = None):
+    """Face 1 at -45°, the first position: set and read at 6 s, averaged to 31 s, read at 34 s.
+
+    The display showed 0° before the block was mounted (face 1 at 0.5 s).
+    """
+    s = Streams(seed=31)
+    s.hold(0.5)
+    s.set_face(1)
+    s.move_to(-45.0)
+    s.hold(70.0)
+    readings = [(0.1, 0.0), (6.0, -45.0 + 0.4 / 3600), (34.0, second_deg)]
+    return s, typed(s, readings + ([third] if third else []))
+
+
+def test_a_read_table_holds_the_dwell_until_the_second_reading_and_averages_both():
+    s, events = read_run(-45.0 + 1.2 / 3600)
+    logic = RunLogic(READ, SMALL_PLAN)
+    before = [e for e in events if e[1] < 33 * NS]
+    assert closed(feed(logic, before, flush=False)) == []
+    assert logic.state() == 'waiting_for_reading'
+    records = closed(feed(logic, events[len(before):], flush=False))
+    assert [r.accepted for r in records] == [True], records[0].reason
+    rec = records[0]
+    assert math.degrees(rec.phi) * 3600 == pytest.approx(-45 * 3600 + 0.8, abs=1e-6)
+    assert rec.n_angles == 2
+    assert math.degrees(rec.phi_std) * 3600 == pytest.approx(0.8 / 2 ** 0.5, abs=1e-6)
+    assert rec.t_end <= 6.2 + 25.0 + 1e-9
+    assert logic.state() == 'waiting_for_move'
+
+
+def test_a_second_reading_beyond_the_tolerance_rejects_the_dwell_and_repeats_the_position():
+    s, events = read_run(-45.0 + 10.4 / 3600, third=(64.0, -45.0 + 10.0 / 3600))
+    logic = RunLogic(READ, SMALL_PLAN)
+    records = closed(feed(logic, events, flush=False))
+    assert [r.accepted for r in records] == [False, True]
+    assert re.fullmatch(r'second reading -44\.997111 deg differs by \+10\.0 arcsec from the first '
+                        r'> second_reading_tolerance_arcsec 2', records[0].reason)
+    assert logic.counters['dwells rejected on the second reading'] == 1
+    # the repeat starts at the second reading and settles first: 34 s + 5 s
+    assert records[1].t_start >= 39.0 and records[1].accepted
+    assert math.degrees(records[1].phi) * 3600 == pytest.approx(-45 * 3600 + 10.2, abs=1e-6)
+    assert logic.progress.done_count(1) == 1
+
+
+def test_repeats_of_the_last_reading_never_start_a_dwell():
+    s, events = read_run(-45.0)
+    held = [e for e in events if not (e[0] == 'angle' and e[1] > 5 * NS)]
+    held += [('angle', e[1], math.radians(0.0), math.nan) for e in events
+             if e[0] == 'angle' and e[1] > 5 * NS]
+    logic = RunLogic(READ, SMALL_PLAN)
+    feed(logic, sorted(held, key=lambda e: (e[1], e[0])), flush=False)
+    assert logic.records == [] and logic.state() == 'moving'
+
+
+def test_a_read_dwell_without_its_second_reading_is_cut_off_by_the_end_of_the_data():
+    s, events = read_run(-45.0)
+    logic = RunLogic(READ, SMALL_PLAN)
+    assert closed(feed(logic, [e for e in events if e[1] < 33 * NS])) == []
+    assert logic.counters['dwells cut off by the end of the data'] == 1
+
+
+def test_a_negative_second_reading_tolerance_is_refused_by_name():
+    with pytest.raises(RunSettingsError, match=r'second_reading_tolerance_arcsec must be a finite '
+                                               r'number >= 0, got -1'):
+        RunSettings(second_reading_tolerance_arcsec=-1.0)

@@ -8,6 +8,12 @@ A dialect (the default is ``bacal-scpi/1`` in :mod:`bacal_turntable.scpi`) is a 
 dialect is a new module with a :class:`TableCodec` subclass and one line in
 :data:`KNOWN_DIALECTS` (or a call to :func:`register_dialect`); the node does not change.
 
+A table that is never asked — its readings arrive unasked, one per line, as from an operator who
+types what a display shows (``bacal-display/1`` in :mod:`bacal_turntable.display`) — is a
+:class:`ReadingCodec` read through a :class:`ReadingStream` instead: there is nothing to encode,
+so a request/reply codec is the wrong shape. Both kinds share the registry; the node asks which
+one it got.
+
 Angles in this module are degrees and velocities deg/s, as on the wire; the node converts to SI.
 """
 
@@ -339,11 +345,59 @@ class TableClient:
         self.codec.decode_ack(self.transact(self.codec.encode_reset()))
 
 
+class ReadingCodec(ABC):
+    """A dialect without requests: every line that arrives is one reading (driver side)."""
+
+    #: Name of the dialect, the value of the node's ``protocol`` parameter.
+    name: str = ''
+    #: Longest reading line, bytes, without terminator.
+    max_line: int = 64
+    #: Best resolution of angles on the wire, degrees.
+    angle_resolution_deg: float = 0.0
+    #: What the driver reports as the table's identification (there is nothing to ask).
+    identity: Identity = Identity('', '', '', '')
+
+    @abstractmethod
+    def decode_reading(self, line: bytes) -> Measurement:
+        """Parse one reading line; :class:`ReplyError` if it is not a reading."""
+
+
+class ReadingStream:
+    """Readings sent unasked over a transport, one per line: never blocks, never writes.
+
+    Parameters
+    ----------
+    transport : Transport
+        Open port; only bytes already waiting (``in_waiting``) are read.
+    codec : ReadingCodec
+        The dialect.
+    """
+
+    def __init__(self, transport: Transport, codec: ReadingCodec) -> None:
+        self.transport = transport
+        self.codec = codec
+        self.splitter = LineSplitter(codec.max_line)
+
+    def read(self) -> Measurement | None:
+        """Return the oldest complete reading, None when none has arrived.
+
+        Raises :class:`FramingError` for an overlong line, :class:`ReplyError` for a line that
+        is not a reading; either line is consumed, so the next call goes on after it.
+        """
+        if not self.splitter.pending():
+            waiting = int(getattr(self.transport, 'in_waiting', 0) or 0)
+            if waiting:
+                self.splitter.feed(self.transport.read(waiting))
+        line = self.splitter.pop()
+        return None if line is None else self.codec.decode_reading(line)
+
+
 #: Dialect name -> ``module:class`` of its codec, imported on first use.
 KNOWN_DIALECTS: dict[str, str] = {
     'bacal-scpi/1': 'bacal_turntable.scpi:ScpiCodec',
+    'bacal-display/1': 'bacal_turntable.display:DisplayCodec',
 }
-DIALECTS = DialectRegistry[TableCodec]('turntable', KNOWN_DIALECTS, ValueError)
+DIALECTS = DialectRegistry[TableCodec | ReadingCodec]('turntable', KNOWN_DIALECTS, ValueError)
 register_dialect = DIALECTS.register
 dialect_names = DIALECTS.names
 get_dialect = DIALECTS.get

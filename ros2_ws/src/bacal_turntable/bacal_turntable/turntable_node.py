@@ -25,6 +25,12 @@ node clock at the middle of the MEAS? transaction. Whether the table is motorise
 configured but read from the controller (STAT? bit 1) and reported; ``allow_move`` can forbid
 motion on a motorised table.
 
+A table without a data link (``protocol: bacal-display/1``, :mod:`bacal_turntable.display`) is
+read by the operator: the port is then the pty the operator's readings are typed into, nothing is
+sent, each poll takes the lines that arrived and publishes the newest reading (``velocity`` 0) or,
+when none came, the last one again (``velocity`` NaN); before the first reading nothing is
+published, and targets are refused.
+
 ``/diagnostics`` is published from configure on, every ``diagnostics_period_s`` of wall time,
 with the link state, the counters and the device identity. Reconnect attempts run on wall time
 too: they are about the physical port, not the simulated stand.
@@ -53,7 +59,8 @@ from bacal_ros import diagnostics, params, qos
 from bacal_ros.link import LinkMonitor, PORT
 from bacal_ros.main import autostart, run_node
 from bacal_turntable.codec import (DeviceError, dialect_names, FramingError, get_dialect, Identity,
-                                   ProtocolError, ReplyTimeout, Status, TableClient, TableCodec)
+                                   Measurement, ProtocolError, ReadingCodec, ReadingStream,
+                                   ReplyTimeout, Status, TableClient, TableCodec)
 
 JOINT_NAME = 'turntable'
 TARGET_LIMIT_RAD = 2.0 * math.pi
@@ -99,9 +106,11 @@ class TurntableNode(LifecycleNode):
         super().__init__('turntable_driver', **kwargs)
         self.params = params.declare(self, PARAMETERS)
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self._codec: TableCodec | None = None
+        self._codec: TableCodec | ReadingCodec | None = None
         self._port: serial.SerialBase | None = None
         self._client: TableClient | None = None
+        self._stream: ReadingStream | None = None
+        self._held: Measurement | None = None
         self._link: LinkMonitor | None = None
         self._identity: Identity | None = None
         self._status: Status | None = None
@@ -197,6 +206,7 @@ class TurntableNode(LifecycleNode):
                 pass
         self._port = None
         self._client = None
+        self._stream = None
 
     def _connect(self) -> None:
         assert self._link is not None and self._codec is not None
@@ -206,10 +216,14 @@ class TurntableNode(LifecycleNode):
             self._port = serial.serial_for_url(p['port'], baudrate=p['baud_rate'],
                                                timeout=p['timeout_s'],
                                                write_timeout=p['timeout_s'])
-            self._client = TableClient(self._port, self._codec)
-            self._client.resync()
-            self._identity = self._client.identify()
-            self._status = self._client.status()
+            if isinstance(self._codec, ReadingCodec):
+                self._stream = ReadingStream(self._port, self._codec)
+                self._identity, self._status = self._codec.identity, Status()
+            else:
+                self._client = TableClient(self._port, self._codec)
+                self._client.resync()
+                self._identity = self._client.identify()
+                self._status = self._client.status()
         except (ProtocolError, serial.SerialException, OSError, ValueError) as exc:
             self.close_port()
             delay = self._link.open_failed(f'{p["port"]}: {exc}', time.monotonic())
@@ -261,7 +275,7 @@ class TurntableNode(LifecycleNode):
     # --- polling and targets --------------------------------------------------------------
 
     def _poll(self) -> None:
-        if self._client is None or self._link is None or not self._link.up:
+        if self._link is None or not self._link.up:
             return
         before = self.get_clock().now()
         if before.nanoseconds == 0:
@@ -269,6 +283,11 @@ class TurntableNode(LifecycleNode):
             self.get_logger().warning('use_sim_time is set but no /clock has arrived: not '
                                       'polling, a reading cannot be stamped',
                                       throttle_duration_sec=THROTTLE_S)
+            return
+        if self._stream is not None:
+            self._poll_stream(before)
+            return
+        if self._client is None:
             return
         try:
             reading = self._client.measure()
@@ -283,12 +302,34 @@ class TurntableNode(LifecycleNode):
         if reading.status.fault:
             self.get_logger().warning('the table reports a fault (STAT? bit 2)',
                                       throttle_duration_sec=THROTTLE_S)
-        msg = JointState()
         middle = before.nanoseconds + max(0, after.nanoseconds - before.nanoseconds) // 2
-        msg.header.stamp = Time(nanoseconds=middle, clock_type=after.clock_type).to_msg()
+        self._publish(Time(nanoseconds=middle, clock_type=after.clock_type), reading.angle_deg,
+                      reading.velocity_deg_s)
+
+    def _poll_stream(self, now: Time) -> None:
+        fresh = False
+        while self._stream is not None:
+            try:
+                reading = self._stream.read()
+            except (ProtocolError, serial.SerialException, OSError) as exc:
+                self._failure(exc)
+                continue
+            if reading is None:
+                break
+            assert self._link is not None
+            self._link.succeeded()
+            self._held, fresh = reading, True
+            self._angle_deg = reading.angle_deg
+        if self._held is not None:
+            self._publish(now, self._held.angle_deg,
+                          self._held.velocity_deg_s if fresh else math.nan)
+
+    def _publish(self, stamp: Time, angle_deg: float, velocity_deg_s: float) -> None:
+        msg = JointState()
+        msg.header.stamp = stamp.to_msg()
         msg.name = [JOINT_NAME]
-        msg.position = [math.radians(reading.angle_deg)]
-        msg.velocity = [math.radians(reading.velocity_deg_s)]
+        msg.position = [math.radians(angle_deg)]
+        msg.velocity = [math.radians(velocity_deg_s)]
         assert self._angle_pub is not None
         self._angle_pub.publish(msg)
 
@@ -305,6 +346,10 @@ class TurntableNode(LifecycleNode):
             return
         if not self.params['allow_move']:
             self._reject(f'target {target:.6f} rad: allow_move is false')
+            return
+        if isinstance(self._codec, ReadingCodec):
+            self._reject(f'target {target:.6f} rad: the table is read by the operator '
+                         f'({self._codec.name}); turn it by hand')
             return
         if self._client is None or self._link is None or not self._link.up:
             self._reject(f'target {target:.6f} rad: the link is down')

@@ -519,3 +519,42 @@ def test_the_launch_file_compiles():
     compile(tree, str(path), 'exec')
     names = {node.name for node in tree.body if isinstance(node, ast.FunctionDef)}
     assert 'generate_launch_description' in names
+
+
+def test_the_driver_publishes_the_operator_readings_and_holds_the_last(
+        tmp_path, processes, executable, wait_for, ros_domain_id):
+    """bacal-display/1: the lines typed into the port are the readings; nothing is sent."""
+    master, slave = os.openpty()
+    tty.setraw(slave)
+    link = tmp_path / 'operator'
+    link.symlink_to(os.ttyname(slave))
+    graph = Graph(ros_domain_id)
+    try:
+        start_driver(processes, executable, link, 'protocol:=bacal-display/1')
+        wait_for(lambda: graph.diagnostics.get('state') == 'connected', 20, what='the link')
+        time.sleep(0.5)
+        assert graph.angles == []  # nothing before the first reading
+        os.write(master, b'10 00 00.0\n')
+        wait_for(lambda: graph.angles, 20, what='the first reading')
+        assert math.degrees(graph.angles[0].position[0]) == pytest.approx(10.0)
+        assert graph.angles[0].velocity[0] == 0.0
+        wait_for(lambda: len(graph.angles) > 5, 5, what='the held reading')
+        held = graph.angles[-1]
+        assert math.degrees(held.position[0]) == pytest.approx(10.0)
+        assert math.isnan(held.velocity[0])
+        os.write(master, b'-20.5\n')
+        wait_for(lambda: abs(graph.latest_deg() + 20.5) < 1e-9, 5, what='the second reading')
+        fresh = [m for m in graph.angles if not math.isnan(m.velocity[0])]
+        assert [round(math.degrees(m.position[0]), 6) for m in fresh] == [10.0, -20.5]
+        os.write(master, b'oops\n')
+        wait_for(lambda: graph.diagnostics.get('errors_reply') == '1', 5, what='the bad line')
+        diag = graph.diagnostics
+        assert diag['model'] == 'display-only goniometer' and diag['motorised'] == 'false'
+        assert diag['readings'] == '2' and diag['state'] == 'connected'
+        graph.target.publish(Float64(data=0.5))
+        wait_for(lambda: graph.diagnostics.get('targets_rejected') == '1', 5, what='a refusal')
+        assert 'read by the operator' in graph.diagnostics['last_rejection']
+    finally:
+        graph.close()
+        os.close(master)
+        os.close(slave)

@@ -30,6 +30,14 @@ never claims more than either the device or the scatter supports, plus B² I for
 floor B (``noise_floor_ug``, docs/method.md §6.1: σ²(T) = N²/T + B²), which the scatter of windows
 within one dwell cannot see: it moves the whole dwell mean.
 
+A table read by the operator (``second_reading_tolerance_arcsec`` > 0, the ``bacal-display/1``
+dialect) is read twice per dwell. Its readings with a velocity are the operator's; those without
+(NaN) repeat the last one. A dwell starts only at an operator reading, and when it is due it is
+held (state ``waiting_for_reading``) until the next operator reading: one that differs from the
+dwell's first by more than the tolerance rejects it (the table moved), and either way its φ is
+the mean of the two. That second reading starts the next dwell at the same position: at once, or
+after ``settle_s`` when it rejected the dwell. A data stream that ends first cuts the dwell off.
+
 Data recorded while the face is 0 or unknown are never used; a face change aborts a dwell.
 After a dwell, the next one at the same still position starts at once if the plan's next
 position on this face is that angle (the time-symmetric schedule repeats its turning points; a
@@ -110,6 +118,7 @@ class _Segment:
     windows: list[tuple[int, int, np.ndarray, np.ndarray]] = field(default_factory=list)
     last_angle_ns: int | None = None
     max_gap_ns: int = 0
+    held: bool = False
 
 
 class RunLogic:
@@ -136,6 +145,7 @@ class RunLogic:
         self._max_gap = seconds_to_ns(max(settings.max_angle_gap_s,
                                           (1.0 - settings.min_coverage) * settings.dwell_s))
         self._floor_var = (settings.noise_floor_ug * UG * G0) ** 2
+        self._second = settings.second_reading_tolerance_arcsec * ARCSEC_RAD
         self._lo_hi_cache: dict[int, tuple[float, float]] = {}
         self._queue: list[tuple[int, int, int, Any]] = []
         self._seq = 0
@@ -225,6 +235,8 @@ class RunLogic:
         seg = self._segment
         if seg is None:
             return 'waiting_for_move' if self._await_move else 'moving'
+        if seg.held:
+            return 'waiting_for_reading'
         if self.processed_ns is None or self.processed_ns < seg.t_a:
             return 'settling'
         return 'averaging'
@@ -304,7 +316,8 @@ class RunLogic:
         while self._queue and (watermark is None or self._queue[0][0] <= watermark):
             stamp, rank, _, payload = heapq.heappop(self._queue)
             self.processed_ns = stamp
-            self._close_if_due(stamp, events)
+            observed = self._second and rank == ANGLE_RANK and not math.isnan(payload[1])
+            self._close_if_due(stamp, events, payload[0] if observed else None)
             if rank == FACE_RANK:
                 self._on_face(stamp, payload, events)
             elif rank == ANGLE_RANK:
@@ -329,6 +342,10 @@ class RunLogic:
     def _still(self, velocity: float) -> bool:
         return math.isnan(velocity) or abs(velocity) <= self._vel_tol
 
+    def _starts(self, velocity: float) -> bool:
+        """Whether a still reading may start a dwell: any, or an operator's (read by one)."""
+        return self._still(velocity) and not (self._second and math.isnan(velocity))
+
     def _on_angle(self, stamp: int, phi: float, velocity: float, events: list[Event]) -> None:
         self.last_phi = phi
         if self.face not in FACES:
@@ -340,7 +357,7 @@ class RunLogic:
                         self._still(velocity):
                     return
                 self._await_move = False
-            if self._still(velocity):
+            if self._starts(velocity):
                 self._start(stamp, phi)
             return
         off = angle_difference(phi, seg.anchor)
@@ -354,7 +371,7 @@ class RunLogic:
                            f'(tolerance {self.settings.still_tolerance_arcsec:g} arcsec, '
                            f'{self.settings.still_velocity_arcsec_s:g} arcsec/s)')
             self._segment = None
-            if self._still(velocity):
+            if self._starts(velocity):
                 self._start(stamp, phi)
             return
         if seg.t_a <= stamp <= seg.t_b:
@@ -378,31 +395,39 @@ class RunLogic:
         self._segment = _Segment(anchor=phi, t_a=t_a, t_b=t_a + self._dwell, face=self.face,
                                  last_angle_ns=stamp)
 
-    def _close_if_due(self, stamp: int | None, events: list[Event]) -> None:
+    def _close_if_due(self, stamp: int | None, events: list[Event],
+                      reading: float | None = None) -> None:
         seg = self._segment
         if seg is None:
             return
         if stamp is None:
-            if self.processed_ns is None or self.processed_ns < seg.t_b:
+            if self.processed_ns is None or self.processed_ns < seg.t_b or self._second:
                 self._count('dwells cut off by the end of the data')
                 self._segment = None
                 return
         elif stamp <= seg.t_b:
             return
-        record = self._evaluate(seg)
+        elif self._second and reading is None:
+            seg.held = True
+            return
+        record = self._evaluate(seg, reading)
         events.append(DwellClosed(record))
         self.records.append(record)
         if record.accepted and record.plan_index is not None:
             self.progress.mark(record.plan_index)
         nxt = self.progress.next_position(seg.face)
+        anchor, t_a, last = seg.anchor, seg.t_b, seg.last_angle_ns
+        if reading is not None and stamp is not None:
+            moved = abs(angle_difference(reading, seg.anchor)) > self._second
+            anchor, t_a, last = reading, stamp + (self._settle if moved else 0), stamp
         if nxt is not None and \
-                abs(angle_difference(nxt.phi, seg.anchor)) <= self.progress.tolerance_rad:
-            self._segment = _Segment(anchor=seg.anchor, t_a=seg.t_b, t_b=seg.t_b + self._dwell,
-                                     face=seg.face, last_angle_ns=seg.last_angle_ns)
+                abs(angle_difference(nxt.phi, anchor)) <= self.progress.tolerance_rad:
+            self._segment = _Segment(anchor=anchor, t_a=t_a, t_b=t_a + self._dwell,
+                                     face=seg.face, last_angle_ns=last)
         else:
             self._segment = None
             self._await_move = True
-            self._await_anchor = seg.anchor
+            self._await_anchor = anchor
         if self.progress.complete and not self._completed:
             self._completed = True
             events.append(PlanComplete(seg.t_b / NS, len(self.accepted)))
@@ -429,9 +454,17 @@ class RunLogic:
                                     float(chi2.ppf(1.0 - a / 2.0, n - 1)) / (n - 1))
         return self._lo_hi_cache[n]
 
-    def _evaluate(self, seg: _Segment) -> DwellRecord:
+    def _evaluate(self, seg: _Segment, second: float | None = None) -> DwellRecord:
         s = self.settings
         n = len(seg.windows)
+        if second is not None:
+            off = angle_difference(second, seg.anchor)
+            if abs(off) > self._second:
+                self._count('dwells rejected on the second reading')
+                return self._rejected(seg, f'second reading {math.degrees(second):.6f} deg '
+                                      f'differs by {off / ARCSEC_RAD:+.1f} arcsec from the first '
+                                      f'> second_reading_tolerance_arcsec '
+                                      f'{s.second_reading_tolerance_arcsec:g}')
         if n < s.min_windows:
             return self._rejected(seg, f'too few accelerometer windows: {n} < min_windows '
                                   f'{s.min_windows}')
@@ -455,6 +488,8 @@ class RunLogic:
         scatter = np.cov(ys, rowvar=False, ddof=1)
         ratio = np.diag(scatter) / np.diag(reported)
         lo, hi = self._bounds(n)
+        if second is not None:
+            phis = np.array([seg.anchor, seg.anchor + angle_difference(second, seg.anchor)])
         phi = float(phis.mean())
         phi_std = float(phis.std(ddof=1)) if phis.size > 1 else 0.0
         ratios = tuple(float(r) for r in ratio)

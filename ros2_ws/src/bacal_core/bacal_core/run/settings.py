@@ -40,6 +40,10 @@ class RunSettings:
     noise_floor_ug : float
         Flicker floor B of the block's Allan deviation, added as B² to every channel's variance
         of a dwell mean [μg]; 0 adds nothing.
+    second_reading_tolerance_arcsec : float
+        Table read by the operator (``bacal-display/1``): a dwell waits after its averaging for
+        the operator's second reading and is rejected when it differs from the first by more
+        than this [arcsec]; 0: a table with a data link, no second reading.
     """
 
     settle_s: float = 60.0
@@ -53,6 +57,7 @@ class RunSettings:
     reorder_horizon_s: float = 1.0
     plan_tolerance_deg: float = 1.0
     noise_floor_ug: float = 0.0
+    second_reading_tolerance_arcsec: float = 0.0
 
     def __post_init__(self) -> None:
         positive = ('dwell_s', 'still_tolerance_arcsec', 'still_velocity_arcsec_s',
@@ -61,7 +66,8 @@ class RunSettings:
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise RunSettingsError(f'{name} must be a finite number > 0, got {value!r}')
-        for name in ('settle_s', 'reorder_horizon_s', 'noise_floor_ug'):
+        for name in ('settle_s', 'reorder_horizon_s', 'noise_floor_ug',
+                     'second_reading_tolerance_arcsec'):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
                 raise RunSettingsError(f'{name} must be a finite number >= 0, got {value!r}')
