@@ -10,6 +10,7 @@ import pytest
 import yaml
 
 from bacal_bringup.runner import ask_level, parse_level
+from bacal_core.recording.reader import Bag
 
 
 def test_level_readings_accept_decimal_commas():
@@ -93,3 +94,7 @@ def test_run_asks_for_the_level_sets_it_and_keeps_the_recording_on_ctrl_c(
     assert run.returncode == 130, stderr
     assert 'run: interrupted; every process stopped, the recording is kept' in stderr
     assert (out / 'recording' / 'metadata.yaml').is_file()
+    with Bag(out / 'recording') as bag:
+        faces = [m.data for _, _, m in bag.messages(['/bacal/run/face'])]
+        assert bag.metadata['stand_params_file'] == str(stand.resolve())
+    assert 1 in faces, faces
