@@ -1,21 +1,39 @@
-"""Tests of the calibration report (pure: no ROS) and of the ``report`` tool."""
+"""Tests of the calibration report (pure: no ROS) and of the ``report`` tool.
+
+The last tests read the report as a person does: a pipeline-made calibration file, rendered and
+opened in headless Chromium (no network, a throw-away profile). The screenshot must show
+something, with the verdict box at the top, and the DOM must have the verdict before the
+parameters before the provenance. Chromium is the Debian package ``chromium``; ``./bacal test``
+installs it when it runs as root. Without it those tests skip, except under CI, where they fail.
+"""
 
 import base64
+import math
+import os
+from pathlib import Path
 import re
+import shutil
+import subprocess
 
+from matplotlib import image
 import numpy as np
 import pytest
 import yaml
 
 from bacal_core.files.calfile import format_calibration, read_calibration
-from bacal_core.files.truth import parse_truth
-from bacal_core.geometry import exp_so3
+from bacal_core.files.truth import parse_truth, Truth
+from bacal_core.geometry import exp_so3, log_so3
+from bacal_core.method.solver import EstimatorOptions
 from bacal_core.parameters import ENVELOPE_TARGETS_UG, REQUIREMENTS
+from bacal_core.pipeline import calibrate
 from bacal_core.report import content
-from bacal_core.report.content import ReportError
-from bacal_core.report.render import render_html, render_markdown
+from bacal_core.report.content import from_calibration, load_calibration, ReportError
+from bacal_core.report.render import render_html, render_markdown, write_report
 from bacal_core.report.sections import build_sections, summary_line
-from bacal_core.units import ARCSEC
+from bacal_core.run.plan import Plan
+from bacal_core.uncertainty.covariance import NoiseModel, Priors
+from bacal_core.units import ARCSEC, G0
+from bacal_core.validation.montecarlo import draw_truth, MonteCarloSetup, synthesize_run
 
 NAMES = ['b_x', 'b_y', 'b_z', 'm_x', 'm_y', 'm_z', 'eta_xy', 'eta_xz', 'eta_yz', 'k_x', 'k_y',
          'k_z', 'k_xy', 'k_xz', 'k_yx', 'k_yz', 'k_zx', 'k_zy', 'e_x', 'e_y', 'e_z', 'beta_x',
@@ -124,7 +142,7 @@ def test_html_is_self_contained_with_every_figure():
     assert all(p.startswith(b'\x89PNG\r\n\x1a\n') and len(p) > 5000 for p in pngs)
     assert not re.search(r'(src|href)="(?!data:)', text), 'the page links an external resource'
     assert 'Not in this calibration file' not in text
-    for title in ('Calibrated parameters', 'Alignment matrix', 'Residuals per dwell',
+    for title in ('Calibrated parameters', 'Mounting: the alignment', 'Residuals per dwell',
                   'Convergence', 'consistency tests', 'working-range accuracy', 'Control test',
                   'simulated truth'):
         assert title in text
@@ -329,3 +347,136 @@ def test_control_test_against_the_truth_shows_a_level_error_on_its_face_only():
     g_ug = 9.8192 / 9.80665 * ARCSEC / 1e-6
     assert abs(rows[(1, 0.0)][0]) == pytest.approx(g_ug * np.sin(azimuth), rel=2e-3)
     assert np.max(np.abs(face1[:, :2])) > 3.0
+
+
+REPO = Path(__file__).resolve().parents[4]
+FLAGS = ['--headless', '--no-sandbox', '--disable-gpu', '--disable-quic', '--no-first-run',
+         '--disable-background-networking', '--disable-component-update', '--disable-sync']
+SECTION_ID = re.compile(r'<section id="([a-z]+)"')
+
+
+@pytest.fixture(scope='module')
+def report(tmp_path_factory):
+    """Calibrate a synthetic thesis run and write its report with the truth it was drawn from."""
+    rng = np.random.default_rng(5)
+    setup = MonteCarloSetup(noise=NoiseModel(sigma_ug=1.0))
+    drawn = draw_truth(rng, setup)
+    run = synthesize_run(drawn, Plan.build('thesis'), rng, setup)
+    result = calibrate(run, EstimatorOptions(), Priors(), {'source': 'test_report_browser'})
+    out = tmp_path_factory.mktemp('report')
+    (out / 'calibration.yaml').write_text(result.to_yaml())
+    p, s = drawn.params, drawn.stand
+    truth = Truth(parameters=p.report(), C_stand_block=p.C_stand_block, R_n=p.R_n,
+                  stand={'gamma_deg': math.degrees(s.gamma), 'delta_arcsec': s.delta / ARCSEC,
+                         'level_arcsec': [v / ARCSEC for v in s.lambdas],
+                         'g_local_mps2': s.g_ratio * G0})
+    write_report(out / 'calibration.yaml', out / 'report.html', truth=truth)
+    return out
+
+
+def chromium() -> str:
+    """Return the chromium executable; skip (fail under CI) when it is not installed."""
+    path = shutil.which('chromium')
+    if path is None:
+        message = ('chromium is missing: the report screenshot test needs the Debian package '
+                   'chromium (./bacal test installs it when run as root)')
+        if os.environ.get('CI'):
+            pytest.fail(message)
+        pytest.skip(message)
+    return path
+
+
+def browse(tmp_path: Path, *args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([chromium(), *FLAGS, f'--user-data-dir={tmp_path / "profile"}', *args],
+                          capture_output=True, text=True, timeout=120, check=False)
+
+
+def test_the_page_reads_verdict_then_parameters_then_provenance(report, tmp_path):
+    dom = browse(tmp_path, '--dump-dom', (report / 'report.html').as_uri())
+    assert dom.returncode == 0, dom.stderr[-2000:]
+    ids = SECTION_ID.findall(dom.stdout)
+    assert ids[0] == 'verdict' and ids[-1] == 'provenance', ids
+    assert ids.index('verdict') < ids.index('parameters') < ids.index('mounting') \
+        < ids.index('residuals') < ids.index('provenance')
+    assert re.search(r'<section id="verdict" class="verdict accepted"><h2>Calibration accepted',
+                     dom.stdout)
+
+
+def test_screenshot_shows_the_report_with_the_verdict_on_top(report, tmp_path):
+    png = tmp_path / 'report.png'
+    shot = browse(tmp_path, f'--screenshot={png}', '--window-size=1200,2000',
+                  (report / 'report.html').as_uri())
+    assert shot.returncode == 0 and png.is_file(), shot.stderr[-2000:]
+    assert png.stat().st_size > 50_000
+    pixels = image.imread(str(png))[:, :, :3]
+    assert pixels.shape[:2] == (2000, 1200)
+    assert pixels.std() > 0.1, 'the screenshot is blank'
+    # the green border of the "accepted" box (#11772b) is in the first 500 pixel rows
+    green = np.all(np.abs(pixels - np.array([0x11, 0x77, 0x2b]) / 255) < 0.08, axis=2)
+    assert green[:500].sum() > 500 and green[1000:].sum() < green[:500].sum()
+
+
+def test_mounting_is_the_small_correction_with_the_whole_rotation_apart(report):
+    cal = load_calibration(report / 'calibration.yaml')
+    data = from_calibration(cal)
+    sections = {s.anchor: s for s in build_sections(data)}
+    rows = {r[0]: r for r in sections['parameters'].tables[0][1]}
+    for axis in 'xyz':
+        assert rows[f'δe_{axis}'][1:3] == ['0', f'{cal.sigmas[f"e_{axis}"]:.3f}']
+        assert f'e_{axis}' not in rows
+    quantities = dict(sections['mounting'].tables[1][1])
+    whole = log_so3(cal.C_stand_block) / ARCSEC / 3600
+    assert quantities['rotation vector $\\mathrm{Log}\\,C_k$'] == \
+        '(' + ', '.join(f'{v:+.5f}°' for v in whole) + ')'
+    assert 'the identity: the run was given no nominal mounting' in \
+        quantities["the file's e_x, e_y, e_z"]
+
+
+def test_mounting_names_the_nominal_the_files_e_refer_to():
+    doc = synthetic_document()
+    R_n = exp_so3(np.radians([0.5, -0.8, 2.0]))
+    e = np.array([300.0, -200.0, 450.0])
+    doc['alignment']['C_stand_block'] = (R_n @ exp_so3(e * ARCSEC)).tolist()
+    for name, v in zip(('e_x', 'e_y', 'e_z'), e):
+        doc['parameters'][name]['value'] = float(v)
+    sections = {s.anchor: s for s in build_sections(from_calibration(calibration(doc)))}
+    quantities = dict(sections['mounting'].tables[1][1])
+    assert quantities["the file's e_x, e_y, e_z"].startswith(
+        '(+300.00″, -200.00″, +450.00″) relative to the nominal the run started with, '
+        'R_n,0 = Exp(+0.5000°, -0.8000°, +2.0000°)')
+
+
+def test_math_is_rendered_and_references_resolve_in_the_repository(report):
+    html = (report / 'report.html').read_text()
+    text = re.sub(r'data:image/png;base64,[A-Za-z0-9+/=]+', '', html)
+    markdown = (report / 'report.md').read_text()
+    assert 'C<sub>O←O<sub>k</sub></sub>' in text
+    assert '$C_k = C_{O←O_k}$' in markdown
+    assert not re.search(r'[_^]\{|\$|\\mathrm', text), 'TeX left in the HTML'
+    assert not re.search(r'(src|href)="(?!data:)', html), 'the page loads something'
+    for doc in (text, markdown):
+        assert 'METHOD.md' not in doc and 'ARCHITECTURE.md' not in doc
+    refs = set(re.findall(r'docs/([a-z]+\.md) §([0-9.]+[0-9])', text + markdown))
+    assert ('method.md', '5.4') in refs and ('method.md', '4.6') in refs
+    if not (REPO / 'docs').is_dir():
+        pytest.skip('not run from the repository: docs/ is absent')
+    for name, number in refs:
+        doc = (REPO / 'docs' / name).read_text()
+        assert re.search(rf'^#+ {re.escape(number)}[ .]', doc, re.MULTILINE), (name, number)
+
+
+def test_the_verdict_is_the_headline_naming_the_failed_checks():
+    doc = with_accuracy(synthetic_document(), failed=('m_y σ', 'control test'))
+    sections = build_sections(content.from_calibration(calibration(doc)))
+    assert [s.anchor for s in sections][:3] == ['verdict', 'parameters', 'mounting']
+    assert sections[-1].anchor == 'provenance'
+    html = render_html(sections)
+    assert ('<section id="verdict" class="verdict rejected"><h2>Calibration not accepted</h2>\n'
+            '<p>Failed checks: m_y σ, control test.</p>') in html
+    markdown = render_markdown(sections)
+    assert '## Calibration not accepted\n\nFailed checks: m_y σ, control test.' in markdown
+    assert markdown.index('## Calibration not accepted') \
+        < markdown.index('## Calibrated parameters') < markdown.index('## Provenance')
+    unjudged = render_html(build_sections(content.from_calibration(calibration(
+        synthetic_document()))))
+    assert '<section id="verdict" class="verdict none"><h2>No verdict' in unjudged

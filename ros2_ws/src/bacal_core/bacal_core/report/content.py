@@ -20,7 +20,7 @@ import numpy as np
 
 from bacal_core.files.calfile import Calibration, CalibrationFileError, read_calibration
 from bacal_core.files.truth import Truth, TruthError
-from bacal_core.geometry import log_so3
+from bacal_core.geometry import exp_so3, log_so3
 from bacal_core.method.diagnostics import CONTROL_ANGLES_DEG
 from bacal_core.model import predict, Stand
 from bacal_core.units import ARCSEC, UG
@@ -32,6 +32,7 @@ CONTROL_LIMIT_UG = ARCSEC / UG
 TRUTH_FLAG_SIGMA = 3.0
 
 CHANNELS = ('x', 'y', 'z')
+MOUNTING = ('e_x', 'e_y', 'e_z')
 
 
 class ReportError(ValueError):
@@ -62,6 +63,51 @@ class ParameterRow:
     passed: bool | None = None
 
 
+@dataclass(frozen=True)
+class Mounting:
+    """
+    The block's mounting C_k = C_{O<-O_k} = R_n Exp(e) as the file states it.
+
+    Attributes
+    ----------
+    C : numpy.ndarray
+        (3, 3) ``alignment.C_stand_block``.
+    rotvec_arcsec : numpy.ndarray
+        (3,) Log(C): the whole rotation from the stand frame [arcsec].
+    nominal : numpy.ndarray
+        (3, 3) R_n,0 = C Exp(e)ᵀ, the nominal the run was started with (docs/method.md §4.6).
+    e_arcsec, sigma_arcsec : numpy.ndarray
+        (3,) the file's e_x, e_y, e_z (relative to R_n,0) and their 1σ, which is the σ of a small
+        right perturbation C = Ĉ Exp(δe) [arcsec].
+    """
+
+    C: np.ndarray
+    rotvec_arcsec: np.ndarray
+    nominal: np.ndarray
+    e_arcsec: np.ndarray
+    sigma_arcsec: np.ndarray
+
+    @property
+    def angle_deg(self) -> float:
+        """Return the angle of the whole rotation [deg]."""
+        return float(np.linalg.norm(self.rotvec_arcsec) * ARCSEC * 180.0 / math.pi)
+
+    @property
+    def nominal_is_identity(self) -> bool:
+        """Return whether R_n,0 is the identity (the run was given no nominal mounting)."""
+        return bool(np.max(np.abs(self.nominal - np.eye(3))) < 1e-9)
+
+
+def mounting_of(cal: Calibration) -> Mounting | None:
+    """Return the mounting of a calibration file (None when it lacks any of e_x, e_y, e_z)."""
+    if any(n not in cal.values for n in MOUNTING):
+        return None
+    C = np.array(cal.C_stand_block, dtype=float)
+    e = np.array([cal.values[n] for n in MOUNTING])
+    return Mounting(C=C, rotvec_arcsec=log_so3(C) / ARCSEC, nominal=C @ exp_so3(e * ARCSEC).T,
+                    e_arcsec=e, sigma_arcsec=np.array([cal.sigmas[n] for n in MOUNTING]))
+
+
 @dataclass
 class ReportData:
     """
@@ -73,6 +119,8 @@ class ReportData:
         The estimated parameters in the order of the calibration file.
     C_stand_block : numpy.ndarray
         (3, 3) C_{O<-O_k}, the block frame to the stand frame.
+    mounting : Mounting or None
+        The same rotation as angles, with the nominal the file's e_* refer to.
     iterations : list of dict
         Per iteration: ``iteration``, ``max_step_over_sigma``, ``chi2``.
     chi2, dof : float or None
@@ -111,6 +159,7 @@ class ReportData:
 
     parameters: list[ParameterRow]
     C_stand_block: np.ndarray
+    mounting: Mounting | None = None
     iterations: list[dict] = field(default_factory=list)
     chi2: float | None = None
     dof: float | None = None
@@ -340,7 +389,7 @@ def from_calibration(cal: Calibration, truth: Truth | None = None) -> ReportData
         from its optional sections when present: ``diagnostics`` (iterations, chi2, dof, the
         χ² test, consistency, bias_jump, harmonics, notes, control_test), ``residuals``,
         ``envelope``, ``control_test``, ``accuracy`` (the verdict), ``provenance``, ``stand``,
-        ``run``.
+        ``run``, ``estimator``.
     truth : Truth, optional
         The simulated truth.
 
@@ -349,7 +398,8 @@ def from_calibration(cal: Calibration, truth: Truth | None = None) -> ReportData
     ReportData
     """
     rows = [ParameterRow(n, cal.values[n], cal.sigmas[n], cal.units[n]) for n in cal.names]
-    data = ReportData(parameters=rows, C_stand_block=np.array(cal.C_stand_block, dtype=float))
+    data = ReportData(parameters=rows, C_stand_block=np.array(cal.C_stand_block, dtype=float),
+                      mounting=mounting_of(cal))
     doc = cal.sections
     raw_diag = doc.get('diagnostics')
     _read_diagnostics(data, raw_diag if isinstance(raw_diag, dict) else {})
@@ -366,7 +416,7 @@ def from_calibration(cal: Calibration, truth: Truth | None = None) -> ReportData
     else:
         data.missing.append('control-test tilts (control_test)')
     _read_accuracy(data, doc.get('accuracy'))
-    for key in ('provenance', 'stand', 'run'):
+    for key in ('provenance', 'stand', 'run', 'estimator'):
         if isinstance(doc.get(key), dict):
             data.info[key] = doc[key]
     if truth is not None:
@@ -399,24 +449,25 @@ def truth_rows(data: ReportData) -> list[tuple[str, float, float, float, float]]
     """
     Return (name, estimate, truth, sigma, z) for each parameter with a truth value.
 
-    With a true alignment matrix the mounting angles e_x, e_y, e_z are compared through the
-    matrices: z = δe/σ with δe from :func:`mounting_error_arcsec`, and the truth shown is
-    e − δe, the true mounting on the estimate's own nominal orientation.
+    With a true alignment matrix the mounting e_x, e_y, e_z is compared through the matrices, as
+    the small correction about the estimate (the nominal re-based on it, docs/method.md §4.6):
+    estimate 0, truth −δe with δe from :func:`mounting_error_arcsec`, z = δe/σ.
     """
     if data.truth is None:
         return []
     delta = None
     if data.truth.C_stand_block is not None:
-        delta = dict(zip(('e_x', 'e_y', 'e_z'),
+        delta = dict(zip(MOUNTING,
                          mounting_error_arcsec(data.C_stand_block, data.truth.C_stand_block)))
     rows = []
     for row in data.parameters:
+        value = row.value
         if delta is not None and row.name in delta:
-            true = row.value - float(delta[row.name])
+            value, true = 0.0, -float(delta[row.name])
         elif row.name in data.truth.parameters:
             true = data.truth.parameters[row.name]
         else:
             continue
-        z = (row.value - true) / row.sigma if row.sigma > 0 else math.inf
-        rows.append((row.name, row.value, true, row.sigma, z))
+        z = (value - true) / row.sigma if row.sigma > 0 else math.inf
+        rows.append((row.name, value, true, row.sigma, z))
     return rows
