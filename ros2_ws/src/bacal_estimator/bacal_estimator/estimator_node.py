@@ -7,6 +7,13 @@ publishes the run status and progress (DESIGN.md 5), and, when both faces are co
 ``~/estimate``, runs the method and publishes the calibration file on ``/bacal/estimator/result``
 (and writes ``<output_dir>/calibration.yaml``).
 
+Beside the YAML status it publishes plottable monitoring (``bacal_core.run.monitoring``, as
+``sensor_msgs/JointState``): the progress, each accepted dwell's mean and σ, and after each
+estimate its χ², residuals and parameters with their σ. Interim estimates, as soon as the
+accepted dwells determine one (five distinct angles on each face), run on a worker thread
+(`InterimWorker`) so they never hold up the data callbacks; they publish only monitoring, record
+no run input and leave the final calibration as it would be without them.
+
 Everything the logic decides on that is not in a stamped message is published on
 ``/bacal/estimator/run_inputs`` (YAML, transient-local): the time each face change took effect,
 the stamp of the first table and accelerometer message the node received (a recorder started
@@ -15,32 +22,125 @@ which dwells each estimate used, so a replay of the recording reproduces the liv
 bit.
 """
 
-from dataclasses import replace
+from dataclasses import dataclass, replace
 import math
 from pathlib import Path
 import sys
-from typing import Any
+import threading
+import time
+from typing import Any, Callable
 
 from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.time import Time
 from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import Float64, String, UInt8
 from std_srvs.srv import Trigger
 
 from bacal_core.files.yamlio import write_atomically
-from bacal_core.run import topics
+from bacal_core.pipeline import CalibrationResult
+from bacal_core.run import monitoring, topics
 from bacal_core.run.config import PARAMETERS, SPECS, StandConfig, StandConfigError
 from bacal_core.run.inputs import add_imu, add_joint_state, stamp_to_ns
 from bacal_core.run.logic import DwellClosed, FaceChanged, InputRejected, PlanComplete, RunLogic
-from bacal_core.run.records import RunInput
+from bacal_core.run.records import DwellRecord, RunInput
 from bacal_core.run.session import calibrate_run
 from bacal_core.run.status import RunStatus
 from bacal_ros import diagnostics
 from bacal_ros.main import run_node
 from bacal_ros.params import declare, ros_value
 from bacal_ros.qos import COMMAND, DATA, DIAGNOSTICS, EVENTS, HISTORY, LATCHED
+
+
+#: The estimate series of `monitoring.estimate_series` and the topics they go to.
+ESTIMATE_TOPICS = {'fit': topics.FIT, 'parameters': topics.ESTIMATE_PARAMETERS,
+                   'residuals_x': topics.RESIDUALS_X, 'residuals_y': topics.RESIDUALS_Y,
+                   'residuals_z': topics.RESIDUALS_Z}
+
+
+def joint_state(series: monitoring.Series) -> JointState:
+    """Return a monitoring series as its message: names, values (position) and σ (effort)."""
+    msg = JointState(name=list(series.names), position=list(series.values),
+                     effort=list(series.sigmas))
+    msg.header.stamp = Time(nanoseconds=series.stamp_ns).to_msg()
+    msg.header.frame_id = series.frame_id
+    return msg
+
+
+@dataclass(frozen=True)
+class Interim:
+    """A finished interim estimate: its request number, result (None on failure) and cost."""
+
+    seq: int
+    result: CalibrationResult | None
+    error: str
+    seconds: float
+
+
+class InterimWorker:
+    """One thread that makes the newest requested interim estimate, off the executor thread.
+
+    `submit` replaces a request still waiting (only the newest dwells matter, so a slow
+    estimate is skipped over rather than queued), ``done`` is called on the worker thread after
+    each estimate (the node triggers a guard condition with it) and `take` hands the finished
+    ones to the executor thread.
+    """
+
+    def __init__(self, done: Callable[[], None]) -> None:
+        self._done = done
+        self._cond = threading.Condition()
+        self._request: tuple[int, Callable[[], CalibrationResult]] | None = None
+        self._finished: list[Interim] = []
+        self._stopped = False
+        self._thread = threading.Thread(target=self._loop, name='interim-estimates',
+                                        daemon=True)
+        self._thread.start()
+
+    def submit(self, seq: int, job: Callable[[], CalibrationResult]) -> None:
+        """Ask for estimate ``seq``, made by ``job()``, in place of any still waiting."""
+        with self._cond:
+            self._request = (seq, job)
+            self._cond.notify()
+
+    def cancel(self) -> None:
+        """Forget the request still waiting."""
+        with self._cond:
+            self._request = None
+
+    def take(self) -> list[Interim]:
+        """Return the estimates finished since the last call, in the order they finished."""
+        with self._cond:
+            finished, self._finished = self._finished, []
+        return finished
+
+    def stop(self) -> None:
+        """End the thread after the estimate in progress, if any."""
+        with self._cond:
+            self._stopped = True
+            self._request = None
+            self._cond.notify()
+        self._thread.join(timeout=10.0)
+
+    def _loop(self) -> None:
+        while True:
+            with self._cond:
+                while self._request is None and not self._stopped:
+                    self._cond.wait()
+                request, self._request = self._request, None
+                if self._stopped or request is None:
+                    return
+            seq, job = request
+            start = time.monotonic()
+            result: CalibrationResult | None = None
+            try:
+                result, error = job(), ''
+            except Exception as exc:  # any failure is reported and the thread goes on
+                error = f'{type(exc).__name__}: {exc}'
+            with self._cond:
+                self._finished.append(Interim(seq, result, error, time.monotonic() - start))
+            self._done()
 
 
 class EstimatorNode(Node):
@@ -55,6 +155,9 @@ class EstimatorNode(Node):
         self.level_history: list[dict[str, Any]] = []
         self._last_published: dict[str, Any] = {}
         self._first_seen: set[str] = set()
+        self._requested = 0      # estimates asked for, interim and final, in order
+        self._shown = 0          # the newest of them whose monitoring is published
+        self.interims = 0
 
         self.status_pub = self.create_publisher(String, topics.STATUS, LATCHED)
         self.next_pub = self.create_publisher(Float64, topics.NEXT_ANGLE, LATCHED)
@@ -64,6 +167,12 @@ class EstimatorNode(Node):
         self.inputs_pub = self.create_publisher(String, topics.RUN_INPUTS, HISTORY)
         self.target_pub = self.create_publisher(Float64, topics.TARGET, COMMAND)
         self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, DIAGNOSTICS)
+        self.progress_pub = self.create_publisher(JointState, topics.PROGRESS, LATCHED)
+        self.dwell_stats_pub = self.create_publisher(JointState, topics.DWELL_STATS, HISTORY)
+        self.estimate_pubs = {key: self.create_publisher(JointState, topic, HISTORY)
+                              for key, topic in ESTIMATE_TOPICS.items()}
+        self._interim_done = self.create_guard_condition(self._on_interim_done)
+        self.worker = InterimWorker(self._interim_done.trigger)
 
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.create_subscription(JointState, topics.ANGLE, self._on_angle, DATA)
@@ -136,11 +245,14 @@ class EstimatorNode(Node):
     def _handle(self, events: list) -> None:
         if not events:
             return
+        interim = False
         for event in events:
             if isinstance(event, DwellClosed):
                 rec = event.record
                 self.dwells_pub.publish(String(data=rec.to_yaml()))
                 if rec.accepted:
+                    self._publish_dwell_stats(rec)
+                    interim = True
                     self.get_logger().info(
                         f'dwell {rec.index} accepted: face {rec.face}, phi '
                         f'{math.degrees(rec.phi):.4f} deg, {rec.n_windows} windows')
@@ -154,8 +266,31 @@ class EstimatorNode(Node):
             elif isinstance(event, PlanComplete):
                 self.get_logger().info(f'plan complete with {event.n_dwells} dwells')
                 if self.config['estimate_on_complete']:
-                    self._estimate('plan complete')
+                    interim = not self._estimate('plan complete')[0]
+        if interim:
+            self._request_interim()
         self._publish_progress()
+
+    def _request_interim(self) -> None:
+        selected = tuple(self.logic.accepted)
+        if not monitoring.interim_due(selected):
+            return
+        self._requested += 1
+        config = self.config
+        self.worker.submit(self._requested,
+                           lambda: monitoring.interim_estimate(config, selected))
+
+    def _on_interim_done(self) -> None:
+        for done in self.worker.take():
+            if done.result is None:
+                self.get_logger().warning(f'interim estimate failed: {done.error}')
+            elif done.seq > self._shown:
+                self.interims += 1
+                self._publish_estimate(done.seq, done.result, False, done.seconds)
+                d = done.result.diagnostics
+                self.get_logger().info(
+                    f'interim estimate {self.interims} from {len(done.result.run.dwells)} '
+                    f'dwells: chi2 {d.chi2:.1f} for {d.dof} dof, {done.seconds:.2f} s')
 
     def _estimate(self, why: str) -> tuple[bool, str]:
         selected = self.logic.accepted
@@ -163,17 +298,23 @@ class EstimatorNode(Node):
         self._publish_inputs(RunInput('estimate', self._now_ns(), reason=why,
                                       dwells=tuple(used)))
         source = {'source': 'live', 'node': self.get_fully_qualified_name(), 'reason': why}
+        start = time.monotonic()
         try:
-            text = calibrate_run(self.config, self.logic.records, selected, source,
-                                 level_history=self.level_history).text
+            calibrated = calibrate_run(self.config, self.logic.records, selected, source,
+                                       level_history=self.level_history)
         except ValueError as exc:
             self.last_error = f'estimate failed ({why}): {exc}'
             self.get_logger().error(self.last_error)
             self._publish_progress(force=True)
             return False, self.last_error
+        text = calibrated.text
         self.estimates += 1
         self.last_error = ''
         self.result_pub.publish(String(data=text))
+        self.worker.cancel()
+        self._requested += 1
+        self._publish_estimate(self._requested, calibrated.result, True,
+                               time.monotonic() - start)
         message = f'estimated from {len(used)} dwells ({why})'
         if self.config['output_dir']:
             path = Path(self.config['output_dir']) / 'calibration.yaml'
@@ -199,6 +340,8 @@ class EstimatorNode(Node):
                    ) -> Trigger.Response:
         n = len(self.logic.records)
         self.logic.reset()
+        self.worker.cancel()
+        self._shown = self._requested
         self._publish_inputs(RunInput('reset', self._now_ns()))
         self._publish_progress(force=True)
         response.success = True
@@ -210,6 +353,22 @@ class EstimatorNode(Node):
 
     def _publish_inputs(self, entry: RunInput) -> None:
         self.inputs_pub.publish(String(data=entry.to_yaml()))
+
+    def _publish_dwell_stats(self, record: DwellRecord) -> None:
+        series = monitoring.dwell_stats(record)
+        if series is not None:
+            self.dwell_stats_pub.publish(joint_state(series))
+
+    def _publish_estimate(self, seq: int, result: CalibrationResult, final: bool,
+                          seconds: float) -> None:
+        self._shown = seq
+        series = monitoring.estimate_series(result, final, seconds, self._now_ns())
+        for key, value in series.items():
+            self.estimate_pubs[key].publish(joint_state(value))
+
+    def _publish_status(self, status: RunStatus) -> None:
+        self.status_pub.publish(String(data=status.to_yaml()))
+        self.progress_pub.publish(joint_state(monitoring.progress(status, self._now_ns())))
 
     def _status(self) -> RunStatus:
         return replace(self.logic.status(), estimates=self.estimates,
@@ -223,7 +382,7 @@ class EstimatorNode(Node):
         key = {'state': status.state, 'done': status.done, 'face': status.face,
                'error': self.last_error, 'estimates': self.estimates}
         if force or key != self._last_published.get('status'):
-            self.status_pub.publish(String(data=status.to_yaml()))
+            self._publish_status(status)
             self._last_published['status'] = key
         next_key = 'nan' if math.isnan(nxt) else nxt
         if force or next_key != self._last_published.get('next'):
@@ -237,9 +396,13 @@ class EstimatorNode(Node):
             self.face_req_pub.publish(UInt8(data=request))
             self._last_published['request'] = request
 
+    def close(self) -> None:
+        """Stop the interim-estimate thread (after the estimate in progress)."""
+        self.worker.stop()
+
     def _on_timer(self) -> None:
         status = self._status()
-        self.status_pub.publish(String(data=status.to_yaml()))
+        self._publish_status(status)
         level, message = diagnostics.OK, status.state
         if self.last_error:
             level, message = diagnostics.ERROR, self.last_error
@@ -255,7 +418,7 @@ class EstimatorNode(Node):
 
 def main(args: list[str] | None = None) -> int:
     """Run the estimator; exit status 2 with one line on stderr for a bad stand parameter."""
-    return run_node('estimator', EstimatorNode, args)
+    return run_node('estimator', EstimatorNode, args, close=EstimatorNode.close)
 
 
 if __name__ == '__main__':

@@ -22,6 +22,8 @@ from std_msgs.msg import Float64, String, UInt8
 from std_srvs.srv import Trigger
 import yaml
 
+from bacal_core.run import monitoring
+
 sys.path.insert(0, str(Path(__file__).resolve().parents[2] / 'bacal_core' / 'test'))
 from run_streams import NS, synthetic_run, TRUTH  # noqa: E402, I100
 
@@ -30,6 +32,16 @@ pytestmark = pytest.mark.ros
 LATCHED = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL,
                      reliability=ReliabilityPolicy.RELIABLE)
 RELIABLE = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+HISTORY = QoSProfile(depth=1000, durability=DurabilityPolicy.TRANSIENT_LOCAL,
+                     reliability=ReliabilityPolicy.RELIABLE)
+#: The monitoring topics (JointState) and the QoS they are published with.
+MONITORING = {'progress': ('/bacal/run/progress', LATCHED),
+              'dwell_stats': ('/bacal/estimator/dwell_stats', HISTORY),
+              'fit': ('/bacal/estimator/fit', HISTORY),
+              'parameters': ('/bacal/estimator/parameters', HISTORY),
+              'residuals_x': ('/bacal/estimator/residuals/x', HISTORY),
+              'residuals_y': ('/bacal/estimator/residuals/y', HISTORY),
+              'residuals_z': ('/bacal/estimator/residuals/z', HISTORY)}
 
 
 def params_file(tmp_path: Path, **extra) -> Path:
@@ -71,6 +83,10 @@ class Feeder:
                               lambda m: self.received['next'].append(m.data), LATCHED)
         n.create_subscription(UInt8, '/bacal/run/face_request',
                               lambda m: self.received['request'].append(m.data), LATCHED)
+        for key, (topic, qos) in MONITORING.items():
+            self.received[key] = []
+            n.create_subscription(JointState, topic,
+                                  lambda m, key=key: self.received[key].append(m), qos)
 
     def spin(self, seconds: float) -> None:
         end = time.monotonic() + seconds
@@ -279,3 +295,61 @@ def test_a_signal_while_messages_arrive_ends_the_node_cleanly(processes, executa
         log = processes.log('estimator')
         assert code == 0, f'attempt {attempt}: status {code}\n{log[-3000:]}'
         assert 'Traceback' not in log, f'attempt {attempt}:\n{log[-3000:]}'
+
+
+def named(msg: JointState) -> dict[str, float]:
+    return dict(zip(msg.name, msg.position))
+
+
+def test_monitoring_topics_follow_the_run_and_interim_estimates_appear_on_face_2(
+        processes, executable, feeder, tmp_path):
+    start_estimator(processes, executable, params_file(tmp_path))
+    feeder.wait(lambda: feeder.received['progress'], 30.0, 'the first progress')
+    events = synthetic_run().events('stamp')
+    # up to the sixth position of face 2: its dwell ends 0.5 s before face 0 is set
+    end = next(e[1] for e in reversed(events) if e[0] == 'face' and e[2] == 2)
+    end = next(e[1] for e in events if e[0] == 'face' and e[2] == 0 and e[1] > end)
+    split = next(i for i, e in enumerate(events) if e[1] >= end - 3 * NS)
+    feeder.publish(events[:split])
+    fits = feeder.wait(lambda: feeder.received['fit'], 60.0, 'an interim estimate')
+    interim = named(fits[0])
+    assert list(fits[0].name) == list(monitoring.FIT_NAMES)
+    assert (interim['final'], interim['dwells_face1'], interim['dwells_face2']) == (0.0, 6.0, 5.0)
+    assert interim['dof'] > 0 and interim['chi2'] > 0 and interim['compute_s'] > 0
+    assert feeder.received['result'] == []
+    params = feeder.wait(lambda: feeder.received['parameters'], 10.0, 'interim parameters')[0]
+    assert list(params.name[:3]) == ['b_x', 'b_y', 'b_z'] and len(params.name) == 24
+    assert len(params.effort) == 24 and all(s > 0 for s in params.effort)
+    assert len(params.position) == 24 and list(params.velocity) == []
+
+    feeder.publish(events[split:])
+    feeder.wait(lambda: feeder.received['result'], 60.0, 'the result')
+    final = feeder.wait(lambda: [m for m in feeder.received['fit'] if named(m)['final'] == 1.0],
+                        10.0, 'the final fit')
+    assert named(final[-1])['dwells'] == 12.0
+    assert named(feeder.received['fit'][-1])['final'] == 1.0
+    doc = yaml.safe_load(feeder.received['result'][0])
+    last = feeder.wait(lambda: len(feeder.received['parameters']) >= 2 and
+                       feeder.received['parameters'], 10.0, 'the final parameters')[-1]
+    for name, value, sigma in zip(last.name, last.position, last.effort):
+        assert value == doc['parameters'][name]['value'], name
+        assert sigma == doc['parameters'][name]['sigma'], name
+    feeder.wait(lambda: all(len(feeder.received[f'residuals_{ch}']) >= 2 for ch in 'xyz'),
+                10.0, 'the final residuals')
+    for ch in 'xyz':
+        residuals = feeder.received[f'residuals_{ch}']
+        assert [len(m.name) for m in residuals] == [11, 12], ch
+        assert residuals[-1].name[0] == 'face1 -45.000deg'
+        assert residuals[-1].header.frame_id == 'block'
+    last_z = feeder.received['residuals_z'][-1]
+    assert [r['ug'][2] for r in doc['residuals']] == list(last_z.position)
+    stats = feeder.received['dwell_stats']
+    assert len(stats) == 12 and all(list(m.name) == ['x', 'y', 'z'] for m in stats)
+    assert all(0 < s < 1e-4 for m in stats for s in m.effort)
+    assert stats[0].position[2] == pytest.approx(feeder.received['dwells'][0]['y_mps2'][2])
+    progress = feeder.wait(lambda: [named(m) for m in feeder.received['progress']
+                                    if named(m)['estimates'] == 1.0], 10.0, 'progress done')
+    assert list(feeder.received['progress'][0].name) == list(monitoring.PROGRESS_NAMES)
+    assert progress[-1]['positions_done'] == progress[-1]['positions_total'] == 12.0
+    countdowns = [named(m)['settling_left_s'] for m in feeder.received['progress']]
+    assert any(math.isfinite(c) for c in countdowns)
