@@ -28,6 +28,7 @@ from bacal_core.recording.errors import BagError
 from bacal_core.recording.writer import BagWriter
 from bacal_core.run import topics
 from bacal_core.spec import ParameterSpec
+from bacal_recording.linger import linger
 from bacal_ros import diagnostics, params, qos
 from bacal_ros import main as ros_main
 from bacal_ros.msgtypes import message_class
@@ -54,6 +55,9 @@ PARAMETERS = (
                   'to this node, if any'),
     ParameterSpec('scenario', 'string', '', 'scenario of the run (name or YAML text) stored '
                   'in the recording; empty: none'),
+    ParameterSpec('stop_grace_s', 'double', 5.0, 'after SIGINT/SIGTERM, record on until no '
+                  "other node publishes the drivers' or the estimator's topics, at most this "
+                  'long, s (bacal_recording.linger)', 's', 0.0, 60.0),
 )
 
 
@@ -100,6 +104,7 @@ class RecorderNode(Node):
         settings = self._declare_parameters()
         self.prefixes = settings['topics']
         self.depth = settings['queue_depth']
+        self.stop_grace_s = settings['stop_grace_s']
         self.writer = self._open_writer(settings)
         self.subscriptions_by_topic: dict[str, Any] = {}
         self.skipped: dict[str, str] = {}
@@ -204,6 +209,11 @@ class RecorderNode(Node):
              'flushes': self.flushes, 'dropped_before_clock': self.dropped_pending},
             hardware_id=str(self.writer.directory))))
 
+    def stop(self) -> None:
+        """Record on until the data publishers have left (`linger`), then `close`."""
+        linger(self, self.stop_grace_s)
+        self.close()
+
     def close(self) -> None:
         """Finish the recording (summary, footer, metadata.yaml)."""
         if self.closed:
@@ -222,7 +232,7 @@ class RecorderNode(Node):
 
 def main(args: list[str] | None = None) -> int:
     return ros_main.run_node('recorder', RecorderNode, args, errors=(ValueError, BagError),
-                             close=RecorderNode.close)
+                             close=RecorderNode.stop)
 
 
 if __name__ == '__main__':
