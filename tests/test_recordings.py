@@ -1,28 +1,38 @@
-"""System checks of recordings: the real graph recorded, and record -> play -> record lossless.
+"""System checks of recordings: the real graph recorded, record -> play -> record lossless, and
+a recording of ``ros2 bag record`` replayed like the recorder's.
 
-Both record with the installed ``recorder`` executable and check every message with the
+The first two record with the installed ``recorder`` executable and check every message with the
 ``rosbags`` reader and the CRC-validating MCAP reader, the tools outsiders open the files with.
 """
 
 import math
 from pathlib import Path
 import statistics
+import subprocess
 import sys
 import time
 
 import pytest
+from rclpy.qos import (QoSDurabilityPolicy, QoSHistoryPolicy, QoSProfile,
+                       QoSReliabilityPolicy)
 from rclpy.serialization import serialize_message
 from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import String, UInt8
+import yaml
 
 from bacal_core.recording.reader import Bag
+from bacal_core.recording.selection import KNOWN_TOPICS
 from bacal_core.recording.writer import BagWriter
+from bacal_ros import qos
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / 'ros2_ws' / 'src' / 'bacal_core'
                        / 'test'))
-from bag_checks import check_with_outside_readers, LATCHED, VOLATILE  # noqa: E402, I100
+from bag_checks import (check_with_outside_readers, LATCHED, RUN_TOPICS,  # noqa: E402, I100
+                        run_items, STAND, VOLATILE, write_bag, write_rosbags)
+from run_streams import synthetic_run as synthetic_calibration_run  # noqa: E402, I100
 
-pytestmark = pytest.mark.ros
+REPO = Path(__file__).resolve().parents[1]
+QOS_OVERRIDES = REPO / 'ros2_ws' / 'src' / 'bacal_recording' / 'config' / 'ros2_bag_qos.yaml'
 
 CONTRACT = {'/bacal/turntable/angle': 'sensor_msgs/msg/JointState',
             '/bacal/accel/specific_force': 'sensor_msgs/msg/Imu',
@@ -35,6 +45,7 @@ def recorder(processes, executable, name: str, out: Path, *params: str):
                                   *params])
 
 
+@pytest.mark.ros
 def test_recording_of_the_virtual_stand_graph_opens_everywhere(processes, executable,
                                                                wait_for, tmp_path):
     tty = tmp_path / 'tty'
@@ -109,6 +120,7 @@ def synthetic_run(directory: Path) -> list[tuple[str, int, bytes]]:
     return written
 
 
+@pytest.mark.ros
 def test_play_then_record_gives_the_same_messages_on_the_same_timeline(
         processes, executable, wait_for, tmp_path):
     original = tmp_path / 'original'
@@ -137,3 +149,49 @@ def test_play_then_record_gives_the_same_messages_on_the_same_timeline(
     # Re-recorded under the played /clock: the copy keeps the original timeline.
     assert abs(statistics.median(shifts)) < 0.05, f'median shift {statistics.median(shifts)} s'
     assert max(abs(s) for s in shifts) < 0.5
+
+
+def test_the_ros2_bag_qos_overrides_make_every_latched_topic_transient_local():
+    overrides = yaml.safe_load(QOS_OVERRIDES.read_text())
+    latched = {t: kind for t, (_, kind) in KNOWN_TOPICS.items() if kind in ('latched', 'history')}
+    assert set(latched) <= set(overrides)
+    for topic, profile in overrides.items():
+        # As ros2 bag record reads the file (ros2bag.api.interpret_dict_as_qos_profile).
+        parsed = QoSProfile(history=QoSHistoryPolicy.get_from_short_key(profile['history']),
+                            depth=profile['depth'],
+                            reliability=QoSReliabilityPolicy.get_from_short_key(
+                                profile['reliability']),
+                            durability=QoSDurabilityPolicy.get_from_short_key(
+                                profile['durability']))
+        assert parsed.durability == QoSDurabilityPolicy.TRANSIENT_LOCAL, topic
+        assert parsed.reliability == QoSReliabilityPolicy.RELIABLE, topic
+        if topic in latched:
+            assert parsed.depth == {'latched': qos.LATCHED, 'history': qos.HISTORY}[
+                latched[topic]].depth, topic
+
+
+def test_a_ros2_bag_record_recording_replays_like_the_recorders(tmp_path):
+    """A recording as ros2 bag record leaves it: rosbag2's metadata.yaml, no bacal metadata."""
+    streams = synthetic_calibration_run()
+    live = [(0, {'kind': 'parameters', 'stamp_ns': 0, 'parameters': dict(STAND)})]
+    ours = write_bag(tmp_path / 'recorder', streams.events(), live)
+    topics = dict(RUN_TOPICS, **{'/diagnostics': 'diagnostic_msgs/msg/DiagnosticArray',
+                                 '/rosout': 'rcl_interfaces/msg/Log'})
+    theirs = write_rosbags(tmp_path / 'ros2_bag_record', run_items(streams.events(), live),
+                           topics)
+    with Bag(theirs) as bag:
+        assert bag.metadata == {} and 'bacal' not in bag.mcap_metadata
+        assert bag.topics['/rosout'].message_count == 0
+        assert bag.topics['/bacal/run/face'].transient_local
+    stand = tmp_path / 'stand.yaml'
+    stand.write_text(yaml.safe_dump({'bacal_estimator': {'ros__parameters': STAND}}))
+    calibrations = []
+    for bag in (ours, theirs):
+        out = tmp_path / f'{bag.name}.yaml'
+        done = subprocess.run(['./bacal', 'replay', str(bag), '--params-file', str(stand),
+                               '--output', str(out)], cwd=REPO, capture_output=True, text=True,
+                              timeout=180)
+        assert done.returncode == 0, done.stderr
+        assert 'replay: 12 dwells' in done.stderr
+        calibrations.append(yaml.safe_load(out.read_text())['parameters'])
+    assert calibrations[0] == calibrations[1]

@@ -115,6 +115,10 @@ RUN_TOPICS = {'/bacal/turntable/angle': 'sensor_msgs/msg/JointState',
               '/bacal/run/face': 'std_msgs/msg/UInt8',
               '/bacal/estimator/run_inputs': 'std_msgs/msg/String'}
 NS = 1_000_000_000
+#: Stand parameters of the ``run_streams`` synthetic run.
+STAND = {'delta_arcsec': 25.0, 'g_local_mps2': 9.8192, 'level_arcsec': [0.0, 0.0],
+         'settle_s': 1.0, 'dwell_s': 4.0, 'min_windows': 4, 'min_coverage': 0.75,
+         'plan_step_deg': 45.0, 'max_angle_gap_s': 1.0, 'reorder_horizon_s': 0.5}
 
 
 def stamp(t_ns: int) -> Time:

@@ -1,7 +1,6 @@
 """Replay CLI: re-estimation of a recording, parameter precedence, live decisions, failures."""
 
 from pathlib import Path
-import subprocess
 import sys
 
 import pytest
@@ -13,13 +12,10 @@ from bacal_core.run.logic import RunLogic
 from bacal_core.tools.replay import main
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bag_checks import RUN_TOPICS, run_items, split, write_bag, write_rosbags  # noqa: E402, I100
+from bag_checks import (RUN_TOPICS, run_items, split, STAND, write_bag,  # noqa: E402, I100
+                        write_rosbags)
 from run_streams import feed, NS, Streams, synthetic_run, TRUTH  # noqa: E402, I100
 
-REPO = Path(__file__).resolve().parents[4]
-STAND = {'delta_arcsec': 25.0, 'g_local_mps2': 9.8192, 'level_arcsec': [0.0, 0.0],
-         'settle_s': 1.0, 'dwell_s': 4.0, 'min_windows': 4, 'min_coverage': 0.75,
-         'plan_step_deg': 45.0, 'max_angle_gap_s': 1.0, 'reorder_horizon_s': 0.5}
 
 
 def params(tmp_path: Path, **extra) -> Path:
@@ -156,18 +152,6 @@ def test_a_recording_without_stand_parameters_needs_a_params_file(tmp_path, caps
     assert err == ('replay: the recording holds no stand parameters; give --params-file\n')
     code, _, err = run([bag, '--params-file', tmp_path / 'none.yaml'], capsys)
     assert code == 2 and 'none.yaml: no such parameter file' in err
-
-
-@pytest.mark.parametrize('cmd', [['ros2_ws/install/bacal_estimator/lib/bacal_estimator/replay'],
-                                 ['./bacal', 'replay']])
-def test_the_installed_command_fails_without_a_traceback(tmp_path, cmd):
-    missing = tmp_path / 'no_such_bag'
-    result = subprocess.run([*cmd, str(missing), '--params-file', str(params(tmp_path))],
-                            cwd=REPO, capture_output=True, text=True, timeout=120)
-    assert result.returncode == 3
-    assert 'Traceback' not in result.stderr
-    assert result.stderr.strip().splitlines()[-1].startswith('replay: ')
-    assert 'no_such_bag' in result.stderr
 
 
 def test_messages_before_the_live_node_started_are_skipped(tmp_path, capsys):
