@@ -17,7 +17,6 @@ from bag_checks import (RUN_TOPICS, run_items, split, STAND, write_bag,  # noqa:
 from run_streams import feed, NS, Streams, synthetic_run, TRUTH  # noqa: E402, I100
 
 
-
 def params(tmp_path: Path, **extra) -> Path:
     path = tmp_path / 'stand.yaml'
     path.write_text(yaml.safe_dump({'bacal_estimator': {'ros__parameters': {**STAND, **extra}}}))
