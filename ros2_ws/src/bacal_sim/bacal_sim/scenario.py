@@ -191,6 +191,31 @@ class AccelConfig:
 
 
 @dataclass(frozen=True)
+class DisplayConfig:
+    """A table with a display only (turntable dialect ``bacal-display/1``): the operator reads it.
+
+    Attributes
+    ----------
+    read_s : float
+        Time from the table set, or from the run asking for a reading, to the typed reading [s].
+    resolution_arcsec : float
+        Display resolution [arcsec]: what is typed is the reading rounded to it.
+    tolerance_arcsec : float
+        ``second_reading_tolerance_arcsec`` suggested to the estimator (``--params-out``).
+    misread : tuple of int
+        Which second readings (1 = the first dwell's) the operator types wrong.
+    misread_arcsec : float
+        How far off those are typed [arcsec].
+    """
+
+    read_s: float
+    resolution_arcsec: float
+    tolerance_arcsec: float
+    misread: tuple[int, ...] = ()
+    misread_arcsec: float = 0.0
+
+
+@dataclass(frozen=True)
 class OperatorConfig:
     """The simulated operator: mounting, re-mounting and turning a manual table.
 
@@ -214,6 +239,9 @@ class OperatorConfig:
         Pause between the overshoot and the correction [s].
     final_error_arcsec : float
         Scatter of where the operator leaves the reading around the target [arcsec, 1σ].
+    display : DisplayConfig or None
+        The operator reads the table's display and types it (optional ``display`` section);
+        None: the table has a data link.
     """
 
     mount_s: float
@@ -226,6 +254,7 @@ class OperatorConfig:
     correction_rate_deg_s: float
     pause_s: float
     final_error_arcsec: float
+    display: DisplayConfig | None = None
 
 
 @dataclass(frozen=True)
@@ -498,7 +527,26 @@ def _parse_operator(top: _Section) -> OperatorConfig:
         overshoot_deg=sec.number('overshoot_deg', low=0.0),
         correction_rate_deg_s=sec.number('correction_rate_deg_s', positive=True),
         pause_s=sec.number('pause_s', low=0.0),
-        final_error_arcsec=sec.number('final_error_arcsec', low=0.0))
+        final_error_arcsec=sec.number('final_error_arcsec', low=0.0),
+        display=_parse_display(sec) if 'display' in sec.data else None)
+    sec.done()
+    return out
+
+
+def _parse_display(operator: _Section) -> DisplayConfig:
+    sec = operator.section('display')
+    misread = sec.data.get('misread', [])
+    sec.used.add('misread')
+    if not isinstance(misread, list) or not all(
+            isinstance(n, int) and not isinstance(n, bool) and n >= 1 for n in misread):
+        raise ScenarioError(f'{sec.where}.misread: expected a list of second-reading numbers '
+                            f'>= 1, got {misread!r}')
+    out = DisplayConfig(read_s=sec.number('read_s', low=0.0),
+                        resolution_arcsec=sec.number('resolution_arcsec', positive=True),
+                        tolerance_arcsec=sec.number('tolerance_arcsec', positive=True),
+                        misread=tuple(misread),
+                        misread_arcsec=(sec.number('misread_arcsec')
+                                        if misread or 'misread_arcsec' in sec.data else 0.0))
     sec.done()
     return out
 

@@ -5,7 +5,8 @@ reads a clock itself. Events (operator actions, faults) are applied at their own
 accelerometer frames up to each event are generated before it, so a re-mount or a bump lands on
 the right sample whatever the caller's tick. The ROS node (:mod:`bacal_sim.virtual_stand`) only
 maps wall time to simulated time, publishes ``/clock`` and the face, and feeds the operator what
-the graph asks.
+the graph asks. At a display-only table (scenario ``operator.display``) the turntable pty carries
+the operator's typed readings (``bacal-display/1``) instead of the controller's replies.
 """
 
 from dataclasses import asdict
@@ -15,6 +16,7 @@ from typing import Any
 
 import numpy as np
 import numpy.typing as npt
+import yaml
 
 from bacal_core.files.truth import Truth
 from bacal_core.parameters import DRIFT_NAMES, jump_names, PARAMETER_NAMES
@@ -25,6 +27,7 @@ from bacal_sim.ptylink import PtyPort
 from bacal_sim.scenario import Fault, Scenario
 from bacal_sim.stand_operator import Action, Operator
 from bacal_sim.table import Table
+from bacal_turntable.display import format_reading, NAME as DISPLAY_DIALECT
 
 
 class SimClock:
@@ -99,6 +102,8 @@ class VirtualStand:
             ((f.at_s, 'start', f) for f in scenario.faults), key=lambda e: e[0])
         self.fault_log: list[dict[str, Any]] = []
         self.accel_buffer = bytearray()
+        self.typed: list[tuple[float, float]] = []
+        self.typed_buffer = bytearray()
         self.frames_lost_link = 0
         self.links_down: set[str] = set()
         self.started = False
@@ -128,6 +133,10 @@ class VirtualStand:
     def on_next_angle(self, t: float, angle_rad: float) -> bool:
         """Pass a ``/bacal/run/next_angle`` value [rad] received at ``t`` to the operator."""
         return self.operator.on_next_angle(max(t, self.t), float(angle_rad))
+
+    def on_run_state(self, t: float, state: str) -> bool:
+        """Pass the ``/bacal/run/status`` state received at ``t`` to the operator."""
+        return self.operator.on_run_state(max(t, self.t), state)
 
     # --- simulation -----------------------------------------------------------------------
 
@@ -161,6 +170,9 @@ class VirtualStand:
         t = action.t
         if action.kind == 'announce':
             return [action.face]
+        if action.kind == 'read':
+            self._type_reading(t, action.misread_arcsec)
+            return []
         if action.kind == 'unmount':
             self.face = 0
             if self.scenario.operator.power == 'cycled':
@@ -183,6 +195,21 @@ class VirtualStand:
         end = self.table.move_to(t, target, action.rate_deg_s, action.accel_deg_s2)
         self.operator.after_turn(action, end)
         return []
+
+    def _type_reading(self, t: float, misread_arcsec: float) -> None:
+        """Type what the display shows at ``t`` (rounded to its resolution) into the table pty."""
+        display = self.scenario.operator.display
+        assert display is not None
+        step = display.resolution_arcsec / 3600.0
+        shown = round(self.table.reading(t)[0] / step) * step + misread_arcsec / 3600.0
+        self.typed.append((t, shown))
+        line = format_reading(shown)
+        port = self.ports.get('turntable')
+        if port is not None:
+            if self.link_up('turntable'):
+                port.write(line)
+        else:
+            self.typed_buffer += line
 
     def _last_kick(self) -> float:
         return self.bias.kicks[-1].t if self.bias.kicks else 0.0
@@ -353,8 +380,18 @@ class VirtualStand:
             out.update({'plan': sc.plan.name, 'plan_step_deg': float(sc.plan.step_deg),
                         'plan_half_range_deg': float(sc.plan.half_range_deg),
                         'settle_s': float(sc.plan.settle_s), 'dwell_s': float(sc.plan.dwell_s)})
+        if sc.operator.display is not None:
+            out['second_reading_tolerance_arcsec'] = float(sc.operator.display.tolerance_arcsec)
         return out
 
     def stand_parameter_file(self) -> str:
-        """Return `stand_parameters` as the estimator's ROS 2 parameter file."""
-        return format_parameter_file(self.stand_parameters())
+        """Return `stand_parameters` as the estimator's ROS 2 parameter file.
+
+        At a display-only table it also sets the turntable driver's ``protocol`` to
+        ``bacal-display/1``, so every workflow that reads this file speaks it.
+        """
+        text = format_parameter_file(self.stand_parameters())
+        if self.scenario.operator.display is not None:
+            text += yaml.safe_dump({'turntable_driver': {'ros__parameters': {
+                'protocol': DISPLAY_DIALECT}}}, sort_keys=False)
+        return text

@@ -5,6 +5,13 @@ The operator is an event scheduler in simulated time. It reacts to what the grap
 carry out at their times: announce a face, take the block off, mount it on a face, turn the table
 (a quick turn at human speed that overshoots, a pause, a slow correction to where the reading
 shows the target within the operator's scatter, then hands off).
+
+At a table with a display only (``OperatorConfig.display``) the operator also reads it: once the
+correction has set the table, and whenever the run asks for a reading (``/bacal/run/status``
+state ``waiting_for_data`` or ``waiting_for_reading``), ``read_s`` later — again every
+``REREAD_READS`` × ``read_s`` while the run keeps asking (a line typed before the driver opened
+its port is gone). The stand types what the display shows (`VirtualStand`); the second readings
+listed in ``misread`` are typed ``misread_arcsec`` off.
 """
 
 from dataclasses import dataclass
@@ -16,6 +23,10 @@ from bacal_sim.scenario import OperatorConfig
 from bacal_sim.table import TARGET_LIMIT_DEG
 
 ARCSEC_DEG = 1.0 / 3600.0
+#: Run states in which the operator is asked to read the display.
+ASKING = ('waiting_for_data', 'waiting_for_reading')
+#: Read again after this many ``read_s`` while the run still asks.
+REREAD_READS = 10
 
 
 @dataclass(frozen=True)
@@ -24,7 +35,8 @@ class Action:
 
     kind is 'announce' (publish ``face`` on /bacal/run/face: 0 while re-mounting), 'unmount'
     (take the block off), 'mount' (put it on ``face``), 'turn' (move the table reading to
-    ``target_deg`` at ``rate_deg_s`` / ``accel_deg_s2``).
+    ``target_deg`` at ``rate_deg_s`` / ``accel_deg_s2``), 'read' (type the display's reading,
+    ``misread_arcsec`` off; ``asked``: because the run asked, forgotten when it stops asking).
     """
 
     t: float
@@ -34,6 +46,8 @@ class Action:
     rate_deg_s: float = 0.0
     accel_deg_s2: float = 0.0
     final: bool = False
+    misread_arcsec: float = 0.0
+    asked: bool = False
 
 
 class Operator:
@@ -60,6 +74,8 @@ class Operator:
         self.busy_until = 0.0
         self.last_target: float | None = None
         self.rejected_targets: list[float] = []
+        self.run_state = ''
+        self.second_readings = 0
 
     def start(self, t: float) -> None:
         """Mount the block on face 1 at the start and announce it after ``mount_s``."""
@@ -113,6 +129,23 @@ class Operator:
                               accel_deg_s2=self.config.turn_accel_deg_s2, final=False))
         return True
 
+    def on_run_state(self, t: float, state: str) -> bool:
+        """React to the run state at ``t``; return whether a reading was scheduled."""
+        display = self.config.display
+        previous, self.run_state = self.run_state, state
+        if display is None or state == previous:
+            return False
+        self.pending = [a for a in self.pending if not a.asked]
+        if state not in ASKING:
+            return False
+        misread = 0.0
+        if state == 'waiting_for_reading':
+            self.second_readings += 1
+            if self.second_readings in display.misread:
+                misread = display.misread_arcsec
+        self._schedule(Action(t + display.read_s, 'read', misread_arcsec=misread, asked=True))
+        return True
+
     def first_turn_target(self, current_deg: float, target_deg: float) -> float:
         """Return where the quick turn ends: past the target by the overshoot."""
         direction = math.copysign(1.0, target_deg - current_deg)
@@ -120,9 +153,11 @@ class Operator:
 
     def after_turn(self, action: Action, end_t: float) -> None:
         """Schedule the correction after a quick turn that ends at ``end_t``."""
-        if action.final:
-            return
         c = self.config
+        if action.final:
+            if c.display is not None:
+                self._schedule(Action(end_t + c.display.read_s, 'read'))
+            return
         leave = action.target_deg + float(self.rng.standard_normal()) * c.final_error_arcsec \
             * ARCSEC_DEG
         self._schedule(Action(end_t + c.pause_s, 'turn', target_deg=leave,
@@ -138,4 +173,7 @@ class Operator:
                 self.face = a.face
             elif a.kind == 'unmount':
                 self.face = 0
+            elif a.asked and self.config.display is not None:
+                self._schedule(Action(a.t + REREAD_READS * self.config.display.read_s, 'read',
+                                      misread_arcsec=a.misread_arcsec, asked=True))
         return out

@@ -3,8 +3,9 @@ r"""ROS 2 node ``virtual_stand``: the simulated stand on pseudo-terminals, its c
 The node runs :class:`bacal_sim.stand.VirtualStand` in a simulation thread paced by the wall
 clock (simulated time = speed x wall time since the start), serves the turntable pty as soon as
 the driver writes to it, writes accelerometer frames in batches, publishes ``/clock`` from
-simulated time, and plays the operator: it reads ``/bacal/run/next_angle`` and
-``/bacal/run/face_request`` and tells each face it mounts to the graph's face node
+simulated time, and plays the operator: it reads ``/bacal/run/next_angle``,
+``/bacal/run/face_request`` and the state in ``/bacal/run/status`` (when to read a display-only
+table) and tells each face it mounts to the graph's face node
 (``/bacal_face``, its ``face`` parameter, as ``set_face`` does), which publishes it on
 ``/bacal/run/face``; faces wait, in order, until that node is up. Drivers open
 ``<tty_dir>/turntable`` and ``<tty_dir>/accel``. The node itself runs on the system clock.
@@ -33,10 +34,11 @@ from rclpy.node import Node
 from rclpy.task import Future
 from rclpy.utilities import remove_ros_args
 from rosgraph_msgs.msg import Clock
-from std_msgs.msg import Float64, UInt8
+from std_msgs.msg import Float64, String, UInt8
 
 from bacal_core.files.yamlio import write_atomically
 from bacal_core.run import topics
+from bacal_core.run.status import RunStatus, StatusError
 from bacal_core.spec import ParameterSpec
 from bacal_ros import diagnostics
 from bacal_ros.main import run_node
@@ -124,9 +126,11 @@ class VirtualStandNode(Node):
         self.face_waiting_since: float | None = None
         self.create_timer(FACE_POLL_S, self._send_face)
         self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, DIAGNOSTICS)
-        self.inbox: queue.Queue[tuple[str, float]] = queue.Queue()
+        self.inbox: queue.Queue[tuple[str, float | str]] = queue.Queue()
         self.create_subscription(Float64, topics.NEXT_ANGLE, self._on_next_angle, LATCHED)
         self.create_subscription(UInt8, topics.FACE_REQUEST, self._on_face_request, LATCHED)
+        if self.scenario.operator.display is not None:
+            self.create_subscription(String, topics.STATUS, self._on_status, LATCHED)
         self.faces_announced: list[int] = []
         self._lost_reported = 0
         self.stop_event = threading.Event()
@@ -139,6 +143,13 @@ class VirtualStandNode(Node):
 
     def _on_face_request(self, msg: UInt8) -> None:
         self.inbox.put(('face_request', float(msg.data)))
+
+    def _on_status(self, msg: String) -> None:
+        try:
+            self.inbox.put(('state', RunStatus.parse(msg.data).state))
+        except StatusError as exc:
+            self.get_logger().warn(f'operator: unreadable {topics.STATUS}: {exc}',
+                                   throttle_duration_sec=10.0)
 
     def _send_face(self) -> None:
         """Set the next announced face on the face node once the last one was accepted."""
@@ -223,7 +234,9 @@ class VirtualStandNode(Node):
                 with self.lock:
                     while not self.inbox.empty():
                         kind, value = self.inbox.get_nowait()
-                        if kind == 'next_angle':
+                        if isinstance(value, str):
+                            self.stand.on_run_state(t, value)
+                        elif kind == 'next_angle':
                             if not self.stand.on_next_angle(t, value) \
                                     and self.stand.operator.rejected_targets[-1:] == \
                                     [math.degrees(value)]:

@@ -211,3 +211,59 @@ def test_polling_the_table_does_not_change_a_seeded_run(short_data):
                 stand.turntable_io(b'MEAS?\n', t)
         runs.append((stand.accel_bytes(), stand.table.indicated(t)))
     assert runs[0] == runs[1]
+
+
+DISPLAY = {'read_s': 4.0, 'resolution_arcsec': 0.4, 'tolerance_arcsec': 2.0, 'misread': [2],
+           'misread_arcsec': 12.0}
+
+
+def test_at_a_display_only_table_the_operator_types_what_it_shows_when_asked(short_data):
+    from bacal_turntable.display import parse_reading
+    data = dict(short_data)
+    data['operator'] = {**data['operator'], 'display': DISPLAY}
+    stand = VirtualStand(parse_scenario(data), seed=3)
+    stand.start()
+    assert stand.on_run_state(0.5, 'waiting_for_data')
+    _run(stand, 10.0)
+    assert [t for t, _ in stand.typed] == [4.5]  # read_s after the run asked
+    assert stand.on_next_angle(10.0, math.radians(-45.0))
+    assert not stand.on_run_state(10.0, 'moving')  # no longer asked: the re-read is dropped
+    _run(stand, 120.0)
+    set_at, shown = stand.typed[1]
+    assert len(stand.typed) == 2 and set_at > 10.0 and not stand.table.moving(set_at)
+    assert abs(shown + 45.0) * 3600 < 20.0
+    assert (shown * 3600 / 0.4) == pytest.approx(round(shown * 3600 / 0.4), abs=1e-6)
+    for n, misread in ((1, 0.0), (2, 12.0), (3, 0.0)):  # the second second-reading is wrong
+        assert stand.on_run_state(stand.t, 'waiting_for_reading')
+        _run(stand, stand.t + 5.0)
+        assert stand.typed[-1][1] == pytest.approx(shown + misread / 3600, abs=0.41 / 3600)
+        stand.on_run_state(stand.t, 'averaging')
+    lines = stand.typed_buffer.decode().splitlines()
+    assert len(lines) == len(stand.typed) == 5
+    assert [parse_reading(line) for line in lines] == pytest.approx(
+        [v for _, v in stand.typed], abs=0.05 / 3600)
+
+
+def test_a_display_scenario_writes_the_dialect_and_the_tolerance_into_the_stand_file(
+        short_data, tmp_path):
+    import yaml
+    data = dict(short_data)
+    data['operator'] = {**data['operator'], 'display': DISPLAY}
+    stand = VirtualStand(parse_scenario(data), seed=3)
+    text = stand.stand_parameter_file()
+    assert load_parameter_file(text)['second_reading_tolerance_arcsec'] == 2.0
+    assert yaml.safe_load(text)['turntable_driver'] == {
+        'ros__parameters': {'protocol': 'bacal-display/1'}}
+    assert 'turntable_driver' not in VirtualStand(parse_scenario(short_data), 3) \
+        .stand_parameter_file()
+
+
+def test_the_display_section_is_checked_key_by_key(short_data):
+    from bacal_sim.scenario import ScenarioError
+    data = dict(short_data)
+    data['operator'] = {**data['operator'], 'display': {**DISPLAY, 'misread': [0]}}
+    with pytest.raises(ScenarioError, match=r'operator\.display\.misread: expected a list'):
+        parse_scenario(data)
+    data['operator']['display'] = {k: v for k, v in DISPLAY.items() if k != 'misread_arcsec'}
+    with pytest.raises(ScenarioError, match=r'operator\.display\.misread_arcsec: missing'):
+        parse_scenario(data)
