@@ -1,5 +1,6 @@
 """Packaging checks that ros2cli would otherwise do: executables, data files, launch files."""
 
+import ast
 import os
 from pathlib import Path
 import re
@@ -61,3 +62,35 @@ def test_documented_executable_is_where_ros2_run_looks(package, exe):
 def test_launch_file_compiles(launch_file):
     compile(launch_file.read_text(), str(launch_file), 'exec')
     assert 'def generate_launch_description' in launch_file.read_text()
+
+
+@pytest.mark.parametrize('launch_file', sorted(SRC.glob('bacal_bringup/launch/*.launch.py')),
+                         ids=lambda p: p.name)
+def test_graph_launch_file_is_built_from_the_graph_definition(launch_file):
+    tree = ast.parse(launch_file.read_text(), str(launch_file))
+    imported = {a.name for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)
+                for a in n.names}
+    assert {'graph', 'launch_graph'} <= imported, 'nodes must come from bacal_bringup.graph'
+    called = {n.func.id for n in ast.walk(tree)
+              if isinstance(n, ast.Call) and isinstance(n.func, ast.Name)}
+    assert not called & {'Node', 'LifecycleNode', 'ExecuteProcess'}, 'a node declared by hand'
+
+
+def test_stand_launch_has_no_default_stand_file():
+    tree = ast.parse((SRC / 'bacal_bringup' / 'launch' / 'stand.launch.py').read_text())
+    declared = {n.args[0].value: {k.arg for k in n.keywords} for n in ast.walk(tree)
+                if isinstance(n, ast.Call)
+                and getattr(n.func, 'id', '') == 'DeclareLaunchArgument'}
+    assert 'default_value' not in declared['params_file']
+
+
+def test_stand_launch_refuses_to_start_without_a_stand_file():
+    launch = pytest.importorskip('launch', reason='launch is not installed (see DESIGN.md §11)')
+    from launch.actions import IncludeLaunchDescription
+    from launch.launch_description_sources import PythonLaunchDescriptionSource
+    path = Path(get_package_share_directory('bacal_bringup')) / 'launch' / 'stand.launch.py'
+    for arguments in ([], [('params_file', '')]):
+        service = launch.LaunchService()
+        service.include_launch_description(IncludeLaunchDescription(
+            PythonLaunchDescriptionSource(str(path)), launch_arguments=arguments))
+        assert service.run() == 1

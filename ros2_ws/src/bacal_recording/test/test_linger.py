@@ -15,7 +15,7 @@ pytestmark = pytest.mark.ros
 
 #: A driver that is slow to stop: publishing once the recorder listens, on for 1.5 s after
 #: SIGINT, then it says how many it sent.
-SLOW_DRIVER = f'''
+SLOW_DRIVER = f"""
 import signal, sys, time
 import rclpy
 from rclpy.signals import SignalHandlerOptions
@@ -38,7 +38,7 @@ while not stop or time.monotonic() < stop[0] + 1.5:
 node.destroy_node()
 rclpy.shutdown()
 print('stopped after', sent, flush=True)
-'''
+"""
 
 
 def test_recorder_records_until_the_data_publishers_left(processes, executable, wait_for,
