@@ -31,6 +31,7 @@ setup(
             'monitor = bacal_bringup.monitor:main',
             'run = bacal_bringup.runner:main',
             'set_face = bacal_bringup.set_face:main',
+            'stand_view = bacal_bringup.stand_view_node:main',
         ],
     },
 )

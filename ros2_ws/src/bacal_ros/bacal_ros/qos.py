@@ -15,5 +15,8 @@ DATA = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
 EVENTS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
 #: Commands (table target): reliable, only the newest matters.
 COMMAND = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE)
+#: Views (the stand drawing) listening to the data topics: best effort, a few deep; a reading
+#: they miss only delays a picture and costs the reliable publisher nothing.
+VIEW = QoSProfile(depth=5, reliability=ReliabilityPolicy.BEST_EFFORT)
 #: /diagnostics, as diagnostic_aggregator expects it.
 DIAGNOSTICS = QoSProfile(depth=10)
