@@ -2,6 +2,9 @@
 # pinned Python dependencies in a venv over the apt ROS (PEP 668), the workspace built with the
 # venv's Python so every installed executable runs in that venv.
 # Build from the repository root:  docker build -f docker/Dockerfile -t bacal .
+# Every run writes into the data volume /data, a new folder per run (runs/<UTC date-time>,
+# demo-output/<UTC date-time>); the default command, the stand runner, needs the stand file
+# mounted at /config/stand.yaml and refuses to start without it (docker/entrypoint.sh).
 FROM ros:jazzy-ros-base
 
 SHELL ["/bin/bash", "-o", "pipefail", "-c"]
@@ -40,7 +43,9 @@ RUN source /opt/ros/jazzy/setup.bash \
 WORKDIR /opt/bacal
 
 COPY docker/entrypoint.sh /usr/local/bin/bacal-entrypoint
-ENV BACAL_OUTPUT=/data
+ENV BACAL_STAND_FILE=/config/stand.yaml
 VOLUME ["/data"]
+# The runs' default output folders are relative to the working directory: the data volume.
+WORKDIR /data
 ENTRYPOINT ["/usr/local/bin/bacal-entrypoint"]
-CMD ["ros2", "launch", "bacal_bringup", "stand.launch.py"]
+CMD ["run"]

@@ -3,6 +3,8 @@
 from pathlib import Path
 import subprocess
 
+import pytest
+
 from bacal_core import provenance
 
 
@@ -11,6 +13,8 @@ def test_software_version_is_git_describe_of_the_checkout():
     described = subprocess.run(['git', 'describe', '--always', '--dirty', '--tags'],
                                cwd=Path(provenance.__file__).parent, capture_output=True,
                                text=True).stdout.strip()
+    if not described:
+        pytest.skip('bacal_core runs from outside a git checkout (a copied workspace)')
     assert provenance.software_version() == f'git {described}'
 
 
