@@ -18,6 +18,7 @@ from rosbags.highlevel import AnyReader
 
 from bacal_core.files.calfile import read_calibration
 from bacal_core.files.truth import read_truth
+from bacal_core.recording.reader import Bag
 from bacal_core.report.content import from_calibration, truth_rows
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
@@ -71,13 +72,17 @@ def test_demo_calibrates_records_and_reports(tmp_path, ros_env):
     with AnyReader([out / 'recording']) as reader:
         topics = {c.topic: c for c in reader.connections}
         for topic in ('/bacal/turntable/angle', '/bacal/accel/specific_force',
-                      '/bacal/run/face', '/bacal/estimator/result', '/bacal/run/status'):
+                      '/bacal/run/face', '/bacal/estimator/result', '/bacal/run/status',
+                      '/rosout'):
             assert topic in topics, sorted(topics)
         faces = [reader.deserialize(raw, c.msgtype).data for c, _, raw in
                  reader.messages(connections=[topics['/bacal/run/face']])]
         imu = next(reader.messages(connections=[topics['/bacal/accel/specific_force']]))
         msg = reader.deserialize(imu[2], imu[0].msgtype)
     assert faces[0] == 1 and 2 in faces
+    with Bag(out / 'recording') as bag:
+        assert bag.metadata['stand_params_file'] == str(out / 'stand.yaml')
+        assert bag.metadata['stand_parameters'] == (out / 'stand.yaml').read_text()
     assert msg.orientation_covariance[0] == -1.0
 
     html = (out / 'report.html').read_text()
