@@ -349,7 +349,9 @@ def test_control_test_against_the_truth_shows_a_level_error_on_its_face_only():
     assert np.max(np.abs(face1[:, :2])) > 3.0
 
 
-REPO = Path(__file__).resolve().parents[4]
+#: The repository the report's references point into (None in a workspace of the packages alone).
+REPO = next((p for p in Path(__file__).resolve().parents if (p / 'docs' / 'method.md').is_file()),
+            None)
 FLAGS = ['--headless', '--no-sandbox', '--disable-gpu', '--disable-quic', '--no-first-run',
          '--disable-background-networking', '--disable-component-update', '--disable-sync']
 SECTION_ID = re.compile(r'<section id="([a-z]+)"')
@@ -458,8 +460,8 @@ def test_math_is_rendered_and_references_resolve_in_the_repository(report):
         assert 'METHOD.md' not in doc and 'ARCHITECTURE.md' not in doc
     refs = set(re.findall(r'docs/([a-z]+\.md) §([0-9.]+[0-9])', text + markdown))
     assert ('method.md', '5.4') in refs and ('method.md', '4.6') in refs
-    if not (REPO / 'docs').is_dir():
-        pytest.skip('not run from the repository: docs/ is absent')
+    if REPO is None:
+        pytest.skip('not run from the repository: docs/method.md is absent')
     for name, number in refs:
         doc = (REPO / 'docs' / name).read_text()
         assert re.search(rf'^#+ {re.escape(number)}[ .]', doc, re.MULTILINE), (name, number)
