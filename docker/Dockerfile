@@ -15,6 +15,7 @@ RUN apt-get update \
         python3-venv \
         python3-pip \
         python3-colcon-common-extensions \
+        python3-numpy \
         ros-jazzy-launch-ros \
         ros-jazzy-lifecycle-msgs \
         ros-jazzy-rosbag2-storage-mcap \
@@ -27,10 +28,13 @@ RUN apt-get update \
 WORKDIR /opt/bacal
 
 # The lock pins the PyPI ros-jazzy-* wheels and colcon for machines without apt ROS; here apt
-# provides those, so only the rest of the lock is installed, at the same versions.
+# provides those, so only the rest of the lock is installed, at the same versions. numpy too
+# comes from apt (1.26): the apt message packages' C support is built against it and does not
+# load under a numpy 2 from the venv (the lock's scipy and matplotlib accept 1.26).
 COPY requirements.lock .
 RUN python3 -m venv --system-site-packages /opt/bacal/venv \
-    && grep -vE '^(ros-|colcon-|catkin-pkg|empy|lark-parser|setuptools)==' requirements.lock \
+    && grep -vE '^(ros-|colcon-|catkin-pkg|empy|lark-parser|setuptools|numpy)==' \
+        requirements.lock \
         > /tmp/requirements.txt \
     && /opt/bacal/venv/bin/pip install --no-cache-dir --no-deps -r /tmp/requirements.txt \
     && rm /tmp/requirements.txt

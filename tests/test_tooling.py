@@ -40,6 +40,13 @@ def test_dockerfile_builds_on_the_official_jazzy_image_with_the_lock():
         assert (REPO / source).is_file()
 
 
+def test_the_image_keeps_the_numpy_the_apt_ros_is_built_against():
+    text = (REPO / 'docker' / 'Dockerfile').read_text()
+    assert 'python3-numpy' in text
+    excluded = next(line for line in text.splitlines() if 'grep -vE' in line)
+    assert '|numpy)==' in excluded
+
+
 def test_compose_file_passes_the_serial_devices_in():
     compose = yaml.safe_load((REPO / 'docker' / 'compose.yaml').read_text())
     stand = compose['services']['stand']
