@@ -6,15 +6,17 @@ publishes a ``visualization_msgs/MarkerArray`` in the frame ``stand`` (transient
 1): the table base and axis, the platter with its index mark, the bracket with both faces (the
 mounted one highlighted), the block on the mounted face with its x/y/z axes as red, green and
 blue arrows, and a title with the reading. The geometry is ``bacal_core.run.stand_view``; γ, Δ
-and the level readings come from the stand parameter file. A new picture goes out at most every
-``min_period_s`` of wall time, and only when the face changed or the table turned by
-``min_change_deg`` since the last one, so a still table costs nothing and the recording stays
-small.
+and the level readings come from the estimator's stand parameter files (``stand_params_files``;
+a bad file ends the node with status 2 and one line, like a bad parameter). A new picture goes
+out at most every ``min_period_s`` of wall time, and only when the face changed or the table
+turned by ``min_change_deg`` since the last one, so a still table costs nothing and the
+recording stays small.
 """
 
-from dataclasses import replace
 import math
+from pathlib import Path
 import sys
+from typing import Any
 
 from builtin_interfaces.msg import Time as TimeMsg
 from geometry_msgs.msg import Point
@@ -26,7 +28,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from bacal_core.model import Stand
 from bacal_core.run import topics
-from bacal_core.run.config import SPECS
+from bacal_core.run.config import load_parameter_file, SPECS
 from bacal_core.run.stand_view import BLOCK_KEYS, FRAME, Shape, stand_shapes
 from bacal_core.spec import ParameterSpec
 from bacal_core.units import ARCSEC
@@ -36,9 +38,9 @@ from bacal_ros.qos import LATCHED, VIEW
 
 NODE_NAME = 'bacal_stand_view'
 PARAMETERS = (
-    SPECS['gamma_deg'],
-    replace(SPECS['delta_arcsec'], default=0.0),
-    replace(SPECS['level_arcsec'], default=[0.0, 0.0], read_only=True),
+    ParameterSpec('stand_params_files', 'string_array', None, 'the stand parameter files the '
+                  'estimator reads, in its order (gamma_deg, delta_arcsec, level_arcsec are '
+                  'taken from them); unset: the nominal stand, gamma 45 deg', required=False),
     ParameterSpec('min_period_s', 'double', 0.1, 'shortest wall time between two pictures, s',
                   unit='s', low=0.01, high=60.0),
     ParameterSpec('min_change_deg', 'double', 0.01, 'table turn that makes a new picture, deg',
@@ -77,15 +79,23 @@ def markers(shapes: list[Shape], stamp: TimeMsg) -> MarkerArray:
     return out
 
 
+def stand_of(params_files: list[str]) -> Stand:
+    """Return the drawn stand: γ, Δ and λ of the estimator's parameter files (later wins)."""
+    values: dict[str, Any] = {}
+    for path in params_files:
+        values.update(load_parameter_file(Path(path)))
+    return Stand(gamma=math.radians(values.get('gamma_deg', SPECS['gamma_deg'].default)),
+                 delta=values.get('delta_arcsec', 0.0) * ARCSEC,
+                 lambdas=tuple(v * ARCSEC for v in values.get('level_arcsec', (0.0, 0.0))))
+
+
 class StandViewNode(Node):
     """Draws the stand at the latest table reading and mounted face."""
 
     def __init__(self) -> None:
         super().__init__(NODE_NAME)
         values = declare(self, PARAMETERS)
-        self.stand = Stand(gamma=math.radians(values['gamma_deg']),
-                           delta=values['delta_arcsec'] * ARCSEC,
-                           lambdas=tuple(v * ARCSEC for v in values['level_arcsec']))
+        self.stand = stand_of(values['stand_params_files'] or [])
         self.min_change = math.radians(values['min_change_deg'])
         self.phi: float | None = None
         self.face = 0

@@ -12,6 +12,7 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import UInt8
 from visualization_msgs.msg import Marker, MarkerArray
+import yaml
 
 from bacal_core.model import Stand
 from bacal_core.run.stand_view import block_attitude, SHAPE_KEYS
@@ -53,11 +54,20 @@ def by_ns(picture: MarkerArray) -> dict[str, Marker]:
     return {m.ns: m for m in picture.markers}
 
 
+def stand_file(tmp_path, **values) -> str:
+    path = tmp_path / 'stand.yaml'
+    path.write_text(yaml.safe_dump({'bacal_estimator': {'ros__parameters': values}}))
+    return str(path)
+
+
 def test_the_stand_is_drawn_at_the_table_angle_with_the_block_on_its_face(
-        processes, executable, graph):
+        processes, executable, graph, tmp_path):
     pubs, pictures, wait = graph
+    path = stand_file(tmp_path, gamma_deg=30.0, delta_arcsec=20.0, level_arcsec=[1.0, -1.0],
+                      g_local_mps2=9.8192)
     processes.start('stand_view', [str(executable('bacal_bringup', 'stand_view')),
-                                   '--ros-args', '-p', 'min_period_s:=0.05'])
+                                   '--ros-args', '-p', 'min_period_s:=0.05',
+                                   '-p', f'stand_params_files:=[{path}]'])
     first = wait(lambda: pictures, 30.0, 'the first picture')[0]
     drawn = by_ns(first)
     assert drawn['title'].text == 'no table reading yet, no face mounted'
@@ -77,7 +87,8 @@ def test_the_stand_is_drawn_at_the_table_angle_with_the_block_on_its_face(
     picture = by_ns(wait(turned, 30.0, 'the block on face 2 at 30 deg')[-1])
     assert picture['title'].text == 'φ = 30.0000°, face 2 mounted'
     assert picture['face2'].color.r > picture['face1'].color.r   # the mounted face is orange
-    C = block_attitude(phi, 2, Stand())
+    C = block_attitude(phi, 2, Stand.from_report(gamma_deg=30.0, delta_arcsec=20.0,
+                                                 level_arcsec=(1.0, -1.0), g_local_mps2=9.8))
     for k, axis in enumerate('xyz'):
         arrow = picture[f'block_{axis}']
         assert arrow.type == Marker.ARROW and len(arrow.points) == 2
@@ -96,3 +107,12 @@ def test_the_stand_is_drawn_at_the_table_angle_with_the_block_on_its_face(
     gone = wait(lambda: [p for p in pictures[count:]
                          if by_ns(p)['block'].action == Marker.DELETE], 30.0, 'the block gone')
     assert by_ns(gone[-1])['title'].text == 'φ = 30.0001°, no face mounted'   # the latest
+
+
+def test_a_bad_stand_file_ends_the_node_in_one_line(processes, executable, tmp_path):
+    path = stand_file(tmp_path, gamma=30.0)
+    result = processes.run('stand_view', [str(executable('bacal_bringup', 'stand_view')),
+                                          '--ros-args', '-p', f'stand_params_files:=[{path}]'])
+    assert result.returncode == 2
+    assert 'stand_view: ' in result.stderr and 'unknown parameter(s) gamma' in result.stderr
+    assert 'Traceback' not in result.stderr
