@@ -4,7 +4,7 @@ A reader thread reads everything the port has (pyserial ``serial_for_url``: real
 ``socket://``, ptys), decodes it with the stream decoder of the ``protocol`` dialect
 (:mod:`bacal_accel.codec`; default ``bacal-frame/1``), cuts the frames into windows with
 :class:`bacal_accel.averaging.WindowAccumulator` and publishes each clean window on
-``/bacal/accel/specific_force`` (``sensor_msgs/Imu``, contract ARCHITECTURE.md §4.1). Windows
+``/bacal/accel/specific_force`` (``sensor_msgs/Imu``, contract docs/interface.md §1). Windows
 with a sequence gap or a rejected status bit are dropped and counted on ``/diagnostics``, never
 published.
 

@@ -16,9 +16,15 @@ The level readings go to the estimator's ``level_arcsec`` parameter and the face
 node's ``face`` parameter (which publishes it, latched, on ``/bacal/run/face``), both through
 the ``rcl_interfaces/srv/SetParameters`` service. Ctrl-C stops every process, the recorder
 last, and keeps the recording.
+
+A table with a display only (stand file: turntable ``protocol: bacal-display/1``) is read by the
+operator: the runner asks for the displayed reading before the mount, when the table is set at
+each position and when its averaging has ended, and writes each one into the pty the driver
+reads (`bacal_bringup.display_table`).
 """
 
 import argparse
+from contextlib import nullcontext
 import math
 from pathlib import Path
 import shutil
@@ -32,6 +38,8 @@ from rclpy.client import Client
 from rclpy.executors import ExternalShutdownException
 import yaml
 
+from bacal_bringup.display_table import (ask_reading, display_tolerance, DisplayTableError,
+                                         PORT_NAME, ReadingPort, ReadingPrompts)
 from bacal_bringup.face_node import face_request, SERVICE as FACE_SERVICE
 from bacal_bringup.graph import DATA_LISTENERS, DRIVER_NODES, stand_graph
 from bacal_bringup.progress import ProgressView
@@ -66,7 +74,7 @@ def ask_level(face: int, ask: Callable[[str], str] = input) -> float:
 def parse_args(argv: list[str]) -> argparse.Namespace:
     parser = argparse.ArgumentParser(prog='run', description=__doc__.splitlines()[0])
     parser.add_argument('--config', type=Path, required=True, metavar='STAND.yaml',
-                        help='stand parameter file (ARCHITECTURE.md §4.2), read by every node')
+                        help='stand parameter file (docs/interface.md §2), read by every node')
     parser.add_argument('--output', type=Path, default=None, metavar='DIR',
                         help='run directory (default ./runs/<UTC date-time>)')
     parser.add_argument('--turntable-port', default=None, metavar='PORT',
@@ -87,9 +95,12 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
 class Operator:
     """Terminal prompts and the face / level / target messages of a hardware run."""
 
-    def __init__(self, session: RunSession, ask: Callable[[str], str] = input) -> None:
+    def __init__(self, session: RunSession, ask: Callable[[str], str] = input,
+                 readings: ReadingPort | None = None) -> None:
         self.session = session
         self.ask = ask
+        self.readings = readings
+        self.prompts = ReadingPrompts()
         self.params = session.node.create_client(SetParameters,
                                                  f'{ESTIMATOR_NODE}/set_parameters')
         self.face_owner = session.node.create_client(SetParameters, FACE_SERVICE)
@@ -139,18 +150,26 @@ class Operator:
         self.publish_face(face)
 
     def follow(self, status: RunStatus) -> None:
-        """React to a status: ask for the next face when the mounted one is done."""
+        """React to a status: the next face when one is done, a display-only table's reading."""
         if status.face_request not in (None, 0, self.face) and status.face == self.face:
             self.mount(int(status.face_request))
+        elif self.readings is not None:
+            prompt = self.prompts.prompt(status, self.face)
+            if prompt is not None:
+                self.readings.send(ask_reading(prompt, self.ask))
 
 
 def run(args: argparse.Namespace) -> int:
     if not args.config.is_file():
         raise SessionError(f'stand configuration {args.config} does not exist')
     try:
-        yaml.safe_load(args.config.read_text())
+        data = yaml.safe_load(args.config.read_text())
     except yaml.YAMLError as exc:
         raise SessionError(f'{args.config} is not valid YAML: {exc}') from None
+    try:
+        tolerance = display_tolerance(args.config, data)
+    except DisplayTableError as exc:
+        raise SessionError(str(exc)) from None
     shipped = shipped_driver_configs()
     out = (args.output or Path('runs') / time.strftime('%Y%m%dT%H%M%SZ', time.gmtime()))
     out = out.resolve()
@@ -159,17 +178,26 @@ def run(args: argparse.Namespace) -> int:
     out.mkdir(parents=True, exist_ok=True)
     view = ProgressView(sys.stdout, tty=sys.stdout.isatty(),
                         width=shutil.get_terminal_size((100, 24)).columns)
-    with RunSession(out, view) as session:
+    typed = tolerance is not None and args.turntable_port is None
+    readings = ReadingPort(out / PORT_NAME) if typed else None
+    table_port = args.turntable_port if readings is None else str(readings.link)
+    with RunSession(out, view) as session, readings or nullcontext():
         view.message(f'bacal run: ROS_DOMAIN_ID={session.domain_id}, output {out}')
-        for command in stand_graph(args.config.resolve(), out, args.turntable_port,
+        for command in stand_graph(args.config.resolve(), out, table_port,
                                    args.accel_port, use_sim_time=False,
                                    estimator_parameters={'drive_table': bool(args.drive)},
                                    driver_configs=shipped):
             session.start(command)
         session.activate_drivers(DRIVER_NODES, timeout=60.0,
                                  listeners=DATA_LISTENERS)
+        if readings is not None:
+            view.message(f'display-only table: the readings typed here go to {readings.link}; '
+                         f'a dwell whose two readings differ by more than {tolerance:g} arcsec '
+                         'is repeated')
+            readings.send(ask_reading('Type the reading the table display shows now (degrees, '
+                                      'or degrees minutes seconds): '))
         session.wait_for_data(timeout=args.link_timeout)
-        operator = Operator(session)
+        operator = Operator(session, readings=readings)
         operator.mount(1)
         deadline = time.monotonic() + args.timeout
         while session.result_text is None or not (out / 'calibration.yaml').is_file():

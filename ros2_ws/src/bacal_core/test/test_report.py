@@ -457,7 +457,8 @@ def test_math_is_rendered_and_references_resolve_in_the_repository(report):
     assert not re.search(r'[_^]\{|\$|\\mathrm', text), 'TeX left in the HTML'
     assert not re.search(r'(src|href)="(?!data:)', html), 'the page loads something'
     for doc in (text, markdown):
-        assert 'METHOD.md' not in doc and 'ARCHITECTURE.md' not in doc
+        # the specification documents outside the repository, by name
+        assert not any(f'{name}.md' in doc for name in ('METHOD', 'ARCHITECTURE'))
     refs = set(re.findall(r'docs/([a-z]+\.md) §([0-9.]+[0-9])', text + markdown))
     assert ('method.md', '5.4') in refs and ('method.md', '4.6') in refs
     if REPO is None:

@@ -173,8 +173,8 @@ def format_calibration(parameters: Mapping[str, tuple[float, float]],
             raise CalibrationFileError(f'{name}: unknown section (known: {OPTIONAL_SECTIONS})')
         doc[name] = _plain(content, name)
     _check_finite_tree(doc, 'calibration')
-    body = ('# bacal calibration file; format and units: ARCHITECTURE.md §4.3, METHOD.md §1-§2, '
-            '§8.\n')
+    body = ('# bacal calibration file; format and units: docs/interface.md §3, docs/method.md '
+            '§1-§2, §8.\n')
     body += yaml.safe_dump(doc, sort_keys=False, default_flow_style=None, allow_unicode=True,
                            width=99)
     return body + f'checksum: {checksum_of(body)}\n'

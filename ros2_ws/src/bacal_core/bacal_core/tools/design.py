@@ -24,7 +24,7 @@ def parser() -> argparse.ArgumentParser:
     """Return the argument parser of the design tool."""
     p = argparse.ArgumentParser(
         prog='design', description='Predict the calibration accuracy of a two-face plan '
-        '(METHOD.md §6): max and RMS 1σ specific-force error over tilt caps, per axis.')
+        '(docs/method.md §6): max and RMS 1σ specific-force error over tilt caps, per axis.')
     p.add_argument('--step-deg', type=float, default=15.0, help='step between positions, deg')
     p.add_argument('--half-range-deg', type=float, default=45.0,
                    help='half width of the ranges about 0° and 180°, deg (whole steps)')
