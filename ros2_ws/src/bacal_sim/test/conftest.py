@@ -5,13 +5,17 @@ The process fixtures come from the bacal test plugin, ``bacal_ros.testing``.
 
 import copy
 from pathlib import Path
+import sys
 
 import pytest
 import yaml
 
 from bacal_sim.scenario import parse_scenario, Scenario
 
-pytest_plugins = ['bacal_ros.testing']
+# From the checkout the repository's conftest.py has registered it already (and pytest refuses
+# pytest_plugins in a conftest it finds only while collecting, as for `pytest ros2_ws/src`).
+if 'bacal_ros.testing' not in sys.modules:
+    pytest_plugins = ['bacal_ros.testing']
 
 SCENARIOS = Path(__file__).resolve().parents[1] / 'scenarios'
 
