@@ -1,13 +1,18 @@
-"""Recorder node: every ``/bacal`` topic and ``/diagnostics`` into a rosbag2 directory.
+"""Recorder node: every ``/bacal`` topic, ``/diagnostics`` and ``/rosout`` into a rosbag2 folder.
 
-Topics are discovered periodically; each is subscribed raw (CDR bytes as received) with a QoS that
-matches its publishers (transient-local when they all offer it, so latched state such as
-``/bacal/run/face`` is caught even when published before the recorder started). The recording is
-written by ``bacal_core.recording.writer``: metadata.yaml version 9 and one MCAP file, with
-the stand parameters, the software version and the scenario in its metadata
+The contract topics and the project's own, ``/diagnostics`` and ``/rosout`` are subscribed from
+the start with their known types and QoS (``bacal_core.recording.selection.KNOWN_TOPICS``), so
+nothing published before the first discovery is lost and latched state such as
+``/bacal/run/face`` is caught even when published before the recorder started. Other topics
+under ``topics`` are discovered periodically; each is subscribed with a QoS that matches its
+publishers (transient-local when they all offer it). Every subscription is raw (CDR bytes as
+received). A topic enters the recording when discovery finds a publisher (with the QoS they
+offer) or with its first message. The recording is written by ``bacal_core.recording.writer``:
+metadata.yaml version 9 and one MCAP file, with the stand parameters (never a parameter file
+``launch_ros`` wrote), the software version and the scenario in its metadata
 (``bacal_core.recording.selection``). The open chunk is closed every ``flush_period_s`` of wall
 time, so a recorder killed hard loses at most that much; on SIGINT/SIGTERM the file is finished
-(summary, footer, metadata.yaml). A bad parameter ends the recorder with status 1 and one line.
+(summary, footer, metadata.yaml). A bad parameter ends the recorder with status 2 and one line.
 """
 
 import datetime
@@ -20,8 +25,8 @@ import rclpy
 from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
 from rclpy.node import Node
-from rclpy.qos import (DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSProfile,
-                       ReliabilityPolicy)
+from rclpy.qos import (DurabilityPolicy, HistoryPolicy, LivelinessPolicy, qos_profile_sensor_data,
+                       QoSProfile, ReliabilityPolicy)
 
 from bacal_core.recording import selection
 from bacal_core.recording.errors import BagError
@@ -35,6 +40,13 @@ from bacal_ros.msgtypes import message_class
 
 #: Messages held while the node clock is still zero (sim time before the first /clock).
 MAX_PENDING = 10000
+#: What rcl gives every node's ``/rosout`` publisher (rcl's ``qos_profile_rosout_default``).
+ROSOUT = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE,
+                    durability=DurabilityPolicy.TRANSIENT_LOCAL, lifespan=Duration(seconds=10))
+#: The QoS each kind of ``selection.KNOWN_TOPICS`` is published with.
+KNOWN_QOS = {'data': qos.DATA, 'events': qos.EVENTS, 'command': qos.COMMAND,
+             'latched': qos.LATCHED, 'history': qos.HISTORY, 'diagnostics': qos.DIAGNOSTICS,
+             'sensor_data': qos_profile_sensor_data, 'rosout': ROSOUT}
 #: The recorder's parameters (read-only: set them at start).
 PARAMETERS = (
     ParameterSpec('topics', 'string_array', list(selection.DEFAULT_TOPICS), 'topic names '
@@ -51,8 +63,8 @@ PARAMETERS = (
     ParameterSpec('queue_depth', 'integer', 1000, 'subscription queue depth per topic, '
                   'messages', 'messages', 1, 100000),
     ParameterSpec('stand_params_file', 'string', '', 'stand parameter YAML (the file the '
-                  'estimator reads) stored in the recording; empty: the --params-file given '
-                  'to this node, if any'),
+                  'estimator reads) stored in the recording; empty: the last --params-file '
+                  'given to this node that launch_ros did not write, if any'),
     ParameterSpec('scenario', 'string', '', 'scenario of the run (name or YAML text) stored '
                   'in the recording; empty: none'),
     ParameterSpec('stop_grace_s', 'double', 5.0, 'after SIGINT/SIGTERM, record on until no '
@@ -107,6 +119,9 @@ class RecorderNode(Node):
         self.stop_grace_s = settings['stop_grace_s']
         self.writer = self._open_writer(settings)
         self.subscriptions_by_topic: dict[str, Any] = {}
+        self.types: dict[str, str] = {}
+        self.known_qos: dict[str, dict] = {}
+        self.registered: set[str] = set()
         self.skipped: dict[str, str] = {}
         self.pending: list[tuple[str, bytes]] = []
         self.dropped_pending = 0
@@ -116,6 +131,7 @@ class RecorderNode(Node):
         self._start_timers(settings['discovery_period_s'], settings['flush_period_s'])
         self.get_logger().info(f'recording {", ".join(self.prefixes)} into '
                                f'{self.writer.directory}')
+        self.subscribe_known()
         self.discover()
 
     def _declare_parameters(self) -> dict[str, Any]:
@@ -140,12 +156,25 @@ class RecorderNode(Node):
         self.create_timer(flush_period_s, self.flush, clock=wall)
         self.create_timer(1.0, self.publish_diagnostics, clock=wall)
 
-    def discover(self) -> None:
-        """Subscribe to every new wanted topic that has a publisher."""
-        for name, types in self.get_topic_names_and_types():
-            if name in self.subscriptions_by_topic or not selection.wanted(name, self.prefixes):
+    def subscribe_known(self) -> None:
+        """Subscribe to the known topics now, with the QoS their publishers offer."""
+        for name, (type_name, kind) in selection.known_topics(self.prefixes).items():
+            profile = KNOWN_QOS[kind]
+            try:
+                self._subscribe(name, type_name, profile.reliability, profile.durability)
+            except ValueError as exc:
+                self._skip(name, str(exc))
                 continue
-            if len(types) != 1:
+            self.known_qos[name] = qos_to_dict(profile)
+        self.get_logger().info(f'subscribed from the start: {", ".join(self.known_qos)}')
+
+    def discover(self) -> None:
+        """Subscribe to every new wanted topic that has a publisher; register it."""
+        for name, types in self.get_topic_names_and_types():
+            if name in self.registered or not selection.wanted(name, self.prefixes):
+                continue
+            known = name in self.known_qos
+            if not known and len(types) != 1:
                 self._skip(name, f'published with several types {types}; not recorded')
                 continue
             publishers = [p for p in self.get_publishers_info_by_topic(name)
@@ -153,20 +182,34 @@ class RecorderNode(Node):
                           or p.node_namespace != self.get_namespace()]
             if not publishers:
                 continue
-            type_name = types[0]
+            type_name = self.types[name] if known else types[0]
+            offered = [qos_to_dict(p.qos_profile) for p in publishers]
             try:
-                cls = message_class(type_name)
-                offered = [qos_to_dict(p.qos_profile) for p in publishers]
-                self.writer.add_topic(name, type_name, offered)
+                if not known:
+                    message_class(type_name)
+                self._register(name, type_name, offered)
             except ValueError as exc:
                 self._skip(name, str(exc))
                 continue
-            sub = self.create_subscription(
-                cls, name, functools.partial(self.on_message, name),
-                matching_qos(offered, self.depth), raw=True)
-            self.subscriptions_by_topic[name] = sub
-            self.get_logger().info(f'recording {name} ({type_name}, '
-                                   f'{offered[0]["durability"]})')
+            if not known:
+                profile = matching_qos(offered, self.depth)
+                self._subscribe(name, type_name, profile.reliability, profile.durability)
+
+    def _subscribe(self, name: str, type_name: str, reliability: ReliabilityPolicy,
+                   durability: DurabilityPolicy) -> None:
+        """Subscribe raw to ``name``, ``queue_depth`` deep; ValueError for an unknown type."""
+        cls = message_class(type_name)
+        profile = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=self.depth,
+                             reliability=reliability, durability=durability)
+        self.subscriptions_by_topic[name] = self.create_subscription(
+            cls, name, functools.partial(self.on_message, name), profile, raw=True)
+        self.types[name] = type_name
+
+    def _register(self, name: str, type_name: str, offered: list[dict]) -> None:
+        """Add ``name`` to the recording with the publishers' QoS (ValueError from the writer)."""
+        self.writer.add_topic(name, type_name, offered)
+        self.registered.add(name)
+        self.get_logger().info(f'recording {name} ({type_name}, {offered[0]["durability"]})')
 
     def _skip(self, name: str, reason: str) -> None:
         if self.skipped.get(name) != reason:
@@ -175,6 +218,13 @@ class RecorderNode(Node):
 
     def on_message(self, topic: str, data: bytes) -> None:
         """Write one received message, stamped with the node clock (sim time when used)."""
+        if topic not in self.registered:
+            # a known topic whose first message came before discovery saw its publisher
+            try:
+                self._register(topic, self.types[topic], [self.known_qos[topic]])
+            except ValueError as exc:
+                self._skip(topic, str(exc))
+                return
         now = self.get_clock().now().nanoseconds
         if now == 0:
             # use_sim_time and no /clock yet: hold the message until time starts.
