@@ -157,6 +157,10 @@ def stand_graph(params_file: Path, output_dir: Path, turntable_port: str | None,
                     parameters={**common, 'output_dir': str(output_dir),
                                 **(estimator_parameters or {})},
                     node_name='bacal_estimator'),
+        # the stand in 3D from the table angle and the face (it only listens)
+        NodeCommand('stand_view', 'bacal_bringup', 'stand_view',
+                    parameters={**common, 'stand_params_files': [str(p) for p in files]},
+                    node_name='bacal_stand_view'),
     ]
 
 

@@ -12,8 +12,9 @@ def lookup(package: str, executable: str) -> Path:
 
 def test_recorder_is_started_first_and_stopped_last():
     nodes = stand_graph(Path('/s.yaml'), Path('/run'), '/dev/ttyA', '/dev/ttyB', True)
-    assert [n.name for n in nodes] == ['recorder', 'face', 'turntable', 'accel', 'estimator']
-    assert [n.stop_rank for n in nodes] == [STOP_LAST, 0, 0, 0, 0]
+    assert [n.name for n in nodes] == ['recorder', 'face', 'turntable', 'accel', 'estimator',
+                                       'stand_view']
+    assert [n.stop_rank for n in nodes] == [STOP_LAST, 0, 0, 0, 0, 0]
 
 
 def test_command_lines_are_those_ros2_run_would_get():
