@@ -1,8 +1,9 @@
-"""System checks of recordings: the real graph recorded, record -> play -> record lossless, and
-a recording of ``ros2 bag record`` replayed like the recorder's.
+"""System checks of recordings: the graph recorded, replayed, and recorded by ros2 bag record.
 
-The first two record with the installed ``recorder`` executable and check every message with the
-``rosbags`` reader and the CRC-validating MCAP reader, the tools outsiders open the files with.
+The real graph recorded and record -> play -> record lossless: both record with the installed
+``recorder`` executable and check every message with the ``rosbags`` reader and the
+CRC-validating MCAP reader, the tools outsiders open the files with. A recording shaped as
+``ros2 bag record`` writes it replays to the recorder's calibration.
 """
 
 import math
@@ -27,8 +28,8 @@ from bacal_ros import qos
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / 'ros2_ws' / 'src' / 'bacal_core'
                        / 'test'))
-from bag_checks import (check_with_outside_readers, LATCHED, RUN_TOPICS,  # noqa: E402, I100
-                        run_items, STAND, VOLATILE, write_bag, write_rosbags)
+from bag_checks import (check_with_outside_readers, LATCHED, run_items,  # noqa: E402, I100
+                        RUN_TOPICS, STAND, VOLATILE, write_bag, write_rosbags)
 from run_streams import synthetic_run as synthetic_calibration_run  # noqa: E402, I100
 
 REPO = Path(__file__).resolve().parents[1]
@@ -54,6 +55,8 @@ def test_recording_of_the_virtual_stand_graph_opens_everywhere(processes, execut
                               'short', '--speed', '30', '--tty-dir', str(tty), '--seed', '3'])
     rec = recorder(processes, executable, 'recorder', out, '-p', 'use_sim_time:=true',
                    '-p', 'scenario:=short')
+    processes.start('face', [str(executable('bacal_bringup', 'face')), '--ros-args',
+                             '-p', 'use_sim_time:=true'])
     wait_for(lambda: (tty / 'accel').exists() and (tty / 'turntable').exists(), 60,
              what='the virtual stand ports')
     sim_time = ['-p', 'use_sim_time:=true', '-p', 'autostart:=true']
@@ -145,7 +148,8 @@ def test_play_then_record_gives_the_same_messages_on_the_same_timeline(
             assert [repr(m) for _, _, m in after] == [repr(m) for _, _, m in before], topic
             if topic == '/bacal/turntable/angle':
                 shifts = [(t2 - t1) / 1e9 for (_, t1, _), (_, t2, _) in zip(before, after)]
-    assert len(written) == sum(1 for _ in Bag(copy).raw_messages())
+    played = [*CONTRACT, '/bacal/estimator/result']
+    assert len(written) == sum(1 for _ in Bag(copy).raw_messages(played))
     # Re-recorded under the played /clock: the copy keeps the original timeline.
     assert abs(statistics.median(shifts)) < 0.05, f'median shift {statistics.median(shifts)} s'
     assert max(abs(s) for s in shifts) < 0.5

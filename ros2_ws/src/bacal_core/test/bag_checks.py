@@ -2,8 +2,10 @@
 
 ``write_bag`` writes a run as bacal's recorder does; ``write_rosbags`` writes the same messages
 as ``ros2 bag record`` would (the ``rosbags`` writer: rosbag2's metadata.yaml, MCAP or sqlite3,
-no bacal metadata) and ``split`` joins such recordings into one split recording. Imported by path (``sys.path``), as ``run_streams`` is: the package tests and ``tests/`` both
-use it, and pytest's importlib mode puts no test directory on the path by itself.
+no bacal metadata) and ``split`` joins such recordings into one split recording.
+
+Imported by path (``sys.path``), as ``run_streams`` is: the package tests and ``tests/`` both use
+it, and pytest's importlib mode puts no test directory on the path by itself.
 """
 
 import math

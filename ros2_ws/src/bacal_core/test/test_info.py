@@ -36,8 +36,8 @@ def items() -> list[tuple]:
         msg = JointState(name=['turntable'], position=[0.01 * i], velocity=[0.0])
         msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(T0 + i * 10**8, 10**9)
         out.append((T0 + i * 10**8, '/bacal/turntable/angle', msg))
-    out += [(T0 + 5, '/bacal/run/face', UInt8(data=1)), (T0 + 2 * 10**9, '/bacal/run/face',
-                                                          UInt8(data=2))]
+    out += [(T0 + 5, '/bacal/run/face', UInt8(data=1)),
+            (T0 + 2 * 10**9, '/bacal/run/face', UInt8(data=2))]
     out += [(T0 + k * 10**8 + 7, SERVICE_EVENT, b'\x00\x01\x00\x00' + bytes(8)) for k in range(4)]
     out += [(T0 + k * 10**8 + 9, '/bacal/broken', b'\x00\x01\x00\x00\x05') for k in range(3)]
     return sorted(out, key=lambda e: e[0])

@@ -12,7 +12,7 @@ from bacal_core.run.logic import RunLogic
 from bacal_core.tools.replay import main
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bag_checks import (RUN_TOPICS, run_items, split, STAND, write_bag,  # noqa: E402, I100
+from bag_checks import (run_items, RUN_TOPICS, split, STAND, write_bag,  # noqa: E402, I100
                         write_rosbags)
 from run_streams import feed, NS, Streams, synthetic_run, TRUTH  # noqa: E402, I100
 

@@ -106,8 +106,9 @@ class Bag:
         if not self.path.exists():
             raise BagNotFoundError(self.path, 'no such file or directory')
         self.files = self._find_files() if self.path.is_dir() else [self.path]
-        storage = (self.info or {}).get('storage_identifier')
-        self._storage = [open_storage(f, storage or storage_of(f)) for f in self.files]
+        stated = self.info.get('storage_identifier') if self.info is not None else None
+        self._storage = [open_storage(f, str(stated) if stated else storage_of(f))
+                         for f in self.files]
 
     def _find_files(self) -> list[Path]:
         """Return the storage files of the directory (reading metadata.yaml into ``info``)."""
@@ -291,7 +292,8 @@ class Bag:
         elif schema.encoding != 'ros2msg':
             problem = f"schema encoding {schema.encoding!r}; only 'ros2msg' schemas decode"
         if problem:
-            return self._skip(msg, problem)
+            self._skip(msg, problem)
+            return None
         assert schema is not None
         key = (schema.name, bytes(schema.data))
         decoder = self._decoders.get(key)
@@ -299,12 +301,14 @@ class Bag:
             try:
                 decoder = _parse(schema)
             except Exception as exc:  # noqa: B902 - the schema parser raises assorted errors
-                return self._skip(msg, f'schema {schema.name} does not parse: '
-                                  f'{type(exc).__name__}: {exc}')
+                self._skip(msg, f'schema {schema.name} does not parse: '
+                           f'{type(exc).__name__}: {exc}')
+                return None
             self._decoders[key] = decoder
         return decoder
 
     def _skip(self, msg: RawMessage, problem: str) -> None:
+        """Skip a topic from now on, with one warning naming it and why."""
         self._skipped.add(msg.topic)
         self._warn([f'{self.path}: topic {msg.topic} ({msg.type_name or "no type"}) skipped: '
                     f'{problem}'])

@@ -48,8 +48,8 @@ class Sqlite3File:
             raise BagNotFoundError(path, f'cannot read ({exc.strerror})') from None
         if head != SQLITE_MAGIC:
             raise BagFormatError(path, f'not an sqlite3 database (starts with {head!r})')
-        self._tables = set(row[0] for row in self._query(
-            "SELECT name FROM sqlite_master WHERE type = 'table'"))
+        self._tables = {row[0] for row in self._query(
+            "SELECT name FROM sqlite_master WHERE type = 'table'")}
         missing = {'topics', 'messages'} - self._tables
         if missing:
             raise BagFormatError(path, 'not a rosbag2 sqlite3 file: no table '

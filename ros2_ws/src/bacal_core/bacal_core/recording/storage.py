@@ -59,7 +59,10 @@ class StorageFile(Protocol):
     path: Path
     storage_identifier: str
     warnings: list[str]
-    lost_bytes: int
+
+    @property
+    def lost_bytes(self) -> int:
+        """Bytes of incomplete records skipped at the end of the file."""
 
     def topics(self) -> dict[str, TopicInfo]:
         """Return the topics of the file by name, ``message_count`` counted from its data."""
@@ -99,4 +102,3 @@ def find_storage_files(directory: Path) -> list[Path]:
 def _natural_key(path: Path) -> list:
     return [(0, int(part), '') if part.isdigit() else (1, 0, part)
             for part in re.split(r'(\d+)', path.name)]
-
