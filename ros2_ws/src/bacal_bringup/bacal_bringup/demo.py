@@ -84,10 +84,10 @@ def run_demo(args: argparse.Namespace) -> int:
     with RunSession(out, view) as session:
         view.message(f'bacal demo: ROS_DOMAIN_ID={session.domain_id}, speed {args.speed:g}x, '
                      f'scenario {scenario}, output {out}')
-        session.start(virtual_stand(scenario, args.speed, out))
+        session.start(virtual_stand(scenario, args.speed, out, virtual_stand_file()))
         files = VirtualStandFiles.of(out)
         session.wait_for_paths(files.waited_for(), timeout=60.0)
-        for command in demo_graph(out, virtual_stand_file(), shipped_driver_configs()):
+        for command in demo_graph(out, shipped_driver_configs()):
             session.start(command)
         session.activate_drivers(DRIVER_NODES, timeout=60.0, listeners=DATA_LISTENERS)
         t0 = time.monotonic()

@@ -107,8 +107,7 @@ def driver_configs(share: Callable[[str], Path]) -> dict[str, Path]:
 def stand_graph(params_file: Path, output_dir: Path, turntable_port: str | None,
                 accel_port: str | None, use_sim_time: bool,
                 estimator_parameters: dict[str, Any] | None = None,
-                driver_configs: dict[str, Path] | None = None,
-                base_params: Path | None = None) -> list[NodeCommand]:
+                driver_configs: dict[str, Path] | None = None) -> list[NodeCommand]:
     """
     Return the nodes of a run, recorder first so it sees every message from the start.
 
@@ -128,12 +127,9 @@ def stand_graph(params_file: Path, output_dir: Path, turntable_port: str | None,
     driver_configs : dict, optional
         ``turntable``/``accel`` → the driver's shipped parameter file, read before
         ``params_file`` (so the stand file and the ports given here override it).
-    base_params : Path, optional
-        A parameter file every node reads before ``params_file`` (the demo's
-        ``virtual_stand.yaml`` under the scenario's stand file).
     """
     common = {'use_sim_time': use_sim_time}
-    files = _with(base_params, (Path(params_file),))
+    files = (Path(params_file),)
     configs = driver_configs or {}
     table = {} if turntable_port is None else {'port': turntable_port}
     accel = {} if accel_port is None else {'port': accel_port}
@@ -164,19 +160,24 @@ def stand_graph(params_file: Path, output_dir: Path, turntable_port: str | None,
     ]
 
 
-def virtual_stand(scenario: Path, speed: float, out: Path) -> NodeCommand:
-    """Return the virtual stand's command: ptys, truth and stand file as `VirtualStandFiles`."""
+def virtual_stand(scenario: Path, speed: float, out: Path, base: Path) -> NodeCommand:
+    """Return the virtual stand's command: ptys, truth and stand file as `VirtualStandFiles`.
+
+    The stand file it writes is ``base`` (the installed ``virtual_stand.yaml``) with the
+    scenario's stand quantities and plan: the one file every node of the demo reads and the
+    recorder stores.
+    """
     files = VirtualStandFiles.of(out)
     return NodeCommand('virtual_stand', 'bacal_sim', 'virtual_stand',
                        extra_args=('--scenario', str(scenario), '--speed', repr(float(speed)),
                                    '--tty-dir', str(files.turntable_port.parent),
                                    '--truth-out', str(files.truth),
-                                   '--params-out', str(files.stand_file)),
+                                   '--params-out', str(files.stand_file),
+                                   '--params-base', str(base)),
                        node_name='virtual_stand')
 
 
-def demo_graph(out: Path, virtual_stand_file: Path,
-               driver_configs: dict[str, Path] | None = None) -> list[NodeCommand]:
+def demo_graph(out: Path, driver_configs: dict[str, Path] | None = None) -> list[NodeCommand]:
     """
     Return the run graph of a demo, started once the virtual stand's files exist.
 
@@ -184,15 +185,12 @@ def demo_graph(out: Path, virtual_stand_file: Path,
     ----------
     out : Path
         Run directory of the demo (the virtual stand's ``tty/`` and ``stand.yaml`` are there).
-    virtual_stand_file : Path
-        The installed ``virtual_stand.yaml``; the scenario's ``stand.yaml`` is read over it.
     driver_configs : dict, optional
         As for `stand_graph`.
     """
     files = VirtualStandFiles.of(out)
     return stand_graph(files.stand_file, out, str(files.turntable_port), str(files.accel_port),
-                       use_sim_time=True, driver_configs=driver_configs,
-                       base_params=virtual_stand_file)
+                       use_sim_time=True, driver_configs=driver_configs)
 
 
 def activator(timeout_s: float = ACTIVATION_TIMEOUT_S) -> NodeCommand:

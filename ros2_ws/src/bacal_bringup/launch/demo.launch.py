@@ -23,9 +23,9 @@ from bacal_bringup import graph, launch_graph as lg
 def _graph(context, *args, **kwargs):
     out = os.path.abspath(lg.argument(context, 'output_dir'))
     stand = graph.virtual_stand(lg.argument(context, 'scenario'),
-                                float(lg.argument(context, 'speed')), out)
-    commands = graph.demo_graph(out, lg.share('bacal_bringup') / 'config'
-                                / graph.VIRTUAL_STAND_FILE, graph.driver_configs(lg.share))
+                                float(lg.argument(context, 'speed')), out,
+                                lg.share('bacal_bringup') / 'config' / graph.VIRTUAL_STAND_FILE)
+    commands = graph.demo_graph(out, graph.driver_configs(lg.share))
     return [lg.node_action(stand), lg.when_files_exist(
         graph.VirtualStandFiles.of(out).waited_for(),
         lambda: lg.graph_actions(commands, graph.activator()))]

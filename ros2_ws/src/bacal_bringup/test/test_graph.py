@@ -51,14 +51,16 @@ def test_drivers_are_lifecycle_nodes_activated_by_the_activator():
     assert listeners <= {n.node_name for n in nodes.values()}
 
 
-def test_demo_graph_reads_the_virtual_stand_file_under_the_scenario_stand_file():
+def test_demo_graph_reads_the_one_stand_file_the_virtual_stand_writes_from_its_own():
     out = Path('/demo')
     files = VirtualStandFiles.of(out)
-    sim = virtual_stand(Path('/s/short.yaml'), 100, out).argv(lookup)
+    sim = virtual_stand(Path('/s/short.yaml'), 100, out, Path('/share/virtual_stand.yaml'))
+    argv = sim.argv(lookup)
     for path in (files.turntable_port.parent, files.truth, files.stand_file):
-        assert str(path) in sim
-    nodes = {n.name: n for n in demo_graph(out, Path('/share/virtual_stand.yaml'))}
-    assert nodes['estimator'].params_files == (Path('/share/virtual_stand.yaml'),
-                                               files.stand_file)
+        assert str(path) in argv
+    assert argv[argv.index('--params-base') + 1] == '/share/virtual_stand.yaml'
+    nodes = {n.name: n for n in demo_graph(out)}
+    assert nodes['estimator'].params_files == (files.stand_file,)
+    assert nodes['recorder'].parameters['stand_params_file'] == str(files.stand_file)
     assert nodes['turntable'].parameters['port'] == str(files.turntable_port)
     assert all(n.parameters['use_sim_time'] is True for n in nodes.values())

@@ -154,7 +154,9 @@ def test_demo_launch_starts_the_graph_of_demo_once_the_stand_files_exist(fake_la
     out = fake_launch / 'demo'
     ctx = context(output_dir=str(out), scenario='/s/short.yaml', speed='100')
     stand, wait = run_opaque(load('demo.launch.py').generate_launch_description(), ctx)
-    assert seen(stand) == expected(graph.virtual_stand(Path('/s/short.yaml'), 100.0, out))
+    virtual = fake_launch / 'share' / 'bacal_bringup' / 'config' / graph.VIRTUAL_STAND_FILE
+    assert seen(stand) == expected(graph.virtual_stand(Path('/s/short.yaml'), 100.0, out,
+                                                       virtual))
     (timer,) = wait.kwargs['function'](ctx, *wait.kwargs['args'])
     assert type(timer).__name__ == 'TimerAction', 'started before the ptys exist'
     files = graph.VirtualStandFiles.of(out)
@@ -162,9 +164,8 @@ def test_demo_launch_starts_the_graph_of_demo_once_the_stand_files_exist(fake_la
         path.parent.mkdir(parents=True, exist_ok=True)
         path.write_text('')
     actions = wait.kwargs['function'](ctx, *wait.kwargs['args'])
-    virtual = fake_launch / 'share' / 'bacal_bringup' / 'config' / graph.VIRTUAL_STAND_FILE
     configs = graph.driver_configs(lambda p: fake_launch / 'share' / p)
-    commands = [*graph.demo_graph(out, virtual, configs), graph.activator()]
+    commands = [*graph.demo_graph(out, configs), graph.activator()]
     assert [seen(a) for a in nodes(actions)] == [expected(c) for c in commands]
 
 

@@ -12,7 +12,7 @@ the operator's typed readings (``bacal-display/1``) instead of the controller's 
 from dataclasses import asdict
 import math
 from pathlib import Path
-from typing import Any
+from typing import Any, Mapping
 
 import numpy as np
 import numpy.typing as npt
@@ -384,13 +384,16 @@ class VirtualStand:
             out['second_reading_tolerance_arcsec'] = float(sc.operator.display.tolerance_arcsec)
         return out
 
-    def stand_parameter_file(self) -> str:
-        """Return `stand_parameters` as the estimator's ROS 2 parameter file.
+    def stand_parameter_file(self, base: Mapping[str, Any] | None = None) -> str:
+        """Return `stand_parameters` (over ``base``, if given) as the estimator's parameter file.
+
+        ``base`` holds the rest of a complete stand file (the demo's ``virtual_stand.yaml``), so
+        the file written is the one every node reads and the recorder stores.
 
         At a display-only table it also sets the turntable driver's ``protocol`` to
         ``bacal-display/1``, so every workflow that reads this file speaks it.
         """
-        text = format_parameter_file(self.stand_parameters())
+        text = format_parameter_file({**(base or {}), **self.stand_parameters()})
         if self.scenario.operator.display is not None:
             text += yaml.safe_dump({'turntable_driver': {'ros__parameters': {
                 'protocol': DISPLAY_DIALECT}}}, sort_keys=False)

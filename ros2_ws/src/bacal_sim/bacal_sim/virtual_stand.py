@@ -38,6 +38,7 @@ from std_msgs.msg import Float64, String, UInt8
 
 from bacal_core.files.yamlio import write_atomically
 from bacal_core.run import topics
+from bacal_core.run.config import load_parameter_file, StandConfigError
 from bacal_core.run.status import RunStatus, StatusError
 from bacal_core.spec import ParameterSpec
 from bacal_ros import diagnostics
@@ -58,6 +59,9 @@ PARAMETERS = (
     ParameterSpec('truth_out', 'string', '', 'truth YAML file to write (empty: none)'),
     ParameterSpec('params_out', 'string', '',
                   'estimator stand parameter file to write (empty: none)'),
+    ParameterSpec('params_base', 'string', '',
+                  'stand parameter file whose values the written file completes (the '
+                  "scenario's stand quantities and plan replace its own); empty: none"),
     ParameterSpec('seed', 'integer', 0, 'seed of every random draw', low=0, high=2 ** 31 - 1),
     ParameterSpec('clock_rate', 'double', 100.0, '/clock publications per wall second',
                   unit='Hz', low=1.0, high=1000.0),
@@ -93,6 +97,9 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     parser.add_argument('--params-out', default=DEFAULTS['params_out'],
                         help='write the estimator stand parameter file (known stand quantities, '
                              'plan) for this scenario to this YAML')
+    parser.add_argument('--params-base', default=DEFAULTS['params_base'],
+                        help='complete the written stand file from this one (its other '
+                             'parameters; the scenario sets the stand quantities and plan)')
     parser.add_argument('--seed', type=int, default=DEFAULTS['seed'],
                         help='seed of every random draw')
     parser.add_argument('--clock-rate', type=float, default=DEFAULTS['clock_rate'],
@@ -113,6 +120,7 @@ class VirtualStandNode(Node):
         self.tty_dir = Path(values['tty_dir'])
         self.truth_out: str = values['truth_out']
         self.params_out: str = values['params_out']
+        self.params_base: str = values['params_base']
         self.seed: int = values['seed']
         self.clock_rate: float = values['clock_rate']
         self.epoch: float = values['epoch']
@@ -184,9 +192,13 @@ class VirtualStandNode(Node):
             self.stand.start()
             self._write_truth()
             if self.params_out:
-                write_atomically(Path(self.params_out), self.stand.stand_parameter_file())
+                base = load_parameter_file(Path(self.params_base)) if self.params_base else None
+                write_atomically(Path(self.params_out), self.stand.stand_parameter_file(base))
         except OSError as exc:
             print(f'virtual_stand: cannot set up the devices: {exc}', file=sys.stderr)
+            return False
+        except StandConfigError as exc:
+            print(f'virtual_stand: --params-base {self.params_base}: {exc}', file=sys.stderr)
             return False
         self.sim_clock = SimClock(self.speed, time.monotonic(), self.epoch)
         self.create_timer(1.0, self._publish_diagnostics)
