@@ -1,6 +1,11 @@
 """``./bacal run`` at a display-only table: the stand file's choice, the prompts, the pty."""
 
 import os
+from pathlib import Path
+import re
+import signal
+import subprocess
+import time
 
 import pytest
 import yaml
@@ -8,6 +13,7 @@ import yaml
 from bacal_bringup.display_table import (ask_reading, display_tolerance, DisplayTableError,
                                          ReadingPort, ReadingPrompts, turntable_protocol)
 from bacal_core.run.status import RunStatus
+from bacal_turntable.display import format_reading
 
 
 def stand_file(tmp_path, driver: dict | None, tolerance: float | None):
@@ -85,3 +91,78 @@ def test_the_reading_port_carries_each_reading_as_a_line(tmp_path):
         finally:
             os.close(fd)
     assert not link.exists() and not link.is_symlink()
+
+
+PROMPTS = (r'Type the reading the table display shows now \(degrees, or degrees minutes '
+           r'seconds\): ',
+           r'Mount the block on face \d, level face 3 with the bubble level, then press Enter: ',
+           r'Level reading of face 3 with the block on face \d, λ\d in arcsec: ',
+           r'Turn the table to ([-+][0-9.]+)°; when it is set, type the reading the display '
+           r'shows: ',
+           r'Averaging at ([-+][0-9.]+)° is over: type the reading the display shows now: ')
+
+
+def dms(degrees: float) -> str:
+    return format_reading(degrees).decode().strip()
+
+
+@pytest.mark.ros
+def test_run_asks_for_both_readings_and_repeats_a_dwell_whose_readings_disagree(
+        tmp_path, processes, executable, ros_env, wait_for):
+    """The test is the operator at the terminal; the virtual stand only sends the block data."""
+    scenario = yaml.safe_load((Path(__file__).resolve().parents[2] / 'bacal_sim' / 'scenarios'
+                               / 'short.yaml').read_text())
+    scenario['operator']['mount_s'] = 1e6  # the stand's own operator never mounts the block
+    (tmp_path / 'scenario.yaml').write_text(yaml.safe_dump(scenario))
+    tty_dir, sim_stand = tmp_path / 'tty', tmp_path / 'sim_stand.yaml'
+    processes.start('virtual_stand', [str(executable('bacal_sim', 'virtual_stand')),
+                                      '--scenario', str(tmp_path / 'scenario.yaml'), '--speed',
+                                      '5', '--tty-dir', str(tty_dir), '--params-out',
+                                      str(sim_stand)])
+    wait_for(lambda: sim_stand.is_file() and (tty_dir / 'accel').exists(), 60,
+             what='the virtual stand')
+    data = yaml.safe_load(sim_stand.read_text())
+    data['bacal_estimator']['ros__parameters'].update(
+        settle_s=1.0, dwell_s=6.0, min_windows=10, second_reading_tolerance_arcsec=2.0)
+    data['turntable_driver'] = {'ros__parameters': {'protocol': 'bacal-display/1'}}
+    stand = tmp_path / 'stand.yaml'
+    stand.write_text(yaml.safe_dump(data))
+    out, printed = tmp_path / 'run', tmp_path / 'run.stdout'
+    with open(printed, 'w') as sink:
+        run = subprocess.Popen([str(executable('bacal_bringup', 'run')), '--config', str(stand),
+                                '--accel-port', str(tty_dir / 'accel'), '--output', str(out)],
+                               env=ros_env, stdin=subprocess.PIPE, stdout=sink,
+                               stderr=subprocess.PIPE, text=True, start_new_session=True)
+    answered, second_readings = 0, 0
+    try:
+        deadline = time.monotonic() + 150
+        while 'Turn the table to -15.0000°' not in printed.read_text():
+            assert time.monotonic() < deadline and run.poll() is None, printed.read_text()
+            text = printed.read_text()
+            asked = list(re.finditer('|'.join(PROMPTS), text))
+            if len(asked) > answered:
+                prompt = asked[answered]
+                if prompt.group(0).startswith('Averaging at'):
+                    second_readings += 1
+                    off = 10.0 if second_readings == 1 else 0.0  # the first one is misread
+                    answer = dms(float(prompt.group(2)) + off / 3600)
+                elif prompt.group(0).startswith('Turn the table'):
+                    answer = dms(float(prompt.group(1)))
+                else:
+                    answer = '' if prompt.group(0).startswith('Mount') else '0.0'
+                run.stdin.write(answer + '\n')
+                run.stdin.flush()
+                answered += 1
+            time.sleep(0.2)
+        text = printed.read_text()
+        assert 'display-only table: the readings typed here go to' in text
+        assert 'warning: dwells rejected on the second reading: 1' in text
+        assert second_readings == 2
+        os.kill(run.pid, signal.SIGINT)
+        _, stderr = run.communicate(timeout=60)
+    finally:
+        if run.poll() is None:
+            os.killpg(run.pid, signal.SIGKILL)
+    assert run.returncode == 130, stderr
+    assert (out / 'recording' / 'metadata.yaml').is_file()
+    assert not (out / 'operator-tty').is_symlink()

@@ -452,8 +452,8 @@ def test_unknown_protocol_fails_autostart_with_the_known_ones(processes, executa
         '-p', f'port:={port_link}', '-p', 'protocol:=nope/9', '-p', 'autostart:=true'],
         timeout=30)
     assert result.returncode == 1
-    assert "protocol 'nope/9' is not a known turntable dialect (known: bacal-scpi/1)" in (
-        result.stderr + result.stdout)
+    assert ("protocol 'nope/9' is not a known turntable dialect (known: bacal-display/1, "
+            'bacal-scpi/1)') in result.stderr + result.stdout
 
 
 def test_stamps_follow_sim_time_when_use_sim_time_is_set(
