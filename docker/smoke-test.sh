@@ -13,7 +13,7 @@ set -euo pipefail
 
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 IMAGE="${BACAL_SMOKE_IMAGE:-bacal:smoke}"
-# The package tests that need nothing outside the packages (docs/DESIGN.md, colcon test).
+# The packages whose tests colcon test runs (README, Native install on ROS 2 Jazzy).
 PACKAGES=(bacal_ros bacal_turntable bacal_accel bacal_estimator bacal_recording bacal_sim
   bacal_bringup bacal_core)
 NATIVE=1
@@ -81,8 +81,10 @@ if [[ $NATIVE -eq 1 ]]; then
     mkdir -p /ws && cp -r /src /ws/src && cd /ws
     export PIP_BREAK_SYSTEM_PACKAGES=1
     apt-get update -qq
+    apt-get install -y -qq python3-pip >/dev/null
     rosdep update -q --rosdistro jazzy >/dev/null
     rosdep install -q --from-paths src --ignore-src -y >/dev/null
+    pip install -q foxglove-sdk
     source /opt/ros/jazzy/setup.bash
     colcon build --event-handlers console_direct- >/dev/null
     source install/setup.bash
