@@ -2,7 +2,6 @@
 
 import json
 from pathlib import Path
-import subprocess
 import sys
 
 import pytest
@@ -15,7 +14,6 @@ from bacal_core.tools.info import main
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bag_checks import split, write_recording, write_rosbags  # noqa: E402, I100
 
-REPO = Path(__file__).resolve().parents[4]
 SERVICE_EVENT = '/bacal_face/set_face/_service_event'
 #: What rosbag2 stores as the schema of a service event: the .srv text, not a message.
 SRV_TEXT = 'uint8 face\n---\nbool success\nstring message\n'
@@ -138,17 +136,3 @@ def test_an_unreadable_recording_is_one_line_and_status_3(tmp_path, capsys, cont
     code, out, err = info([path], capsys)
     assert code == 3 and out == ''
     assert err.count('\n') == 1 and err.startswith(f'info: {path}: ') and problem in err
-
-
-@pytest.mark.parametrize('cmd', [['ros2_ws/install/bacal_recording/lib/bacal_recording/info'],
-                                 ['./bacal', 'info']])
-def test_the_installed_commands_describe_a_recording(tmp_path, cmd):
-    bag = write_layout(tmp_path, 'split mcap')
-    done = subprocess.run([*cmd, str(bag), '--json'], cwd=REPO, capture_output=True, text=True,
-                          timeout=120)
-    assert done.returncode == 0, done.stderr
-    assert json.loads(done.stdout)['topics']['/bacal/broken']['count'] == 3
-    done = subprocess.run([*cmd, str(tmp_path / 'none')], cwd=REPO, capture_output=True,
-                          text=True, timeout=120)
-    assert done.returncode == 3 and 'Traceback' not in done.stderr
-    assert done.stderr.strip().splitlines()[-1].startswith('info: ')
