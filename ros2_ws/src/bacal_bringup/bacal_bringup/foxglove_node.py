@@ -1,0 +1,275 @@
+"""Foxglove WebSocket server node: the live run in the Foxglove app, as foxglove_bridge serves it.
+
+``ros2 run bacal_bringup foxglove --ros-args -p address:=[HOST:]PORT`` (``./bacal demo``,
+``run`` and ``play`` start it with ``--foxglove [HOST:]PORT``). Every ``/bacal`` topic,
+``/diagnostics`` and ``/rosout`` (the recorder's selection) is advertised as a channel once it
+has a publisher (topics are discovered periodically), with its ROS 2 schema the way rosbag2 and
+foxglove_bridge give it: ``schemaEncoding: ros2msg``, the full concatenated ``.msg`` text
+(``bacal_core.recording.schema``), ``encoding: cdr``. A topic is subscribed only while a client
+subscribes to its channel, raw, and its CDR bytes are forwarded unchanged, stamped with the node
+clock (simulated time under ``use_sim_time``; the server also broadcasts that time). A client
+that subscribes to a transient-local topic gets its latched messages: the subscription is made
+again for it. With no client connected the node subscribes to nothing.
+
+It listens on loopback (127.0.0.1) unless the address names a host; an empty host (``:8765``,
+``*:8765``) is refused rather than taken for every interface — to serve beyond this machine give
+``0.0.0.0:PORT`` or the address of one interface. Clients may not publish (the ``clientPublish``
+capability is not advertised) unless ``allow_publish`` is true: then a client's channel with
+``cdr`` encoding and an installed ``pkg/msg/Type`` schema name is published on its topic.
+"""
+
+from collections import deque
+import functools
+import sys
+from typing import Any
+
+from diagnostic_msgs.msg import DiagnosticArray
+import foxglove
+from foxglove.websocket import Capability, ChannelView, Client, ClientChannel
+import rclpy
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+
+from bacal_core.recording import selection
+from bacal_core.recording.schema import message_definition
+from bacal_core.run import topics
+from bacal_core.spec import ParameterSpec
+from bacal_recording.recorder_node import matching_qos, qos_to_dict
+from bacal_ros import diagnostics, params, qos
+from bacal_ros import main as ros_main
+from bacal_ros.msgtypes import message_class
+
+DEFAULT_HOST = '127.0.0.1'
+DEFAULT_PORT = 8765
+#: The node's parameters (read-only: set them at start).
+PARAMETERS = (
+    ParameterSpec('address', 'string', f'{DEFAULT_HOST}:{DEFAULT_PORT}', '[HOST:]PORT to listen '
+                  'on; without HOST: 127.0.0.1 (loopback only); PORT 0: a free port'),
+    ParameterSpec('allow_publish', 'bool', False, 'let clients publish (advertise the '
+                  'clientPublish capability); false: the server accepts no client data'),
+    ParameterSpec('topics', 'string_array', list(selection.DEFAULT_TOPICS), 'topic names '
+                  'served, with every topic under them (absolute names)'),
+    ParameterSpec('discovery_period_s', 'double', 0.5, 'how often the graph is searched for '
+                  'new topics, s', 's', 0.05, 10.0),
+    ParameterSpec('queue_depth', 'integer', 100, 'subscription queue depth per topic, '
+                  'messages', 'messages', 1, 100000),
+)
+#: Wall period of applying client requests and broadcasting the server time, s.
+SERVICE_PERIOD_S = 0.1
+
+
+def parse_address(text: str) -> tuple[str, int]:
+    """
+    Return ``(host, port)`` of ``[HOST:]PORT``; without HOST the loopback address.
+
+    ``[::1]:8765`` names an IPv6 host. Raises ValueError, with what is wrong and what to write,
+    for a port that is not 0…65535 and for an empty or wildcard host (``:8765``, ``*:8765``):
+    listening beyond loopback needs the host written out.
+    """
+    text = text.strip()
+    host, sep, port_text = text.rpartition(':')
+    if not sep:
+        host = DEFAULT_HOST
+    elif host.startswith('[') and host.endswith(']'):
+        host = host[1:-1]
+    elif ':' in host:
+        raise ValueError(f'{text!r}: write an IPv6 host in brackets, [HOST]:PORT')
+    try:
+        port = int(port_text)
+    except ValueError:
+        raise ValueError(f'{text!r} is not [HOST:]PORT (PORT a number)') from None
+    if not 0 <= port <= 65535:
+        raise ValueError(f'{text!r}: port {port} is not 0…65535')
+    if host in ('', '*'):
+        raise ValueError(f'{text!r}: refusing to listen beyond loopback without an explicit '
+                         f'host; write 0.0.0.0:{port} (every interface) or the address of one '
+                         f'interface, or {port} alone for loopback')
+    return host, port
+
+
+class FoxgloveNode(Node):
+    """Serve the bacal graph over the Foxglove WebSocket protocol."""
+
+    def __init__(self) -> None:
+        super().__init__('bacal_foxglove')
+        settings = params.declare(self, PARAMETERS)
+        host, port = parse_address(settings['address'])
+        self.prefixes = selection.check_topics(settings['topics'])
+        self.depth = settings['queue_depth']
+        self.allow_publish = settings['allow_publish']
+        self.sinks = foxglove.Context()
+        self.channels: dict[str, foxglove.Channel] = {}
+        self.topic_of_channel: dict[int, str] = {}
+        self.types: dict[str, str] = {}
+        self.skipped: dict[str, str] = {}
+        self.clients_of_topic: dict[str, set[int]] = {}
+        self.subscriptions_by_topic: dict[str, Any] = {}
+        self.client_publishers: dict[tuple[int, int], Any] = {}
+        self.requests: deque[tuple[str, Any, Any]] = deque()
+        self.forwarded = 0
+        self.client_messages = 0
+        capabilities = [Capability.Time] + ([Capability.ClientPublish] if self.allow_publish
+                                            else [])
+        self.server = foxglove.start_server(
+            name='bacal', host=host, port=port, capabilities=capabilities,
+            server_listener=self, supported_encodings=['cdr'] if self.allow_publish else None,
+            context=self.sinks)
+        self.address = f'{host}:{self.server.port}'
+        self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, qos.DIAGNOSTICS)
+        wall = Clock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(settings['discovery_period_s'], self.discover, clock=wall)
+        self.create_timer(SERVICE_PERIOD_S, self.service, clock=wall)
+        self.create_timer(1.0, self.publish_diagnostics, clock=wall)
+        self.get_logger().info(f'Foxglove WebSocket server on ws://{self.address} serving '
+                               f'{", ".join(self.prefixes)}; client publishing '
+                               f'{"allowed" if self.allow_publish else "refused"}')
+        self.discover()
+
+    # ------------------------------------------------------------------ graph → channels
+
+    def discover(self) -> None:
+        """Advertise a channel for every new wanted topic that has a publisher."""
+        own = {(self.get_name(), self.get_namespace())}
+        for name, types in self.get_topic_names_and_types():
+            if (name in self.channels or name in self.skipped
+                    or not selection.wanted(name, self.prefixes)):
+                continue
+            if len(types) != 1:
+                self._skip(name, f'published with several types {types}; not served')
+                continue
+            if not any((p.node_name, p.node_namespace) not in own
+                       for p in self.get_publishers_info_by_topic(name)):
+                continue
+            try:
+                message_class(types[0])
+                schema = foxglove.Schema(name=types[0], encoding='ros2msg',
+                                         data=message_definition(types[0]).encode())
+            except ValueError as exc:
+                self._skip(name, str(exc))
+                continue
+            channel = foxglove.Channel(name, schema=schema, message_encoding='cdr',
+                                       context=self.sinks)
+            self.channels[name] = channel
+            self.topic_of_channel[channel.id()] = name
+            self.types[name] = types[0]
+            self.get_logger().info(f'serving {name} ({types[0]})')
+
+    def _skip(self, name: str, reason: str) -> None:
+        self.skipped[name] = reason
+        self.get_logger().warning(f'{name}: {reason}')
+
+    # ------------------------------------------------------------------ server listener
+    # Called on the server's thread: only queue the request; `service` acts on the node's.
+
+    def on_subscribe(self, client: Client, channel: ChannelView) -> None:
+        self.requests.append(('subscribe', client.id, channel.id))
+
+    def on_unsubscribe(self, client: Client, channel: ChannelView) -> None:
+        self.requests.append(('unsubscribe', client.id, channel.id))
+
+    def on_client_advertise(self, client: Client, channel: ClientChannel) -> None:
+        self.requests.append(('advertise', client.id, channel))
+
+    def on_client_unadvertise(self, client: Client, client_channel_id: int) -> None:
+        self.requests.append(('unadvertise', client.id, client_channel_id))
+
+    def on_message_data(self, client: Client, client_channel_id: int, data: bytes) -> None:
+        publisher = self.client_publishers.get((client.id, client_channel_id))
+        if publisher is not None:
+            publisher.publish(data)
+            self.client_messages += 1
+
+    # ------------------------------------------------------------------ node thread
+
+    def service(self) -> None:
+        """Apply the queued client requests; broadcast the node clock as the server time."""
+        while self.requests:
+            kind, client, item = self.requests.popleft()
+            if kind == 'subscribe':
+                self._client_subscribes(client, self.topic_of_channel.get(item))
+            elif kind == 'unsubscribe':
+                self._client_unsubscribes(client, self.topic_of_channel.get(item))
+            elif kind == 'advertise':
+                self._client_advertises(client, item)
+            else:
+                publisher = self.client_publishers.pop((client, item), None)
+                if publisher is not None:
+                    self.destroy_publisher(publisher)
+        now = self.get_clock().now().nanoseconds
+        if now:
+            self.server.broadcast_time(now)
+
+    def _client_subscribes(self, client: int, topic: str | None) -> None:
+        """Subscribe to ``topic`` for a client; anew for a latched topic, to deliver its latch."""
+        if topic is None:
+            return
+        clients = self.clients_of_topic.setdefault(topic, set())
+        clients.add(client)
+        offered = [qos_to_dict(p.qos_profile) for p in self.get_publishers_info_by_topic(topic)
+                   if p.node_name != self.get_name()]
+        profile = matching_qos(offered, self.depth)
+        current = self.subscriptions_by_topic.get(topic)
+        if current is not None and profile.durability == qos.LATCHED.durability:
+            self.destroy_subscription(current)
+            current = None
+        if current is None:
+            self.subscriptions_by_topic[topic] = self.create_subscription(
+                message_class(self.types[topic]), topic,
+                functools.partial(self.forward, self.channels[topic]), profile, raw=True)
+
+    def _client_unsubscribes(self, client: int, topic: str | None) -> None:
+        """Drop the subscription to ``topic`` when its last client has gone."""
+        clients = self.clients_of_topic.get(topic or '', set())
+        clients.discard(client)
+        if not clients and topic in self.subscriptions_by_topic:
+            self.destroy_subscription(self.subscriptions_by_topic.pop(topic))
+
+    def _client_advertises(self, client: int, channel: ClientChannel) -> None:
+        """Publish a client's channel on its topic (only with ``allow_publish``)."""
+        if not self.allow_publish:
+            return
+        if channel.encoding != 'cdr':
+            self.get_logger().warning(f'client channel {channel.topic}: encoding '
+                                      f'{channel.encoding!r} is not cdr; not published')
+            return
+        try:
+            cls = message_class(channel.schema_name)
+        except ValueError as exc:
+            self.get_logger().warning(f'client channel {channel.topic}: {exc}; not published')
+            return
+        self.client_publishers[(client, channel.id)] = self.create_publisher(
+            cls, channel.topic, qos.EVENTS)
+        self.get_logger().info(f'client {client} publishes {channel.topic} '
+                               f'({channel.schema_name})')
+
+    def forward(self, channel: foxglove.Channel, data: bytes) -> None:
+        """Forward one message's CDR bytes, stamped with the node clock."""
+        now = self.get_clock().now().nanoseconds
+        channel.log(data, log_time=now or None)
+        self.forwarded += 1
+
+    def publish_diagnostics(self) -> None:
+        if not rclpy.ok():
+            return
+        level = diagnostics.WARN if self.skipped else diagnostics.OK
+        message = f'{len(self.skipped)} topics not served' if self.skipped else 'serving'
+        self.diag_pub.publish(diagnostics.array(self, diagnostics.status(
+            'bacal_foxglove', level, message,
+            {'address': f'ws://{self.address}', 'channels': len(self.channels),
+             'subscribed_topics': len(self.subscriptions_by_topic),
+             'messages_forwarded': self.forwarded, 'client_publish': self.allow_publish,
+             'client_messages': self.client_messages},
+            hardware_id=self.address)))
+
+    def close(self) -> None:
+        """Stop the server (clients see the connection close)."""
+        self.server.stop()
+
+
+def main(args: list[str] | None = None) -> int:
+    return ros_main.run_node('foxglove', FoxgloveNode, args, errors=(ValueError, RuntimeError),
+                             close=FoxgloveNode.close)
+
+
+if __name__ == '__main__':
+    sys.exit(main())
