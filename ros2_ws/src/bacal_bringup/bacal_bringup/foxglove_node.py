@@ -18,6 +18,7 @@ capability is not advertised) unless ``allow_publish`` is true: then a client's 
 ``cdr`` encoding and an installed ``pkg/msg/Type`` schema name is published on its topic.
 """
 
+import argparse
 from collections import deque
 import functools
 import sys
@@ -85,6 +86,21 @@ def parse_address(text: str) -> tuple[str, int]:
                          f'host; write 0.0.0.0:{port} (every interface) or the address of one '
                          f'interface, or {port} alone for loopback')
     return host, port
+
+
+def add_option(parser: argparse.ArgumentParser) -> None:
+    """Add ``--foxglove [[HOST:]PORT]`` to a front door (``demo``, ``run``); None when absent."""
+    def address(text: str) -> str:
+        try:
+            host, port = parse_address(text)
+        except ValueError as exc:
+            raise argparse.ArgumentTypeError(str(exc)) from None
+        return f'[{host}]:{port}' if ':' in host else f'{host}:{port}'
+
+    parser.add_argument('--foxglove', nargs='?', const=f'{DEFAULT_HOST}:{DEFAULT_PORT}',
+                        default=None, type=address, metavar='[HOST:]PORT',
+                        help='serve the run live to the Foxglove app on a WebSocket (default '
+                             f'{DEFAULT_HOST}:{DEFAULT_PORT}; without HOST loopback only)')
 
 
 class FoxgloveNode(Node):

@@ -204,5 +204,16 @@ def activator(timeout_s: float = ACTIVATION_TIMEOUT_S) -> NodeCommand:
                        node_name='bacal_activate')
 
 
+def foxglove_server(address: str, use_sim_time: bool) -> NodeCommand:
+    """Return the Foxglove WebSocket server's command (``--foxglove [HOST:]PORT``).
+
+    ``address`` is ``[HOST:]PORT`` as the node's ``address`` parameter reads it. The server is
+    stopped last, with the recorder, so a viewer follows the run to its end.
+    """
+    return NodeCommand('foxglove', 'bacal_bringup', 'foxglove',
+                       parameters={'use_sim_time': use_sim_time, 'address': address},
+                       stop_rank=STOP_LAST, node_name='bacal_foxglove')
+
+
 def _with(first: Path | None, files: tuple[Path, ...]) -> tuple[Path, ...]:
     return files if first is None else (Path(first), *files)
