@@ -1,17 +1,22 @@
 """Play a recording back onto its topics, with ``/clock``, at a chosen speed.
 
 ``play BAG [--speed N] [--topics T ...] [--clock-hz F] [--delay S] [--wait-for-subscribers S]
-[--linger S]``
+[--linger S] [--foxglove [HOST:]PORT]``
 
 Each message is republished as the CDR bytes recorded, at wall time
 ``start + (log_time - first_log_time) / speed``, on a publisher with the recorded QoS
 (transient-local where it was recorded so). ``/clock`` (``rosgraph_msgs/Clock``) carries the
 recorded log time: published at ``--clock-hz`` of wall time and just before every message, so a
-node started with ``use_sim_time: true`` sees the timeline of the original run. Exit status 0
-on success; on failure one line on stderr.
+node started with ``use_sim_time: true`` sees the timeline of the original run. With
+``--foxglove`` the Foxglove WebSocket server (``bacal_bringup``'s ``foxglove`` node, on the played
+``/clock``) runs as a child for the time of the playback; give ``--delay`` the seconds a viewer
+needs to connect before the first message. Exit status 0 on success; on failure one line on
+stderr.
 """
 
 import argparse
+import signal
+import subprocess
 import sys
 import time
 from typing import Any
@@ -27,6 +32,7 @@ from bacal_core.recording.errors import BagError
 from bacal_core.recording.metadata import TopicInfo
 from bacal_core.recording.reader import Bag
 from bacal_core.run.topics import CLOCK
+from bacal_ros.host import HostError, installed_executable
 from bacal_ros.main import init, StopRequest
 from bacal_ros.msgtypes import message_class
 
@@ -66,6 +72,10 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument('--linger', type=float, default=1.0,
                         help='wall seconds to keep publishers alive after the last message '
                              '(default 1)')
+    parser.add_argument('--foxglove', nargs='?', const='127.0.0.1:8765', default=None,
+                        metavar='[HOST:]PORT',
+                        help='serve the playback to the Foxglove app on a WebSocket (default '
+                             '127.0.0.1:8765; without HOST loopback only)')
     args = parser.parse_args(argv)
     if not args.speed > 0:
         parser.error(f'--speed must be > 0, got {args.speed}')
@@ -74,6 +84,28 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     if args.delay < 0 or args.linger < 0 or args.wait_for_subscribers < 0:
         parser.error('--delay, --wait-for-subscribers and --linger must be >= 0')
     return args
+
+
+def start_foxglove(address: str) -> subprocess.Popen:
+    """Start the Foxglove server on ``address`` ([HOST:]PORT, checked by the node) as a child.
+
+    It runs in this process's ROS domain on the played ``/clock``; a refused address ends it at
+    once with one line and status 2.
+    """
+    executable = installed_executable('bacal_bringup', 'foxglove')
+    return subprocess.Popen([str(executable), '--ros-args', '-p', 'use_sim_time:=true',
+                             '-p', f"address:='{address}'"])
+
+
+def stop_child(child: subprocess.Popen, timeout: float = 10.0) -> None:
+    """Stop a child with SIGINT (its clean shutdown), killing it after ``timeout`` s."""
+    if child.poll() is None:
+        child.send_signal(signal.SIGINT)
+        try:
+            child.wait(timeout)
+        except subprocess.TimeoutExpired:
+            child.kill()
+            child.wait()
 
 
 class Player(Node):
@@ -170,12 +202,19 @@ def main(argv: list[str] | None = None) -> int:
     args = parse_args(sys.argv[1:] if argv is None else argv)
     stop = init()
     node = None
+    viewer = None
     try:
         recording = Bag(args.bag)
         node = Player(recording, args.topics, stop)
+        if args.foxglove is not None:
+            viewer = start_foxglove(args.foxglove)
         deadline = time.monotonic() + args.delay
         while node.going() and time.monotonic() < deadline:
             time.sleep(0.05)
+            if viewer is not None and viewer.poll() is not None:
+                print(f'play: the Foxglove server exited with status {viewer.returncode}',
+                      file=sys.stderr)
+                return 1
         if args.wait_for_subscribers > 0:
             lonely = node.wait_for_subscribers(args.wait_for_subscribers)
             if lonely and node.going():
@@ -197,10 +236,12 @@ def main(argv: list[str] | None = None) -> int:
             time.sleep(0.05)
     except (KeyboardInterrupt, ExternalShutdownException, NotInitializedException):
         pass
-    except BagError as exc:
+    except (BagError, HostError) as exc:
         print(f'play: {exc}', file=sys.stderr)
         return 1
     finally:
+        if viewer is not None:
+            stop_child(viewer)
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
