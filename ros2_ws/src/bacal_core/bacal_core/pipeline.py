@@ -6,7 +6,8 @@ call. Its `CalibrationResult` carries everything the calibration file and the re
 - the estimate (two-step, docs/method.md §4) and, optionally, the LM cross-check difference (§4.7);
 - noise-only and total covariance with the consider terms of λ, Δ, G (and χ when fixed), §6.2;
 - per-parameter pass/fail against the proposed requirements of §5.4 and the one overall
-  `Verdict` of the calibration (written into the file's ``accuracy`` section);
+  `Verdict` of the calibration (written into the file's ``accuracy`` section, and its status
+  and reasons into the ``acceptance`` section);
 - the working-envelope accuracy over the ±10° and ±45° tilt caps (max and RMS per axis), §6.3;
 - residuals, χ², redundant-pair z-scores, the bias-jump test, 3φ/4φ harmonics and the control
   test (§4.8), and the iterations.
@@ -25,8 +26,8 @@ import numpy.typing as npt
 from bacal_core.files.calfile import format_calibration
 from bacal_core.geometry import log_so3
 from bacal_core.method.crosscheck import estimate_lm
-from bacal_core.method.diagnostics import Diagnostics, evaluate
-from bacal_core.method.solver import Estimate, estimate, EstimatorOptions
+from bacal_core.method.diagnostics import Diagnostics, evaluate, Z_LIMIT
+from bacal_core.method.solver import Estimate, estimate, EstimatorOptions, implausible
 from bacal_core.model import model_matrix
 from bacal_core.parameters import ENVELOPE_TARGETS_UG, REPORT_UNITS, REQUIREMENTS
 from bacal_core.provenance import software_version
@@ -45,36 +46,75 @@ class CalibrationError(ValueError):
 
 @dataclass(frozen=True)
 class Verdict:
-    """The one pass/fail of a calibration: every acceptance check by label, and the result.
+    """The one acceptance of a calibration: every check by label, what failed and the result.
 
     Written into the calibration file's ``accuracy`` section (``checks``, ``failed``,
-    ``passed``); the report displays it and does not judge again.
+    ``passed``) and ``acceptance`` section (``status``, ``reasons``); the report displays it
+    and does not judge again. Only an accepted calibration ends a run or a replay with 0.
 
     Attributes
     ----------
     checks : dict label -> bool
-        In this order: each §5.4 requirement (``'<name> σ'``), each working-envelope target
-        (``'±<cap>° cap'``), ``'χ²'`` (below its 99 % limit), ``'convergence'``, each redundant
-        pair (its name) and bias jump (``'jump_b_<channel>'``) within 3σ, and the control test
-        (``'control test'``) when there is one.
+        In this order: ``'plan complete'`` (when the plan is known), each §5.4 requirement
+        (``'<name> σ'``), each working-envelope target (``'±<cap>° cap'``), ``'χ²'`` (below
+        its 99 % limit), ``'convergence'``, ``'physically plausible'`` (`solver.implausible`:
+        no mirror solution), each redundant pair (its name) and bias jump
+        (``'jump_b_<channel>'``) within 3σ, and the control test (``'control test'``) when
+        there is one.
+    details : dict label -> str
+        For each failed check, what was found (figures and units).
     """
 
     checks: dict[str, bool]
+    details: dict[str, str] = field(default_factory=dict)
 
     @classmethod
-    def of(cls, requirements: dict[str, dict[str, Any]], envelope_passed: dict[float, bool],
-           diagnostics: Diagnostics, converged: bool) -> 'Verdict':
+    def of(cls, requirements: dict[str, dict[str, Any]], envelope: dict[float, EnvelopeAccuracy],
+           diagnostics: Diagnostics, estimate: Estimate,
+           plan_missing: Sequence[str] | None = None) -> 'Verdict':
         """Collect the checks of one calibration (see `CalibrationResult`)."""
-        checks = {f'{name} σ': bool(r['passed']) for name, r in requirements.items()}
-        checks.update({f'±{cap:g}° cap': bool(ok) for cap, ok in envelope_passed.items()})
-        checks['χ²'] = bool(diagnostics.chi2_ok)
-        checks['convergence'] = bool(converged)
-        checks.update({name: bool(p.ok) for name, p in diagnostics.redundant_pairs.items()})
-        checks.update({f'jump_b_{ch}': not j['flagged']
-                       for ch, j in diagnostics.bias_jump.items()})
-        if diagnostics.control is not None:
-            checks['control test'] = bool(diagnostics.control.passed)
-        return cls(checks)
+        checks: dict[str, bool] = {}
+        details: dict[str, str] = {}
+
+        def check(label: str, ok: bool, detail: str) -> None:
+            checks[label] = bool(ok)
+            if not ok:
+                details[label] = detail
+
+        if plan_missing is not None:
+            check('plan complete', not plan_missing, 'no accepted dwell at '
+                  + ', '.join(plan_missing))
+        for name, r in requirements.items():
+            check(f'{name} σ', r['passed'], f'σ {r["sigma"]:.3g} {r["unit"]} above the '
+                  f'requirement {r["requirement"]:g} {r["unit"]}')
+        for cap, acc in envelope.items():
+            if cap in ENVELOPE_TARGETS_UG:
+                worst = float(np.max(acc.max_ug[:2]))
+                check(f'±{cap:g}° cap', worst <= ENVELOPE_TARGETS_UG[cap],
+                      f'horizontal error up to {worst:.3g} μg, target '
+                      f'{ENVELOPE_TARGETS_UG[cap]:.3g} μg')
+        d = diagnostics
+        check('χ²', d.chi2_ok, f'{d.chi2:.1f} above its 99 % limit {d.chi2_limit:.1f} '
+              f'({d.dof} dof): the model does not fit the data')
+        check('convergence', estimate.converged,
+              f'the iteration stopped after {len(estimate.iterations)} iteration(s) without '
+              'converging')
+        found = implausible(list(estimate.names), estimate.value)
+        check('physically plausible', not found, '; '.join(found))
+        for name, p in d.redundant_pairs.items():
+            check(name, p.ok, f'faces 1 and 2 differ by {p.difference:.3g} {p.unit} '
+                  f'(|z| = {abs(p.z):.1f} > {Z_LIMIT:g})')
+        for ch, j in d.bias_jump.items():
+            check(f'jump_b_{ch}', not j['flagged'],
+                  f'face-2 bias jump {j["value_ug"]:.2f} ± {j["sigma_ug"]:.2f} μg '
+                  f'(|z| = {abs(j["z"]):.1f} > {Z_LIMIT:g}): the bias changed between the faces '
+                  '(power cycle, shock); re-estimate with χ fixed at the attested value: '
+                  './bacal replay RECORDING --chi fixed --chi-arcsec X')
+        if d.control is not None:
+            worst = float(np.max(d.control.max_abs_ug[:2]))
+            check('control test', d.control.passed, f'horizontal residual up to {worst:.3g} μg, '
+                  f'limit {d.control.limit_ug:.3g} μg')
+        return cls(checks, details)
 
     @property
     def passed(self) -> bool:
@@ -82,9 +122,20 @@ class Verdict:
         return all(self.checks.values())
 
     @property
+    def status(self) -> str:
+        """Return ``'accepted'`` or ``'not_accepted'``."""
+        return 'accepted' if self.passed else 'not_accepted'
+
+    @property
     def failed(self) -> list[str]:
         """Return the labels of the failed checks, in check order."""
         return [label for label, ok in self.checks.items() if not ok]
+
+    @property
+    def reasons(self) -> list[str]:
+        """Return one ``'<label>: <what was found>'`` per failed check, in check order."""
+        return [f'{label}: {self.details[label]}' if label in self.details else label
+                for label in self.failed]
 
 
 @dataclass
@@ -113,6 +164,9 @@ class CalibrationResult:
     diagnostics : Diagnostics
     lm_difference_over_sigma : float or None
         max |two-step − LM| / σ_noise when the cross-check ran.
+    plan_missing : list of str or None
+        The planned positions without an accepted dwell (``'face 2 at 45°'``); None when no
+        plan was given (the ``'plan complete'`` check is then left out).
     """
 
     run: RunData
@@ -131,6 +185,7 @@ class CalibrationResult:
     envelope_noise: dict[float, EnvelopeAccuracy]
     diagnostics: Diagnostics
     lm_difference_over_sigma: float | None = None
+    plan_missing: list[str] | None = None
     _requirements: dict[str, dict[str, Any]] = field(default_factory=dict, repr=False)
 
     @property
@@ -159,8 +214,8 @@ class CalibrationResult:
     @property
     def verdict(self) -> Verdict:
         """Return the one pass/fail of this calibration."""
-        return Verdict.of(self.requirements, self.envelope_passed, self.diagnostics,
-                          self.estimate.converged)
+        return Verdict.of(self.requirements, self.envelope, self.diagnostics, self.estimate,
+                          self.plan_missing)
 
     def report(self) -> dict[str, tuple[float, float]]:
         """Return name -> (value, total sigma), reporting units."""
@@ -177,6 +232,7 @@ class CalibrationResult:
         d = self.diagnostics
         verdict = self.verdict
         return {
+            'acceptance': {'status': verdict.status, 'reasons': verdict.reasons},
             'model': {'A': A, 'A_inv': A_inv, 'T_k_without_CGO': self.C_stand_block @ A_inv,
                       'C_k_rotvec_arcsec': log_so3(self.C_stand_block) / ARCSEC,
                       'equation': 'y = b + M (u + n(u)), u = A f, A = I - H(eta)/2'},
@@ -199,7 +255,8 @@ class CalibrationResult:
                     't_end_s': max(x.t_end for x in run.dwells),
                     'metadata': run.metadata},
             'estimator': {'method': est.method, 'initializer': est.initializer,
-                          'restarted': est.restarted, 'converged': est.converged,
+                          'restarted': est.restarted, 'restart_reason': est.restart_reason,
+                          'converged': est.converged,
                           'n_iterations': len(est.iterations),
                           'kalman': self.options.kalman, 'drift': self.options.drift,
                           'chi_mode': self.options.chi_mode,
@@ -248,7 +305,8 @@ def _embed(names: list[str], free: Array, cov: Array, held_var: dict[str, float]
 def calibrate(run: RunData, options: EstimatorOptions | None = None,
               priors: Priors | None = None, provenance: dict[str, Any] | None = None,
               control: Sequence[Dwell] | None = None, lm_check: bool = False,
-              caps_deg: Sequence[float] = DEFAULT_CAPS_DEG) -> CalibrationResult:
+              caps_deg: Sequence[float] = DEFAULT_CAPS_DEG,
+              plan_missing: Sequence[str] | None = None) -> CalibrationResult:
     """Calibrate the block from a run: estimate, covariance, accuracy and diagnostics.
 
     Parameters
@@ -266,6 +324,9 @@ def calibrate(run: RunData, options: EstimatorOptions | None = None,
         Also run the LM cross-check (§4.7) and record max |two-step − LM| / σ.
     caps_deg : sequence of float
         Tilt caps of the working envelope, deg.
+    plan_missing : sequence of str, optional
+        Planned positions without an accepted dwell (the caller knows the plan); given, the
+        verdict checks that the plan is complete.
 
     Returns
     -------
@@ -310,4 +371,5 @@ def calibrate(run: RunData, options: EstimatorOptions | None = None,
         lm_diff = float(np.max(np.abs(diff)))
     return CalibrationResult(run, options, priors, provenance, est, cov, names, value,
                              np.sqrt(np.diag(total)), np.sqrt(np.diag(noise)), total, noise,
-                             env['total'], env['noise'], diagnostics, lm_diff)
+                             env['total'], env['noise'], diagnostics, lm_diff,
+                             None if plan_missing is None else list(plan_missing))

@@ -7,7 +7,7 @@ import pytest
 import yaml
 
 from bacal_core.files.calfile import (CalibrationFileError, checksum_of, format_calibration,
-                                      read_calibration)
+                                      NotAcceptedError, read_calibration)
 from bacal_core.geometry import exp_so3
 from bacal_core.parameters import PARAMETER_NAMES, REPORT_UNITS
 from bacal_core.units import ARCSEC
@@ -180,3 +180,32 @@ def test_writer_refuses_values_yaml_cannot_carry():
     with pytest.raises(CalibrationFileError, match=r'provenance.when: cannot write a value'):
         format_calibration({n: (1.0, 1.0) for n in PARAMETER_NAMES}, np.eye(3),
                            {'provenance': {'when': object()}})
+
+
+def test_an_old_file_without_acceptance_is_not_accepted_and_not_compensated():
+    cal = read_calibration(sample_text())
+    assert cal.status == 'not_accepted' and cal.reasons == ['no acceptance status']
+    with pytest.raises(NotAcceptedError, match=r'not accepted \(no acceptance status\); '
+                       'recalibrate, or pass accept_unaccepted=True'):
+        cal.compensator()
+    assert cal.compensator(accept_unaccepted=True).T.shape == (3, 3)
+
+
+def test_acceptance_round_trip():
+    text = sample_text(acceptance={'status': 'not_accepted', 'reasons': ['χ²: too large']})
+    cal = read_calibration(text)
+    assert not cal.accepted and cal.reasons == ['χ²: too large']
+    text = sample_text(acceptance={'status': 'accepted', 'reasons': []})
+    assert read_calibration(text).accepted
+
+
+@pytest.mark.parametrize('section, match', [
+    ({'status': 'maybe', 'reasons': []}, "acceptance.status: 'maybe' is neither"),
+    ({'status': 'accepted'}, r'acceptance: expected \{status, reasons\}'),
+    ({'status': 'accepted', 'reasons': ['x']}, "1 reason\\(s\\) with status 'accepted'"),
+    ({'status': 'not_accepted', 'reasons': []}, "0 reason\\(s\\) with status 'not_accepted'"),
+    ({'status': 'not_accepted', 'reasons': [3]}, 'acceptance.reasons: expected a list of'),
+])
+def test_a_malformed_acceptance_section_is_refused(section, match):
+    with pytest.raises(CalibrationFileError, match=match):
+        read_calibration(sample_text(acceptance=section))

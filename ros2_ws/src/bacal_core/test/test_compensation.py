@@ -67,7 +67,8 @@ def test_linear_part_is_T():
 def test_calibration_file_compensator_matches_parameters():
     params = raw_block()
     report = params.report()
-    text = format_calibration({n: (v, 1.0) for n, v in report.items()}, params.C_stand_block)
+    text = format_calibration({n: (v, 1.0) for n, v in report.items()}, params.C_stand_block,
+                              {'acceptance': {'status': 'accepted', 'reasons': []}})
     comp = read_calibration(text).compensator()
     f_stand = unit_forces(20)
     y = block_output(f_stand @ params.C_stand_block, params) * G0

@@ -147,6 +147,22 @@ def test_fixed_chi_reports_the_estimated_jumps():
     assert any('bias jumps are estimated' in n for n in d.notes)
 
 
+def test_fixed_chi_does_not_flag_the_estimated_jumps():
+    rng = np.random.default_rng(4)
+    truth = draw_truth(rng)
+    truth = dataclasses.replace(truth, told=dataclasses.replace(truth.told,
+                                                                chi_known=truth.params.chi))
+    run = synthesize_run(truth, PLAN, rng, bias_jump_ug=(6.0, 0.0, -4.0))
+    est = estimate(run, EstimatorOptions(chi_mode='fixed'))
+    d = evaluate(run, est)
+    # with χ fixed the jumps are parameters (a power-cycled block): estimated, not failures
+    for ch, true in (('x', 6.0), ('z', -4.0)):
+        assert abs(d.bias_jump[ch]['z']) > 3.0
+        assert d.bias_jump[ch]['value_ug'] == pytest.approx(true, abs=4 * d.bias_jump[ch][
+            'sigma_ug'])
+        assert not d.bias_jump[ch]['flagged']
+
+
 def test_rejects_an_estimate_of_another_run(clean):
     _, run, est, _ = clean
     short = RunData(run.dwells[:-1], run.stand)

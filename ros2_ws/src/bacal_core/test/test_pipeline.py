@@ -79,6 +79,38 @@ def test_verdict_fails_on_any_check(case):
     assert dataclasses.replace(result, estimate=stuck).verdict.failed == ['convergence']
 
 
+def test_verdict_names_the_reasons_and_the_file_carries_them(case):
+    _, _, result = case
+    assert result.verdict.status == 'accepted' and result.verdict.reasons == []
+    assert read_calibration(result.to_yaml()).accepted
+    assert 'plan complete' not in result.verdict.checks       # no plan given to calibrate
+    short = dataclasses.replace(result, plan_missing=['face 2 at 45°', 'face 2 at 225°'])
+    assert short.verdict.failed == ['plan complete']
+    assert short.verdict.reasons == ['plan complete: no accepted dwell at face 2 at 45°, face 2 '
+                                     'at 225°']
+    cal = read_calibration(short.to_yaml())
+    assert cal.status == 'not_accepted' and cal.reasons == short.verdict.reasons
+    mirror = result.estimate.value.copy()
+    mirror[result.names.index('m_x')] = -2e6
+    wrong = dataclasses.replace(result, estimate=dataclasses.replace(result.estimate,
+                                                                     value=mirror))
+    assert wrong.verdict.failed == ['physically plausible']
+    assert wrong.verdict.reasons == ['physically plausible: m_x = -2000000 ppm: gain 1 + m ≤ 0, '
+                                     'the mirror solution']
+
+
+def test_a_bias_jump_tells_the_operator_to_re_estimate_with_chi_fixed(case):
+    _, _, result = case
+    d = result.diagnostics
+    jumped = dataclasses.replace(d, bias_jump={**d.bias_jump, 'x': {
+        **d.bias_jump['x'], 'value_ug': 6.0, 'z': 6.0 / d.bias_jump['x']['sigma_ug'],
+        'flagged': True}})
+    verdict = dataclasses.replace(result, diagnostics=jumped).verdict
+    assert verdict.failed == ['jump_b_x']
+    assert 'the bias changed between the faces' in verdict.reasons[0]
+    assert verdict.reasons[0].endswith('./bacal replay RECORDING --chi fixed --chi-arcsec X')
+
+
 def test_two_step_equals_lm(case):
     _, _, result = case
     assert result.lm_difference_over_sigma < 1e-3

@@ -6,9 +6,11 @@ import sys
 import pytest
 import yaml
 
+from bacal_core.files.calfile import NotAcceptedError, read_calibration
 from bacal_core.pipeline import calibrate
 from bacal_core.run.config import load_parameter_file, StandConfig
 from bacal_core.run.logic import RunLogic
+from bacal_core.run.session import NOT_ACCEPTED_EXIT
 from bacal_core.tools.replay import main
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -59,7 +61,9 @@ def test_model_flags_and_recorded_parameters_take_their_precedence(tmp_path, cap
     bag = write_bag(tmp_path / 'rec', synthetic_run().events(), [(0, live)], stored)
     code, _, err = run([bag, '--output', tmp_path / 'a.yaml', '--drift', '--chi', 'fixed',
                         '--chi-arcsec', '8.0'], capsys)
-    assert code == 0, err
+    # drift and the face-2 jumps on 6 dwells a face miss the bias requirements: written, but
+    # not accepted
+    assert code == NOT_ACCEPTED_EXIT and 'b_y σ: σ 3.47 ug above the requirement 2 ug' in err
     text = (tmp_path / 'a.yaml').read_text()
     doc = yaml.safe_load(text)
     assert 'd_x' in doc['parameters']
@@ -105,7 +109,9 @@ def test_the_live_dwell_selection_is_reproduced_and_divergence_is_refused(tmp_pa
     chosen = {'kind': 'estimate', 'stamp_ns': 10 * NS, 'dwells': list(range(11))}
     bag = write_bag(tmp_path / 'rec', streams.events(), [(0, live), (90 * NS, chosen)])
     code, _, err = run([bag, '--output', tmp_path / 'd.yaml'], capsys)
-    assert code == 0, err
+    assert code == NOT_ACCEPTED_EXIT, err        # the live estimate was made before the end
+    assert err.splitlines()[-1] == ('replay: calibration written but NOT ACCEPTED: plan '
+                                    'complete: no accepted dwell at face 2 at 225°')
     assert 'replay: 11 dwells (face 1: 6, face 2: 5; the dwells of the last live estimate)' in err
     code, _, err = run([bag, '--output', tmp_path / 'e.yaml', '--all-dwells'], capsys)
     assert code == 0 and 'replay: 12 dwells' in err
@@ -201,3 +207,36 @@ def test_split_and_sqlite3_recordings_re_estimate_like_the_mcap_one(tmp_path, ca
         assert err.startswith('replay: 12 dwells'), err
         calibrations[name] = yaml.safe_load(out.read_text())['parameters']
     assert calibrations[layout] == calibrations['mcap']
+
+
+def test_a_recording_cut_in_face_2_is_written_but_not_accepted(tmp_path, capsys):
+    streams = synthetic_run()
+    face2_end = max(t for t, f in streams.face if f == 0)
+    cut = [e for e in streams.events() if e[1] < face2_end - 4 * NS]
+    bag = write_bag(tmp_path / 'cut', cut)
+    out = tmp_path / 'cut.yaml'
+    code, _, err = run([bag, '--params-file', params(tmp_path), '--output', out], capsys)
+    assert code == NOT_ACCEPTED_EXIT, err
+    assert 'replay: 11 dwells (face 1: 6, face 2: 5; all accepted dwells (plan not complete))' \
+        in err
+    last = err.splitlines()[-1]
+    assert last.startswith('replay: calibration written but NOT ACCEPTED: plan complete: no '
+                           'accepted dwell at face 2 at 225°'), last
+    cal = read_calibration(out)
+    assert cal.status == 'not_accepted' and not cal.accepted
+    assert cal.reasons[0] == 'plan complete: no accepted dwell at face 2 at 225°'
+    with pytest.raises(NotAcceptedError, match=r'calibration not accepted \(plan complete: no '
+                       r'accepted dwell at face 2 at 225°.*pass accept_unaccepted=True'):
+        cal.compensator()
+    assert cal.compensator(accept_unaccepted=True).T.shape == (3, 3)
+
+
+def test_a_complete_recording_is_accepted(tmp_path, capsys):
+    bag = write_bag(tmp_path / 'rec', synthetic_run().events())
+    out = tmp_path / 'cal.yaml'
+    code, _, err = run([bag, '--params-file', params(tmp_path), '--output', out], capsys)
+    assert code == 0, err
+    assert 'NOT ACCEPTED' not in err
+    cal = read_calibration(out)
+    assert cal.accepted and cal.reasons == []
+    assert cal.compensator().T.shape == (3, 3)

@@ -10,7 +10,7 @@ import pytest
 from bacal_core.geometry import exp_so3, log_so3
 from bacal_core.method.crosscheck import estimate_lm
 from bacal_core.method.solver import (estimate, EstimationError, EstimatorOptions,
-                                      normal_covariance)
+                                      implausible, normal_covariance)
 from bacal_core.model import generalized_coefficients, Parameters, predict, Stand
 from bacal_core.parameters import (DRIFT_NAMES, INDEX, jump_names, N_PARAMETERS,
                                    PARAMETER_NAMES)
@@ -173,6 +173,34 @@ def test_divergence_falls_back_to_the_polar_initializer(method_vectors):
     assert any(b > a for a, b in zip(chi2, chi2[1:]))
     stuck = estimate(run, EstimatorOptions(initializer='nominal', fallback=False))
     assert not stuck.converged and not stuck.restarted
+
+
+def test_the_mirror_solution_is_detected_and_left_for_the_polar_start(method_vectors):
+    # A mounting 178° about z: from the nominal start the iteration converges to gains
+    # 1 + m ≈ −1 on x and y with the rotation turned back by 180° (the same fit).
+    R = exp_so3(np.array([0.0, 0.0, 1.0]) * math.radians(178.0))
+    truth = vector_truth(method_vectors, R_n=R)
+    run = simulate(truth, vector_stand(method_vectors), 0)
+    mirror = estimate(run, EstimatorOptions(initializer='nominal', fallback=False))
+    assert mirror.converged and mirror.get('m_x') < -1.9e6 and mirror.get('m_y') < -1.9e6
+    found = implausible(mirror.names, mirror.value)
+    assert [f.split(' =')[0] for f in found] == ['m_x', 'm_y']
+    assert found[0].endswith('gain 1 + m ≤ 0, the mirror solution')
+    est = estimate(run, EstimatorOptions(initializer='nominal'))
+    assert est.restarted and est.initializer == 'polar' and est.converged
+    assert est.restart_reason.startswith('m_x = -2000')
+    assert implausible(est.names, est.value) == []
+    z = (est.value[:18] - truth_report(method_vectors)[:18]) / est.sigma[:18]
+    assert np.max(np.abs(z)) < 4.5
+
+
+def test_implausible_names_each_value_beyond_its_limit():
+    names = list(PARAMETER_NAMES)
+    value = np.zeros(len(names))
+    value[INDEX['m_z']] = 2e4
+    value[INDEX['k_xy']] = -3e4
+    assert implausible(names, value) == ['m_z = 20000 ppm: beyond ±10000 ppm',
+                                         'k_xy = -30000 ug/g2: beyond ±10000 ug/g2']
 
 
 @pytest.mark.parametrize('seed, options', [

@@ -13,11 +13,16 @@ The file is YAML (docs/interface.md §3). Required top-level keys, in this order
     the last line, ``checksum: sha256:<hex>``: SHA-256 of the UTF-8 bytes of everything before
     that line. Any edit of the file above it invalidates the file.
 
-Optional sections (docs/method.md §8.3), in this order when present: ``model`` (A, A⁻¹, C_k A⁻¹),
+Optional sections (docs/method.md §8.3), in this order when present: ``acceptance`` (``status``
+``accepted`` or ``not_accepted`` and the ``reasons``, one line per failed check; a file without
+it is not accepted, reason ``no acceptance status``), ``model`` (A, A⁻¹, C_k A⁻¹),
 ``stand``, ``run``, ``estimator``, ``covariance``, ``accuracy`` (requirements and the one
 verdict of the calibration: ``checks`` label -> bool, ``failed`` labels, ``passed``),
 ``envelope`` (``cap_10deg``/``cap_45deg``: max_ug, rms_ug per axis), ``diagnostics``,
 ``residuals`` (per dwell: face, phi_deg, ug), ``control_test`` (same shape), ``provenance``.
+
+Only an accepted calibration gives a `Compensator` unless the caller takes a non-accepted one
+explicitly (``accept_unaccepted=True``).
 """
 
 from dataclasses import dataclass, field
@@ -36,16 +41,23 @@ from bacal_core.model import Parameters
 from bacal_core.parameters import FAMILY, PARAMETER_NAMES, REPORT_UNITS
 
 FORMAT = 'bacal-calibration/1'
-OPTIONAL_SECTIONS = ('model', 'stand', 'run', 'estimator', 'covariance', 'accuracy',
+OPTIONAL_SECTIONS = ('acceptance', 'model', 'stand', 'run', 'estimator', 'covariance', 'accuracy',
                      'envelope', 'diagnostics', 'residuals', 'control_test', 'provenance')
 #: Largest accepted max |C Cᵀ − I| of ``C_stand_block`` (1e-8 rad ≈ 0.002″).
 ORTHONORMAL_TOL = 1e-8
+ACCEPTED, NOT_ACCEPTED = 'accepted', 'not_accepted'
+#: The reason given for a file written before the ``acceptance`` section existed.
+NO_STATUS = 'no acceptance status'
 
 _CHECKSUM_LINE = re.compile(r'^checksum: *(\S*) *$')
 
 
 class CalibrationFileError(ValueError):
     """The calibration file is malformed; the message names the key and the offending value."""
+
+
+class NotAcceptedError(ValueError):
+    """A compensation was asked of a calibration that was not accepted; the message says why."""
 
 
 @dataclass
@@ -78,6 +90,23 @@ class Calibration:
         """Return the parameter names in file order."""
         return list(self.values)
 
+    @property
+    def status(self) -> str:
+        """Return `ACCEPTED` or `NOT_ACCEPTED` (also for a file without ``acceptance``)."""
+        section = self.sections.get('acceptance')
+        return NOT_ACCEPTED if section is None else str(section['status'])
+
+    @property
+    def accepted(self) -> bool:
+        """Return whether the calibration was accepted."""
+        return self.status == ACCEPTED
+
+    @property
+    def reasons(self) -> list[str]:
+        """Return why it was not accepted (`NO_STATUS` for an old file), empty when accepted."""
+        section = self.sections.get('acceptance')
+        return [NO_STATUS] if section is None else list(section['reasons'])
+
     def to_parameters(self) -> Parameters:
         """Return model parameters equivalent to the file for ``model.predict``.
 
@@ -89,8 +118,8 @@ class Calibration:
             report[name] = 0.0
         return Parameters.from_report(report, R_n=self.C_stand_block.copy())
 
-    def compensator(self, C_G_O: np.ndarray | None = None,
-                    passes: int = DEFAULT_PASSES) -> Compensator:
+    def compensator(self, C_G_O: np.ndarray | None = None, passes: int = DEFAULT_PASSES,
+                    accept_unaccepted: bool = False) -> Compensator:
         """Return the INS-side compensation of this calibration (`compensation.Compensator`).
 
         Parameters
@@ -99,7 +128,18 @@ class Calibration:
             C_{G<-O}, the factory stand-to-gyro-unit alignment; identity if not given.
         passes : int
             Fixed-point passes for the nonlinearity.
+        accept_unaccepted : bool
+            Also compensate with a calibration that was not accepted (analysis, never flight).
+
+        Raises
+        ------
+        NotAcceptedError
+            The calibration was not accepted and ``accept_unaccepted`` is False.
         """
+        if not (self.accepted or accept_unaccepted):
+            raise NotAcceptedError('calibration not accepted (' + '; '.join(self.reasons)
+                                   + '); recalibrate, or pass accept_unaccepted=True to use '
+                                   'it anyway')
         return Compensator(self.to_parameters(), self.C_stand_block, C_G_O, passes)
 
 
@@ -220,8 +260,9 @@ def read_calibration(source: str | Path) -> Calibration:
     ------
     CalibrationFileError
         Wrong or missing format, unknown section, missing or unknown parameter, wrong unit,
-        non-finite value, negative sigma, malformed or non-orthonormal ``C_stand_block``, missing
-        checksum or checksum mismatch. The message names the key.
+        non-finite value, negative sigma, malformed or non-orthonormal ``C_stand_block``, a
+        malformed ``acceptance`` section, missing checksum or checksum mismatch. The message
+        names the key.
     """
     if isinstance(source, Path) or ('\n' not in source and Path(source).is_file()):
         text = Path(source).read_text(encoding='utf-8')
@@ -247,8 +288,25 @@ def read_calibration(source: str | Path) -> Calibration:
     values, sigmas, units = _read_parameters(doc.get('parameters'))
     C = _read_alignment(doc.get('alignment'))
     sections = {k: doc[k] for k in OPTIONAL_SECTIONS if k in doc}
+    if 'acceptance' in sections:
+        _check_acceptance(sections['acceptance'])
     return Calibration(values=values, sigmas=sigmas, units=units, C_stand_block=C,
                        sections=sections, checksum=found)
+
+
+def _check_acceptance(section: Any) -> None:
+    if not isinstance(section, dict) or set(section) != {'status', 'reasons'}:
+        raise _fail('acceptance', f'expected {{status, reasons}}, got {section!r}')
+    status, reasons = section['status'], section['reasons']
+    if status not in (ACCEPTED, NOT_ACCEPTED):
+        raise _fail('acceptance.status', f'{status!r} is neither {ACCEPTED!r} nor '
+                    f'{NOT_ACCEPTED!r}')
+    if not isinstance(reasons, list) or not all(isinstance(r, str) and r for r in reasons):
+        raise _fail('acceptance.reasons', f'expected a list of non-empty strings, got '
+                    f'{reasons!r}')
+    if (status == ACCEPTED) == bool(reasons):
+        raise _fail('acceptance.reasons', f'{len(reasons)} reason(s) with status {status!r}: '
+                    'an accepted calibration has none, a not accepted one at least one')
 
 
 def _read_parameters(params: Any) -> tuple[dict[str, float], dict[str, float], dict[str, str]]:

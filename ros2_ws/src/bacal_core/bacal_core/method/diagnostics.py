@@ -451,7 +451,8 @@ def bias_jump_test(run: RunData, estimate: Estimate,
 
     The estimate's problem is extended by a bias jump on X and Z for the face-2 dwells
     (`extended_fit`). When the estimate already has face-2 bias jumps (χ fixed), those are
-    reported.
+    reported but never flagged: they are parameters of the model then, and a jump (a
+    power-cycled block) is what that model expects, not a continuity failure.
 
     Returns
     -------
@@ -464,8 +465,7 @@ def bias_jump_test(run: RunData, estimate: Estimate,
             i = names.index(f'jump2_b_{ch}')
             value, sigma = float(estimate.value[i]), float(estimate.sigma[i])
             out[ch] = {'value_ug': value, 'sigma_ug': sigma, 'z': value / sigma,
-                       'flagged': bool(abs(value / sigma) > Z_LIMIT),
-                       'source': f'estimated jump2_b_{ch}'}
+                       'flagged': False, 'source': f'estimated jump2_b_{ch}'}
         return out
     n = len(run.dwells)
     face2 = np.array([d.face == 2 for d in run.dwells])

@@ -17,8 +17,9 @@ identifiable).
 `EstimatorOptions()` holds the production defaults: the estimator node, replay, the pipeline
 and the Monte Carlo acceptance all run with them (the stand parameter table reads them).
 
-The module is somewhat over 500 lines because the option and input checks, both initializers
-and the guarded normal-equation solve belong to this one iteration and are used nowhere else.
+The module is somewhat over 500 lines because the option and input checks, both initializers,
+the plausibility test that chooses between them and the guarded normal-equation solve belong to
+this one iteration and are used nowhere else.
 """
 
 from dataclasses import dataclass, field
@@ -32,8 +33,8 @@ from bacal_core.geometry import check_rotation, exp_so3, log_so3, polar, rot_x, 
 from bacal_core.method import kalman
 from bacal_core.method.problem import DEGREE, RunModel
 from bacal_core.model import Parameters, Stand
-from bacal_core.parameters import (BLOCKS, DRIFT_NAMES, INDEX, jump_names, N_PARAMETERS,
-                                   PARAMETER_NAMES)
+from bacal_core.parameters import (BLOCKS, DRIFT_NAMES, FAMILY, INDEX, jump_names,
+                                   N_PARAMETERS, PARAMETER_NAMES)
 from bacal_core.run.dwell import RunData
 from bacal_core.units import ARCSEC, UG
 
@@ -47,6 +48,11 @@ MIN_DISTINCT_ANGLES = 2 * DEGREE + 1
 DISTINCT_ANGLE_TOL = 1e-6
 #: Relative eigenvalue below which the normal matrix of step (b) is singular.
 SINGULAR_RTOL = 1e-10
+#: Largest |value| of a physical block per family, reporting units (ppm, μg/g²): ten times the
+#: raw-block sizes the method is built for (docs/method.md §2.3: 10⁻³ scale errors, k of tens to
+#: hundreds of μg/g²). A gain 1 + m ≤ 0 (m ≤ −10⁶ ppm) is the mirror solution: the same fit with
+#: the gains of two axes negated and the mounting rotation turned by 180° about the third.
+PLAUSIBLE_LIMITS: dict[str, float] = {'m': 1e4, 'k': 1e4, 'k_cross': 1e4}
 _E = BLOCKS['e']
 
 
@@ -80,7 +86,9 @@ class EstimatorOptions:
     R_n : (3, 3) array_like or None
         Nominal block orientation C_{F1<-O}; identity when None. Reported e is relative to it.
     fallback : bool
-        On divergence (chi^2 up twice in a row) restart once from the polar initializer.
+        On divergence (chi^2 up twice in a row) or an implausible solution (`implausible`, the
+        mirror solution of a mounting near 180° from the nominal start) restart once from the
+        polar initializer.
 
     """
 
@@ -144,7 +152,9 @@ class Estimate:
     initializer : str
         The initializer that produced the result ('polar' after a fallback restart).
     restarted : bool
-        Whether the divergence fallback restarted the iteration.
+        Whether the fallback restarted the iteration.
+    restart_reason : str
+        Why it did ('diverged' or the `implausible` findings), '' when it did not.
 
     """
 
@@ -168,6 +178,7 @@ class Estimate:
     method: str
     initializer: str
     restarted: bool = False
+    restart_reason: str = ''
     extensions: Array = field(default_factory=lambda: np.zeros(0))
 
     def get(self, name: str) -> float:
@@ -195,6 +206,37 @@ class Estimate:
         """
         model = RunModel(run, stand or run.stand, self.names, self.t_ref)
         return model.predict_direct(self.params, self.extensions)
+
+
+def implausible(names: list[str], value: npt.ArrayLike) -> list[str]:
+    """
+    Return what is physically implausible in an estimate: each value beyond `PLAUSIBLE_LIMITS`.
+
+    Parameters
+    ----------
+    names : list of str
+        Parameter names of ``value``.
+    value : (n,) array_like
+        Reporting units.
+
+    Returns
+    -------
+    list of str
+        One finding per parameter (``'m_x = -2000150 ppm: gain 1 + m ≤ 0, the mirror
+        solution'``), empty when the estimate is plausible.
+    """
+    v = np.asarray(value, dtype=float)
+    found = []
+    for family, limit in PLAUSIBLE_LIMITS.items():
+        unit = FAMILY[family].unit
+        for name in FAMILY[family].names:
+            x = float(v[names.index(name)])
+            if abs(x) <= limit:
+                continue
+            why = ('gain 1 + m ≤ 0, the mirror solution' if family == 'm' and x <= -1e6
+                   else f'beyond ±{limit:g} {unit}')
+            found.append(f'{name} = {x:.0f} {unit}: {why}')
+    return found
 
 
 def _unknown_names(options: EstimatorOptions) -> list[str]:
@@ -487,7 +529,7 @@ def _two_step(model: RunModel, options: EstimatorOptions, start: Parameters,
 def finish(model: RunModel, options: EstimatorOptions, params: Parameters, ext: Array,
            free: Array, iterations: list[dict[str, Any]], converged: bool,
            fits: dict[int, kalman.CoefficientFit], coeffs: dict[int, Array], method: str,
-           initializer: str, restarted: bool) -> Estimate:
+           initializer: str, restarted: bool, restart_reason: str = '') -> Estimate:
     """Return the `Estimate` at a solution: residuals, Jacobian, weights and covariance."""
     sigma_phi = options.sigma_phi_arcsec * ARCSEC
     n_dwell = len(model.run.dwells)
@@ -523,7 +565,8 @@ def finish(model: RunModel, options: EstimatorOptions, params: Parameters, ext: 
         face_coefficients={j: coeffs[j] + fits[j].x for j in fits},
         face_information={j: fits[j].information for j in fits}, jacobian=J,
         noise_weights=weights, free=free, t_ref=model.t_ref, method=method,
-        initializer=initializer, restarted=restarted, extensions=ext.copy())
+        initializer=initializer, restarted=restarted, restart_reason=restart_reason,
+        extensions=ext.copy())
 
 
 def prepare(run: RunData, options: EstimatorOptions) -> tuple[RunModel, Array]:
@@ -563,12 +606,14 @@ def estimate(run: RunData, options: Optional[EstimatorOptions] = None) -> Estima
     start = starting_point(model, options, initializer)
     params, ext, iterations, converged, diverged, fits, coeffs = \
         _two_step(model, options, start, free)
+    found = implausible(list(model.names), params.vector / model.scale[:N_PARAMETERS])
+    reason = 'diverged' if diverged else '; '.join(found)
     restarted = False
-    if diverged and options.fallback and initializer != 'polar':
+    if reason and options.fallback and initializer != 'polar':
         initializer, restarted = 'polar', True
         start = starting_point(model, options, initializer)
         params, ext, more, converged, diverged, fits, coeffs = \
             _two_step(model, options, start, free)
         iterations = iterations + more
     return finish(model, options, params, ext, free, iterations, converged, fits, coeffs,
-                  'two-step', initializer, restarted)
+                  'two-step', initializer, restarted, reason if restarted else '')

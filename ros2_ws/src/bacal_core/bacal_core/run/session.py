@@ -4,15 +4,29 @@
 and the parameters in effect, and returns the calibration with its ``bacal-calibration/1``
 text, the provenance written the same way for a live run and a replay: where the run came
 from (given by the caller), then the dwell counts, λ (and its history), plan and noise floor.
+The plan is checked here (each planned position needs an accepted dwell among those used), so
+the live run and the replay judge completeness alike; `NOT_ACCEPTED_EXIT` is the exit status
+every command ends with when the calibration it wrote was not accepted.
 """
 
 from dataclasses import dataclass
+import math
 from typing import Any, Mapping, Sequence
 
 from bacal_core.pipeline import calibrate, CalibrationResult
 from bacal_core.run.config import StandConfig
 from bacal_core.run.dwell import RunData
+from bacal_core.run.plan import PlanProgress
 from bacal_core.run.records import DwellRecord
+
+
+#: Exit status of ``replay``, ``run`` and ``demo`` for a calibration written but not accepted.
+NOT_ACCEPTED_EXIT = 5
+
+
+def not_accepted_line(reasons: Sequence[str]) -> str:
+    """Return the one stderr line that names why a written calibration was not accepted."""
+    return 'calibration written but NOT ACCEPTED: ' + '; '.join(reasons)
 
 
 @dataclass(frozen=True)
@@ -21,6 +35,22 @@ class CalibratedRun:
 
     result: CalibrationResult
     text: str
+
+    @property
+    def accepted(self) -> bool:
+        """Return whether `pipeline.Verdict` accepted the calibration."""
+        return self.result.verdict.passed
+
+
+def plan_missing(config: StandConfig, selected: Sequence[DwellRecord]) -> list[str]:
+    """Return the planned positions without a dwell among ``selected`` (``'face 2 at 45°'``)."""
+    progress = PlanProgress(config.plan(), math.radians(config['plan_tolerance_deg']))
+    for record in selected:
+        index = progress.match(record.face, record.phi)
+        if index is not None:
+            progress.mark(index)
+    return [f'face {p.face} at {p.phi_deg:g}°'
+            for p, done in zip(progress.plan.positions, progress.done) if not done]
 
 
 def calibrate_run(config: StandConfig, records: Sequence[DwellRecord],
@@ -66,5 +96,6 @@ def calibrate_run(config: StandConfig, records: Sequence[DwellRecord],
                        **(extra or {})})
     run = RunData(dwells=[r.to_dwell() for r in selected], stand=config.stand(),
                   metadata={'plan': config['plan']})
-    result = calibrate(run, config.options(), config.priors(), provenance)
+    result = calibrate(run, config.options(), config.priors(), provenance,
+                       plan_missing=plan_missing(config, selected))
     return CalibratedRun(result, result.to_yaml())

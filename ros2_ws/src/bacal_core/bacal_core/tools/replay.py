@@ -16,8 +16,11 @@ calibration bit for bit; ``--all-dwells`` uses every recorded message and accept
 Without ``run_inputs`` (another recorder, no estimator running) the face changes take effect at
 their log time and the dwells are those at plan completion (else all).
 
-Errors print one line on stderr and exit non-zero: 2 for bad arguments or parameters, 3 for an
-unreadable recording, 4 for a recording the method cannot estimate from.
+Exit status 0 only for an accepted calibration (`pipeline.Verdict`: plan complete, converged,
+physically plausible, every check passed). A calibration written but not accepted exits with
+5 (`session.NOT_ACCEPTED_EXIT`) after one stderr line naming the reasons. Errors print one line
+on stderr and exit non-zero: 2 for bad arguments or parameters, 3 for an unreadable recording,
+4 for a recording the method cannot estimate from.
 
 Pure module: no rclpy.
 """
@@ -36,7 +39,8 @@ from bacal_core.run.inputs import add_imu, add_joint_state, stamp_to_ns
 from bacal_core.run.logic import InputRejected, PlanComplete, RunLogic
 from bacal_core.run.plan import FACES
 from bacal_core.run.records import DwellRecord, format_dwell_records, RecordError, RunInput
-from bacal_core.run.session import calibrate_run
+from bacal_core.run.session import (calibrate_run, CalibratedRun, NOT_ACCEPTED_EXIT,
+                                    not_accepted_line)
 
 
 class ReplayError(Exception):
@@ -254,8 +258,8 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     return parser.parse_args(argv)
 
 
-def replay(args: argparse.Namespace) -> tuple[str, str]:
-    """Run the replay; return the calibration YAML and a one-line summary."""
+def replay(args: argparse.Namespace) -> tuple[CalibratedRun, str]:
+    """Run the replay; return the calibration (with its YAML) and a one-line summary."""
     flags: dict[str, Any] = {}
     if args.drift is not None:
         flags['drift'] = args.drift
@@ -282,35 +286,38 @@ def replay(args: argparse.Namespace) -> tuple[str, str]:
               'params_file': None if args.params_file is None else str(args.params_file),
               'dwell_selection': run.selection}
     try:
-        text = calibrate_run(config, run.records, run.selected, source,
-                             extra={'recording_warnings': rec.warnings}).text
+        calibrated = calibrate_run(config, run.records, run.selected, source,
+                                   extra={'recording_warnings': rec.warnings})
     except ValueError as exc:
         raise ReplayError(f'{args.bag}: cannot estimate from the recording: {exc}', 4) from None
     per_face = ', '.join(f'face {f}: {sum(1 for r in run.selected if r.face == f)}'
                          for f in FACES)
     summary = (f'replay: {len(run.selected)} dwells ({per_face}; {run.selection}), '
                f'{len(run.records) - len(run.selected)} other dwell record(s)')
-    return text, summary
+    return calibrated, summary
 
 
 def main(argv: Optional[list[str]] = None) -> int:
     args = parse_args(sys.argv[1:] if argv is None else argv)
     try:
-        text, summary = replay(args)
+        calibrated, summary = replay(args)
     except ReplayError as exc:
         print(f'replay: {exc}', file=sys.stderr)
         return exc.exit_code
     if args.output is None:
-        sys.stdout.write(text)
+        sys.stdout.write(calibrated.text)
     else:
         try:
             args.output.parent.mkdir(parents=True, exist_ok=True)
-            args.output.write_text(text)
+            args.output.write_text(calibrated.text)
         except OSError as exc:
             print(f'replay: cannot write {args.output}: {exc}', file=sys.stderr)
             return 2
         summary += f'; written to {args.output}'
     print(summary, file=sys.stderr)
+    if not calibrated.accepted:
+        print(f'replay: {not_accepted_line(calibrated.result.verdict.reasons)}', file=sys.stderr)
+        return NOT_ACCEPTED_EXIT
     return 0
 
 
