@@ -26,6 +26,7 @@ from bacal_bringup.graph import (DATA_LISTENERS, demo_graph, DRIVER_NODES, foxgl
                                  virtual_stand, VIRTUAL_STAND_FILE, VirtualStandFiles)
 from bacal_bringup.progress import ProgressView
 from bacal_bringup.session import RunSession, SessionError, shipped_driver_configs, STOP
+from bacal_core.run.session import NOT_ACCEPTED_EXIT, not_accepted_line, not_accepted_reasons
 
 DEFAULT_SPEED = 40.0
 
@@ -106,6 +107,10 @@ def run_demo(args: argparse.Namespace) -> int:
         written = session.write_report(truth=truth if truth.is_file() else None)
         view.message(f'bacal demo: calibration done in {wall:.0f} s wall time')
         session.list_outputs(written[0], truth=truth)
+        reasons = not_accepted_reasons(session.result_text or '')
+    if reasons:
+        print(f'demo: {not_accepted_line(reasons)}', file=sys.stderr)
+        return NOT_ACCEPTED_EXIT
     return 0
 
 

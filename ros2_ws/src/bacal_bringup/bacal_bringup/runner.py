@@ -46,6 +46,7 @@ from bacal_bringup.graph import DATA_LISTENERS, DRIVER_NODES, foxglove_server, s
 from bacal_bringup.progress import ProgressView
 from bacal_bringup.session import RunSession, SessionError, shipped_driver_configs, STOP
 from bacal_core.run import topics
+from bacal_core.run.session import NOT_ACCEPTED_EXIT, not_accepted_line, not_accepted_reasons
 from bacal_core.run.status import RunStatus
 
 ESTIMATOR_NODE = '/bacal_estimator'
@@ -214,6 +215,10 @@ def run(args: argparse.Namespace) -> int:
         session.stop_graph()
         written = session.write_report()
         session.list_outputs(written[0])
+        reasons = not_accepted_reasons(session.result_text or '')
+    if reasons:
+        print(f'run: {not_accepted_line(reasons)}', file=sys.stderr)
+        return NOT_ACCEPTED_EXIT
     return 0
 
 

@@ -46,7 +46,7 @@ from bacal_core.run.config import PARAMETERS, SPECS, StandConfig, StandConfigErr
 from bacal_core.run.inputs import add_imu, add_joint_state, stamp_to_ns
 from bacal_core.run.logic import DwellClosed, FaceChanged, InputRejected, PlanComplete, RunLogic
 from bacal_core.run.records import DwellRecord, RunInput
-from bacal_core.run.session import calibrate_run
+from bacal_core.run.session import calibrate_run, not_accepted_line
 from bacal_core.run.status import RunStatus
 from bacal_ros import diagnostics
 from bacal_ros.main import run_node
@@ -325,7 +325,12 @@ class EstimatorNode(Node):
                 self.get_logger().error(self.last_error)
                 return False, f'{message}, but {self.last_error}'
             message += f'; written to {path}'
-        self.get_logger().info(message)
+        verdict = calibrated.result.verdict
+        if verdict.passed:
+            self.get_logger().info(f'{message}; accepted')
+        else:
+            message += f'; {not_accepted_line(verdict.reasons)}'
+            self.get_logger().warning(message)
         self._publish_progress(force=True)
         return True, message
 

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import math
 from typing import Any, Mapping, Sequence
 
+from bacal_core.files.calfile import CalibrationFileError, read_calibration
 from bacal_core.pipeline import calibrate, CalibrationResult
 from bacal_core.run.config import StandConfig
 from bacal_core.run.dwell import RunData
@@ -27,6 +28,15 @@ NOT_ACCEPTED_EXIT = 5
 def not_accepted_line(reasons: Sequence[str]) -> str:
     """Return the one stderr line that names why a written calibration was not accepted."""
     return 'calibration written but NOT ACCEPTED: ' + '; '.join(reasons)
+
+
+def not_accepted_reasons(text: str) -> list[str]:
+    """Return why the calibration file ``text`` is not accepted; empty when it is accepted."""
+    try:
+        calibration = read_calibration(text)
+    except CalibrationFileError as exc:
+        return [f'the calibration file is unreadable: {exc}']
+    return [] if calibration.accepted else calibration.reasons
 
 
 @dataclass(frozen=True)
