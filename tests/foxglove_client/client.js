@@ -42,9 +42,9 @@ let finished = false;
 function finish(code) {
   if (finished) return;
   finished = true;
-  process.stdout.write(JSON.stringify(report) + '\n');
   if (client !== null) client.close();
-  setTimeout(() => process.exit(code), 100);
+  // exit only once the pipe has taken the whole report
+  process.stdout.write(JSON.stringify(report) + '\n', () => process.exit(code));
 }
 
 function connect() {
