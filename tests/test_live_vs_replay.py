@@ -17,6 +17,7 @@ import pytest
 import yaml
 
 from bacal_core.files.calfile import read_calibration
+from bacal_core.run.session import NOT_ACCEPTED_EXIT
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
@@ -75,6 +76,15 @@ def test_live_calibration_equals_the_replay_of_its_recording(demo_run, tmp_path)
     assert doc['provenance']['source'] == 'replay'
 
     # the model options can be changed for re-estimation: drift adds d_x, d_y, d_z
+    # (three more parameters widen the σ, so the file may miss a requirement: then it is written
+    # but not accepted, and the exit status and the file say the same)
     drift = replay(demo_run, tmp_path / 'drift.yaml', '--drift', '--initializer', 'nominal')
-    assert drift.returncode == 0, drift.stderr
+    assert drift.returncode in (0, NOT_ACCEPTED_EXIT), drift.stderr
+    acceptance = yaml.safe_load((tmp_path / 'drift.yaml').read_text())['acceptance']
+    if drift.returncode == NOT_ACCEPTED_EXIT:
+        assert acceptance['status'] == 'not_accepted' and acceptance['reasons']
+        last = drift.stderr.strip().splitlines()[-1]
+        assert 'NOT ACCEPTED' in last and acceptance['reasons'][0] in last
+    else:
+        assert acceptance == {'status': 'accepted', 'reasons': []}
     assert {'d_x', 'd_y', 'd_z'} <= set(read_calibration(tmp_path / 'drift.yaml').names)
