@@ -4,7 +4,8 @@
 ``tests/foxglove_client`` (``@foxglove/ws-protocol`` over ``ws``) subscribes to every channel and
 decodes the CDR bytes with the advertised ``ros2msg`` schema (``@foxglove/rosmsg2-serialization``):
 the table angle, the specific force, the status, the diagnostics and the plottable monitoring
-topics must arrive with the schemas rosbag2 writes. The server refuses to listen beyond loopback
+topics must arrive with the schemas rosbag2 writes; ``./bacal play --foxglove`` serves the
+demo's recording the same way. The server refuses to listen beyond loopback
 unless a host is written out, and advertises no client publishing.
 """
 
@@ -43,7 +44,7 @@ PLOTTABLE = (topics.PROGRESS, topics.DWELL_STATS, topics.FIT, topics.ESTIMATE_PA
 
 @pytest.fixture(scope='module')
 def client_script() -> Path:
-    """The protocol client, its npm packages installed from the committed lock if missing."""
+    """Return the protocol client, installing its npm packages from the lock if missing."""
     if shutil.which('node') is None or shutil.which('npm') is None:
         pytest.skip('node and npm are needed for the Foxglove protocol client')
     if not (CLIENT / 'node_modules').is_dir():
@@ -133,6 +134,28 @@ def test_demo_serves_every_topic_to_a_foxglove_client(tmp_path, ros_env, client_
     assert received[topics.FIT]['last']['name'] == list(monitoring.FIT_NAMES)
     assert received[topics.ESTIMATE_PARAMETERS]['last']['name'][:3] == ['b_x', 'b_y', 'b_z']
 
+    # the recording, played back and served by the player itself
+    port = free_port()
+    client = subprocess.Popen(['node', str(client_script), f'ws://127.0.0.1:{port}',
+                               '--duration', '300', '--connect-timeout', '120'],
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                              start_new_session=True)
+    try:
+        play = subprocess.run([str(REPO / 'bacal'), 'play', str(tmp_path / 'demo' / 'recording'),
+                               '--speed', '400', '--delay', '5', '--linger', '0',
+                               '--foxglove', str(port)], env=ros_env, capture_output=True,
+                              text=True, timeout=300)
+        seen, client_err = client.communicate(timeout=60)
+    finally:
+        stop(client)
+    assert play.returncode == 0, play.stderr
+    report = json.loads(seen)
+    assert 'clientPublish' not in report['serverInfo']['capabilities']
+    for topic, type_name in SERVED.items():
+        assert report['channels'][topic]['schema'] == message_definition(type_name), topic
+        assert report['topics'][topic]['count'] > 0, topic
+        assert report['topics'][topic]['errors'] == 0, topic
+
 
 def foxglove_node(address: str, env: dict[str, str]) -> subprocess.Popen:
     from bacal_ros.host import installed_executable
@@ -155,9 +178,9 @@ def test_the_server_listens_on_loopback_unless_a_host_is_written_out(ros_env):
         _, stderr = refused.communicate(timeout=60)
         assert refused.returncode == 2, stderr
         assert stderr.strip().splitlines() == [
-            f"foxglove: {address!r}: refusing to listen beyond loopback without an explicit "
-            f"host; write 0.0.0.0:{port} (every interface) or the address of one interface, "
-            f"or {port} alone for loopback"]
+            f'foxglove: {address!r}: refusing to listen beyond loopback without an explicit '
+            f'host; write 0.0.0.0:{port} (every interface) or the address of one interface, '
+            f'or {port} alone for loopback']
         assert not listening_addresses(port)
     demo = subprocess.run([str(REPO / 'bacal'), 'demo', '--foxglove', f':{port}'], env=ros_env,
                           capture_output=True, text=True, timeout=120)

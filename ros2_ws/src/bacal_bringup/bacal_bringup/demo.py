@@ -21,12 +21,12 @@ import time
 
 from rclpy.executors import ExternalShutdownException
 
-from bacal_bringup import foxglove_node
-from bacal_bringup.graph import (DATA_LISTENERS, demo_graph, DRIVER_NODES, foxglove_server,
+from bacal_bringup.graph import (DATA_LISTENERS, demo_graph, DRIVER_NODES, live_view,
                                  virtual_stand, VIRTUAL_STAND_FILE, VirtualStandFiles)
 from bacal_bringup.progress import ProgressView
 from bacal_bringup.session import RunSession, SessionError, shipped_driver_configs, STOP
 from bacal_core.run.session import NOT_ACCEPTED_EXIT, not_accepted_line, not_accepted_reasons
+from bacal_recording import foxglove_server
 
 DEFAULT_SPEED = 40.0
 
@@ -43,7 +43,7 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
                         help=f'simulated seconds per wall second (default {DEFAULT_SPEED:g})')
     parser.add_argument('--timeout', type=float, default=1800.0, metavar='S',
                         help='give up after S wall seconds (default 1800)')
-    foxglove_node.add_option(parser)
+    foxglove_server.add_option(parser)
     args = parser.parse_args(argv)
     if not (math.isfinite(args.speed) and args.speed > 0):
         parser.error(f'--speed must be > 0, got {args.speed:g}')
@@ -88,7 +88,7 @@ def run_demo(args: argparse.Namespace) -> int:
         view.message(f'bacal demo: ROS_DOMAIN_ID={session.domain_id}, speed {args.speed:g}x, '
                      f'scenario {scenario}, output {out}')
         if args.foxglove:
-            session.start(foxglove_server(args.foxglove, use_sim_time=True))
+            session.start(live_view(args.foxglove, use_sim_time=True))
             view.message(f'Foxglove: open ws://{args.foxglove} in the Foxglove app')
         session.start(virtual_stand(scenario, args.speed, out, virtual_stand_file()))
         files = VirtualStandFiles.of(out)

@@ -1,24 +1,24 @@
 """Foxglove WebSocket server node: the live run in the Foxglove app, as foxglove_bridge serves it.
 
-``ros2 run bacal_bringup foxglove --ros-args -p address:=[HOST:]PORT`` (``./bacal demo``,
-``run`` and ``play`` start it with ``--foxglove [HOST:]PORT``). Every ``/bacal`` topic,
-``/diagnostics`` and ``/rosout`` (the recorder's selection) is advertised as a channel once it
-has a publisher (topics are discovered periodically), with its ROS 2 schema the way rosbag2 and
-foxglove_bridge give it: ``schemaEncoding: ros2msg``, the full concatenated ``.msg`` text
-(``bacal_core.recording.schema``), ``encoding: cdr``. A topic is subscribed only while a client
+``ros2 run bacal_bringup foxglove --ros-args -p address:="'[HOST:]PORT'"`` (``./bacal demo`` and
+``run`` start it with ``--foxglove [HOST:]PORT``; ``play`` serves a recording itself through the
+same `bacal_recording.foxglove_server`). Every ``/bacal`` topic, ``/diagnostics`` and
+``/rosout`` (the recorder's selection) is advertised as a channel once it has a publisher
+(topics are discovered periodically), with its ROS 2 schema the way rosbag2 and foxglove_bridge
+give it (``ros2msg`` schema, ``cdr`` encoding). A topic is subscribed only while a client
 subscribes to its channel, raw, and its CDR bytes are forwarded unchanged, stamped with the node
 clock (simulated time under ``use_sim_time``; the server also broadcasts that time). A client
 that subscribes to a transient-local topic gets its latched messages: the subscription is made
 again for it. With no client connected the node subscribes to nothing.
 
-It listens on loopback (127.0.0.1) unless the address names a host; an empty host (``:8765``,
-``*:8765``) is refused rather than taken for every interface — to serve beyond this machine give
-``0.0.0.0:PORT`` or the address of one interface. Clients may not publish (the ``clientPublish``
-capability is not advertised) unless ``allow_publish`` is true: then a client's channel with
-``cdr`` encoding and an installed ``pkg/msg/Type`` schema name is published on its topic.
+It listens on loopback (127.0.0.1) unless the address names a host; an empty host (``:8765``)
+is refused (one line, status 2) — to serve beyond this machine give ``0.0.0.0:PORT`` or the
+address of one interface; a port in use ends it the same way. Clients may not publish (the
+``clientPublish`` capability is not advertised) unless ``allow_publish`` is true: then a
+client's channel with ``cdr`` encoding and an installed ``pkg/msg/Type`` schema name is
+published on its topic.
 """
 
-import argparse
 from collections import deque
 import functools
 import sys
@@ -26,26 +26,26 @@ from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray
 import foxglove
-from foxglove.websocket import Capability, ChannelView, Client, ClientChannel
+from foxglove.websocket import ChannelView, Client, ClientChannel
 import rclpy
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 
 from bacal_core.recording import selection
-from bacal_core.recording.schema import message_definition
 from bacal_core.run import topics
 from bacal_core.spec import ParameterSpec
+from bacal_recording import foxglove_server
 from bacal_recording.recorder_node import matching_qos, qos_to_dict
 from bacal_ros import diagnostics, params, qos
 from bacal_ros import main as ros_main
 from bacal_ros.msgtypes import message_class
 
-DEFAULT_HOST = '127.0.0.1'
-DEFAULT_PORT = 8765
 #: The node's parameters (read-only: set them at start).
 PARAMETERS = (
-    ParameterSpec('address', 'string', f'{DEFAULT_HOST}:{DEFAULT_PORT}', '[HOST:]PORT to listen '
-                  'on; without HOST: 127.0.0.1 (loopback only); PORT 0: a free port'),
+    ParameterSpec('address', 'string',
+                  f'{foxglove_server.DEFAULT_HOST}:{foxglove_server.DEFAULT_PORT}',
+                  '[HOST:]PORT to listen on; without HOST: 127.0.0.1 (loopback only); PORT 0: '
+                  'a free port'),
     ParameterSpec('allow_publish', 'bool', False, 'let clients publish (advertise the '
                   'clientPublish capability); false: the server accepts no client data'),
     ParameterSpec('topics', 'string_array', list(selection.DEFAULT_TOPICS), 'topic names '
@@ -59,57 +59,12 @@ PARAMETERS = (
 SERVICE_PERIOD_S = 0.1
 
 
-def parse_address(text: str) -> tuple[str, int]:
-    """
-    Return ``(host, port)`` of ``[HOST:]PORT``; without HOST the loopback address.
-
-    ``[::1]:8765`` names an IPv6 host. Raises ValueError, with what is wrong and what to write,
-    for a port that is not 0…65535 and for an empty or wildcard host (``:8765``, ``*:8765``):
-    listening beyond loopback needs the host written out.
-    """
-    text = text.strip()
-    host, sep, port_text = text.rpartition(':')
-    if not sep:
-        host = DEFAULT_HOST
-    elif host.startswith('[') and host.endswith(']'):
-        host = host[1:-1]
-    elif ':' in host:
-        raise ValueError(f'{text!r}: write an IPv6 host in brackets, [HOST]:PORT')
-    try:
-        port = int(port_text)
-    except ValueError:
-        raise ValueError(f'{text!r} is not [HOST:]PORT (PORT a number)') from None
-    if not 0 <= port <= 65535:
-        raise ValueError(f'{text!r}: port {port} is not 0…65535')
-    if host in ('', '*'):
-        raise ValueError(f'{text!r}: refusing to listen beyond loopback without an explicit '
-                         f'host; write 0.0.0.0:{port} (every interface) or the address of one '
-                         f'interface, or {port} alone for loopback')
-    return host, port
-
-
-def add_option(parser: argparse.ArgumentParser) -> None:
-    """Add ``--foxglove [[HOST:]PORT]`` to a front door (``demo``, ``run``); None when absent."""
-    def address(text: str) -> str:
-        try:
-            host, port = parse_address(text)
-        except ValueError as exc:
-            raise argparse.ArgumentTypeError(str(exc)) from None
-        return f'[{host}]:{port}' if ':' in host else f'{host}:{port}'
-
-    parser.add_argument('--foxglove', nargs='?', const=f'{DEFAULT_HOST}:{DEFAULT_PORT}',
-                        default=None, type=address, metavar='[HOST:]PORT',
-                        help='serve the run live to the Foxglove app on a WebSocket (default '
-                             f'{DEFAULT_HOST}:{DEFAULT_PORT}; without HOST loopback only)')
-
-
 class FoxgloveNode(Node):
     """Serve the bacal graph over the Foxglove WebSocket protocol."""
 
     def __init__(self) -> None:
         super().__init__('bacal_foxglove')
         settings = params.declare(self, PARAMETERS)
-        host, port = parse_address(settings['address'])
         self.prefixes = selection.check_topics(settings['topics'])
         self.depth = settings['queue_depth']
         self.allow_publish = settings['allow_publish']
@@ -124,12 +79,9 @@ class FoxgloveNode(Node):
         self.requests: deque[tuple[str, Any, Any]] = deque()
         self.forwarded = 0
         self.client_messages = 0
-        capabilities = [Capability.Time] + ([Capability.ClientPublish] if self.allow_publish
-                                            else [])
-        self.server = foxglove.start_server(
-            name='bacal', host=host, port=port, capabilities=capabilities,
-            server_listener=self, supported_encodings=['cdr'] if self.allow_publish else None,
-            context=self.sinks)
+        self.server = foxglove_server.start(settings['address'], self.sinks, self,
+                                            self.allow_publish)
+        host, _ = foxglove_server.parse_address(settings['address'])
         self.address = f'{host}:{self.server.port}'
         self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, qos.DIAGNOSTICS)
         wall = Clock(clock_type=ClockType.STEADY_TIME)
@@ -158,13 +110,10 @@ class FoxgloveNode(Node):
                 continue
             try:
                 message_class(types[0])
-                schema = foxglove.Schema(name=types[0], encoding='ros2msg',
-                                         data=message_definition(types[0]).encode())
+                channel = foxglove_server.ros2_channel(name, types[0], self.sinks)
             except ValueError as exc:
                 self._skip(name, str(exc))
                 continue
-            channel = foxglove.Channel(name, schema=schema, message_encoding='cdr',
-                                       context=self.sinks)
             self.channels[name] = channel
             self.topic_of_channel[channel.id()] = name
             self.types[name] = types[0]
@@ -283,7 +232,8 @@ class FoxgloveNode(Node):
 
 
 def main(args: list[str] | None = None) -> int:
-    return ros_main.run_node('foxglove', FoxgloveNode, args, errors=(ValueError, RuntimeError),
+    return ros_main.run_node('foxglove', FoxgloveNode, args,
+                             errors=(ValueError, foxglove_server.ServeError),
                              close=FoxgloveNode.close)
 
 

@@ -204,7 +204,7 @@ def activator(timeout_s: float = ACTIVATION_TIMEOUT_S) -> NodeCommand:
                        node_name='bacal_activate')
 
 
-def foxglove_server(address: str, use_sim_time: bool) -> NodeCommand:
+def live_view(address: str, use_sim_time: bool) -> NodeCommand:
     """Return the Foxglove WebSocket server's command (``--foxglove [HOST:]PORT``).
 
     ``address`` is ``[HOST:]PORT`` as the node's ``address`` parameter reads it. The server is

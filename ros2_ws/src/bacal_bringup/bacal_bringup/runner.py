@@ -38,16 +38,16 @@ from rclpy.client import Client
 from rclpy.executors import ExternalShutdownException
 import yaml
 
-from bacal_bringup import foxglove_node
 from bacal_bringup.display_table import (ask_reading, display_tolerance, DisplayTableError,
                                          PORT_NAME, ReadingPort, ReadingPrompts)
 from bacal_bringup.face_node import face_request, SERVICE as FACE_SERVICE
-from bacal_bringup.graph import DATA_LISTENERS, DRIVER_NODES, foxglove_server, stand_graph
+from bacal_bringup.graph import DATA_LISTENERS, DRIVER_NODES, live_view, stand_graph
 from bacal_bringup.progress import ProgressView
 from bacal_bringup.session import RunSession, SessionError, shipped_driver_configs, STOP
 from bacal_core.run import topics
 from bacal_core.run.session import NOT_ACCEPTED_EXIT, not_accepted_line, not_accepted_reasons
 from bacal_core.run.status import RunStatus
+from bacal_recording import foxglove_server
 
 ESTIMATOR_NODE = '/bacal_estimator'
 
@@ -91,7 +91,7 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     parser.add_argument('--link-timeout', type=float, default=30.0, metavar='S',
                         help='end the run when a driver has published no data S seconds after '
                              'activation, naming its link state (default 30)')
-    foxglove_node.add_option(parser)
+    foxglove_server.add_option(parser)
     return parser.parse_args(argv)
 
 
@@ -187,7 +187,7 @@ def run(args: argparse.Namespace) -> int:
     with RunSession(out, view) as session, readings or nullcontext():
         view.message(f'bacal run: ROS_DOMAIN_ID={session.domain_id}, output {out}')
         if args.foxglove:
-            session.start(foxglove_server(args.foxglove, use_sim_time=False))
+            session.start(live_view(args.foxglove, use_sim_time=False))
             view.message(f'Foxglove: open ws://{args.foxglove} in the Foxglove app')
         for command in stand_graph(args.config.resolve(), out, table_port,
                                    args.accel_port, use_sim_time=False,

@@ -8,19 +8,18 @@ Each message is republished as the CDR bytes recorded, at wall time
 (transient-local where it was recorded so). ``/clock`` (``rosgraph_msgs/Clock``) carries the
 recorded log time: published at ``--clock-hz`` of wall time and just before every message, so a
 node started with ``use_sim_time: true`` sees the timeline of the original run. With
-``--foxglove`` the Foxglove WebSocket server (``bacal_bringup``'s ``foxglove`` node, on the played
-``/clock``) runs as a child for the time of the playback; give ``--delay`` the seconds a viewer
-needs to connect before the first message. Exit status 0 on success; on failure one line on
-stderr.
+``--foxglove`` the player also serves every played message to the Foxglove app on a WebSocket
+(`bacal_recording.foxglove_server`: loopback unless a host is given), stamped and timed with its
+log time; give ``--delay`` the seconds a viewer needs to connect before the first message. Exit
+status 0 on success; on failure one line on stderr.
 """
 
 import argparse
-import signal
-import subprocess
 import sys
 import time
 from typing import Any
 
+import foxglove
 import rclpy
 from rclpy.exceptions import NotInitializedException
 from rclpy.executors import ExternalShutdownException
@@ -32,7 +31,7 @@ from bacal_core.recording.errors import BagError
 from bacal_core.recording.metadata import TopicInfo
 from bacal_core.recording.reader import Bag
 from bacal_core.run.topics import CLOCK
-from bacal_ros.host import HostError, installed_executable
+from bacal_recording import foxglove_server
 from bacal_ros.main import init, StopRequest
 from bacal_ros.msgtypes import message_class
 
@@ -72,10 +71,7 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument('--linger', type=float, default=1.0,
                         help='wall seconds to keep publishers alive after the last message '
                              '(default 1)')
-    parser.add_argument('--foxglove', nargs='?', const='127.0.0.1:8765', default=None,
-                        metavar='[HOST:]PORT',
-                        help='serve the playback to the Foxglove app on a WebSocket (default '
-                             '127.0.0.1:8765; without HOST loopback only)')
+    foxglove_server.add_option(parser, 'the playback')
     args = parser.parse_args(argv)
     if not args.speed > 0:
         parser.error(f'--speed must be > 0, got {args.speed}')
@@ -84,28 +80,6 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     if args.delay < 0 or args.linger < 0 or args.wait_for_subscribers < 0:
         parser.error('--delay, --wait-for-subscribers and --linger must be >= 0')
     return args
-
-
-def start_foxglove(address: str) -> subprocess.Popen:
-    """Start the Foxglove server on ``address`` ([HOST:]PORT, checked by the node) as a child.
-
-    It runs in this process's ROS domain on the played ``/clock``; a refused address ends it at
-    once with one line and status 2.
-    """
-    executable = installed_executable('bacal_bringup', 'foxglove')
-    return subprocess.Popen([str(executable), '--ros-args', '-p', 'use_sim_time:=true',
-                             '-p', f"address:='{address}'"])
-
-
-def stop_child(child: subprocess.Popen, timeout: float = 10.0) -> None:
-    """Stop a child with SIGINT (its clean shutdown), killing it after ``timeout`` s."""
-    if child.poll() is None:
-        child.send_signal(signal.SIGINT)
-        try:
-            child.wait(timeout)
-        except subprocess.TimeoutExpired:
-            child.kill()
-            child.wait()
 
 
 class Player(Node):
@@ -137,6 +111,17 @@ class Player(Node):
                                                                    playback_qos(info))
         self.clock_pub = self.create_publisher(Clock, CLOCK, 10)
         self.last_clock = -1
+        self.viewer: foxglove.WebSocketServer | None = None
+        self.viewer_sinks = foxglove.Context()  # closes its channels when collected
+        self.viewer_channels: dict[str, foxglove.Channel] = {}
+
+    def serve(self, address: str) -> None:
+        """Serve every played topic to Foxglove clients on ``address`` ([HOST:]PORT)."""
+        for name in self.publishers_by_topic:
+            self.viewer_channels[name] = foxglove_server.ros2_channel(
+                name, self.recording.topics[name].type_name, self.viewer_sinks)
+        self.viewer = foxglove_server.start(address, self.viewer_sinks)
+        self.get_logger().info(f'Foxglove WebSocket server on ws://{address}')
 
     def going(self) -> bool:
         """Tell whether playback may go on: no stop request, context valid."""
@@ -156,6 +141,8 @@ class Player(Node):
         if t_ns <= self.last_clock:
             return
         self.last_clock = t_ns
+        if self.viewer is not None:
+            self.viewer.broadcast_time(t_ns)
         msg = Clock()
         msg.clock.sec, msg.clock.nanosec = divmod(t_ns, 1_000_000_000)
         self.clock_pub.publish(msg)
@@ -194,6 +181,9 @@ class Player(Node):
                 self.skipped[raw.topic] += 1
                 continue
             publisher.publish(raw.data)
+            channel = self.viewer_channels.get(raw.topic)
+            if channel is not None:
+                channel.log(raw.data, log_time=raw.log_time_ns)
             sent += 1
         return sent
 
@@ -202,19 +192,14 @@ def main(argv: list[str] | None = None) -> int:
     args = parse_args(sys.argv[1:] if argv is None else argv)
     stop = init()
     node = None
-    viewer = None
     try:
         recording = Bag(args.bag)
         node = Player(recording, args.topics, stop)
         if args.foxglove is not None:
-            viewer = start_foxglove(args.foxglove)
+            node.serve(args.foxglove)
         deadline = time.monotonic() + args.delay
         while node.going() and time.monotonic() < deadline:
             time.sleep(0.05)
-            if viewer is not None and viewer.poll() is not None:
-                print(f'play: the Foxglove server exited with status {viewer.returncode}',
-                      file=sys.stderr)
-                return 1
         if args.wait_for_subscribers > 0:
             lonely = node.wait_for_subscribers(args.wait_for_subscribers)
             if lonely and node.going():
@@ -236,12 +221,12 @@ def main(argv: list[str] | None = None) -> int:
             time.sleep(0.05)
     except (KeyboardInterrupt, ExternalShutdownException, NotInitializedException):
         pass
-    except (BagError, HostError) as exc:
+    except (BagError, foxglove_server.ServeError) as exc:
         print(f'play: {exc}', file=sys.stderr)
         return 1
     finally:
-        if viewer is not None:
-            stop_child(viewer)
+        if node is not None and node.viewer is not None:
+            node.viewer.stop()
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()

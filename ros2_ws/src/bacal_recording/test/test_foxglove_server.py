@@ -4,7 +4,7 @@ import argparse
 
 import pytest
 
-from bacal_bringup.foxglove_node import add_option, DEFAULT_HOST, DEFAULT_PORT, parse_address
+from bacal_recording.foxglove_server import add_option, DEFAULT_HOST, DEFAULT_PORT, parse_address
 
 
 @pytest.mark.parametrize('text, expected', [
