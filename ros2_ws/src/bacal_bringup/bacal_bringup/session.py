@@ -73,7 +73,7 @@ STOP = Interrupt()
 def shipped_driver_configs() -> dict[str, Path]:
     """Return the drivers' installed parameter files (``turntable``, ``accel``)."""
     from ament_index_python.packages import get_package_share_directory
-    configs = driver_configs(get_package_share_directory)
+    configs = driver_configs(lambda package: Path(get_package_share_directory(package)))
     for path in configs.values():
         if not path.is_file():
             raise SessionError(f'{path} is not installed; run ./bacal build')
