@@ -85,7 +85,9 @@ def test_stand_launch_has_no_default_stand_file():
 
 
 def test_stand_launch_refuses_to_start_without_a_stand_file():
-    launch = pytest.importorskip('launch', reason='launch is not installed (see DESIGN.md §11)')
+    # launch.actions, not launch: another test's stand-in of launch may still be imported
+    pytest.importorskip('launch.actions', reason='launch is not installed (see DESIGN.md §11)')
+    import launch
     from launch.actions import IncludeLaunchDescription
     from launch.launch_description_sources import PythonLaunchDescriptionSource
     path = Path(get_package_share_directory('bacal_bringup')) / 'launch' / 'stand.launch.py'

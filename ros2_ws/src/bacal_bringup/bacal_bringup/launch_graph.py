@@ -12,10 +12,12 @@ recording after a stop request until the data publishers have left (its ``stop_g
 ``ros2 launch`` runs, and the rest of the package (and its tests) must not need them.
 """
 
+import os
 from pathlib import Path
+import time
 from typing import Any, Callable, Iterable
 
-from bacal_bringup.graph import NodeCommand, STOP_LAST
+from bacal_bringup.graph import live_view, NodeCommand, STOP_LAST
 
 #: Seconds from launch's SIGINT to its SIGTERM, and on to SIGKILL, for the recorder (its
 #: ``stop_grace_s`` and the recording's finish must fit) and for every other node.
@@ -118,6 +120,27 @@ def activator_actions(command: NodeCommand) -> list[Any]:
     on_exit = _end_launch(
         lambda code: None if code == 0 else f'{command.name} exited with status {code}')
     return [action, RegisterEventHandler(OnProcessExit(target_action=action, on_exit=on_exit))]
+
+
+def run_dir(context: Any, name: str, parent: str) -> str:
+    """Return the run directory argument ``name``, else a new ``parent/<UTC date-time>``."""
+    given = argument(context, name)
+    if given:
+        return os.path.abspath(given)
+    return os.path.join(os.getcwd(), parent, time.strftime('%Y%m%dT%H%M%SZ', time.gmtime()))
+
+
+def live_view_of(context: Any, use_sim_time: bool) -> list[NodeCommand]:
+    """Return the Foxglove server of ``foxglove:=[HOST:]PORT`` (none when it is empty)."""
+    address = argument(context, 'foxglove').strip()
+    if not address:
+        return []
+    from bacal_recording.foxglove_server import parse_address
+    try:
+        parse_address(address)
+    except ValueError as exc:
+        raise LaunchArgumentError(f'foxglove:={address}: {exc}') from None
+    return [live_view(address, use_sim_time)]
 
 
 def graph_actions(commands: Iterable[NodeCommand], activate: NodeCommand) -> list[Any]:

@@ -12,7 +12,6 @@ Arguments: ``output_dir``, ``scenario`` (default: the packaged default scenario 
 ``speed`` (simulated seconds per wall second).
 """
 
-import os
 
 from launch import LaunchDescription
 from launch.actions import DeclareLaunchArgument, OpaqueFunction
@@ -21,21 +20,24 @@ from bacal_bringup import graph, launch_graph as lg
 
 
 def _graph(context, *args, **kwargs):
-    out = os.path.abspath(lg.argument(context, 'output_dir'))
+    out = lg.run_dir(context, 'output_dir', 'demo-output')
     stand = graph.virtual_stand(lg.argument(context, 'scenario'),
                                 float(lg.argument(context, 'speed')), out,
                                 lg.share('bacal_bringup') / 'config' / graph.VIRTUAL_STAND_FILE)
     commands = graph.demo_graph(out, graph.driver_configs(lg.share))
     return [lg.node_action(stand), lg.when_files_exist(
         graph.VirtualStandFiles.of(out).waited_for(),
-        lambda: lg.graph_actions(commands, graph.activator()))]
+        lambda: lg.graph_actions([*lg.live_view_of(context, True), *commands],
+                                 graph.activator()))]
 
 
 def generate_launch_description():
     return LaunchDescription([
-        DeclareLaunchArgument('output_dir', default_value=os.path.join(os.getcwd(),
-                                                                       'demo-output'),
-                              description='run directory'),
+        DeclareLaunchArgument('output_dir', default_value='',
+                              description='run directory (empty: a new '
+                                          './demo-output/<UTC date-time>)'),
+        DeclareLaunchArgument('foxglove', default_value='',
+                              description='[HOST:]PORT: serve the demo to Foxglove (empty: off)'),
         DeclareLaunchArgument('scenario', default_value=str(
             lg.share('bacal_sim') / 'scenarios' / 'default.yaml'),
                               description='virtual-stand scenario (bacal-scenario/1)'),

@@ -99,7 +99,7 @@ def test_stand_launch_is_the_graph_of_run(fake_launch):
     stand = fake_launch / 'stand.yaml'
     stand.write_text('bacal_estimator: {ros__parameters: {}}\n')
     ctx = context(params_file=str(stand), output_dir='/runs/a', turntable_port='/dev/ttyA',
-                  accel_port='', drive='true', use_sim_time='false')
+                  accel_port='', drive='true', use_sim_time='false', foxglove='')
     actions = run_opaque(load('stand.launch.py').generate_launch_description(), ctx)
     configs = graph.driver_configs(lambda p: fake_launch / 'share' / p)
     commands = [*graph.stand_graph(stand, Path('/runs/a'), '/dev/ttyA', None, False,
@@ -110,6 +110,29 @@ def test_stand_launch_is_the_graph_of_run(fake_launch):
     assert {n for n, k in kinds.items() if k == 'LifecycleNode'} == set(graph.DRIVER_NODES)
     assert all(a.kwargs['parameters'][-1]['autostart'] is False for a in nodes(actions)
                if type(a).__name__ == 'LifecycleNode')
+
+
+def test_stand_launch_serves_foxglove_when_asked_and_makes_a_new_run_dir(fake_launch, tmp_path,
+                                                                         monkeypatch):
+    stand = fake_launch / 'stand.yaml'
+    stand.write_text('bacal_estimator: {ros__parameters: {}}\n')
+    monkeypatch.chdir(tmp_path)
+    ctx = context(params_file=str(stand), output_dir='', turntable_port='', accel_port='',
+                  drive='false', use_sim_time='false', foxglove='8765')
+    actions = nodes(run_opaque(load('stand.launch.py').generate_launch_description(), ctx))
+    assert seen(actions[0]) == expected(graph.live_view('8765', False))
+    recorder = next(a for a in actions if a.kwargs.get('name') == 'bacal_recorder')
+    out = Path(recorder.kwargs['parameters'][-1]['output_dir']).parent
+    assert out.parent == tmp_path / 'runs' and out.name.endswith('Z')
+
+
+def test_a_bad_foxglove_address_refuses_the_launch_in_one_line(fake_launch):
+    stand = fake_launch / 'stand.yaml'
+    stand.write_text('bacal_estimator: {ros__parameters: {}}\n')
+    ctx = context(params_file=str(stand), output_dir='/r', turntable_port='', accel_port='',
+                  drive='false', use_sim_time='false', foxglove=':8765')
+    with pytest.raises(launch_graph.LaunchArgumentError, match=r'^foxglove:=:8765: .*host'):
+        run_opaque(load('stand.launch.py').generate_launch_description(), ctx)
 
 
 def test_the_recorder_gets_the_longest_stop_time_and_a_dead_node_ends_the_launch(fake_launch):
@@ -152,7 +175,7 @@ def test_stand_launch_refuses_to_start_without_a_stand_file(fake_launch, value, 
 
 def test_demo_launch_starts_the_graph_of_demo_once_the_stand_files_exist(fake_launch):
     out = fake_launch / 'demo'
-    ctx = context(output_dir=str(out), scenario='/s/short.yaml', speed='100')
+    ctx = context(output_dir=str(out), scenario='/s/short.yaml', speed='100', foxglove='')
     stand, wait = run_opaque(load('demo.launch.py').generate_launch_description(), ctx)
     virtual = fake_launch / 'share' / 'bacal_bringup' / 'config' / graph.VIRTUAL_STAND_FILE
     assert seen(stand) == expected(graph.virtual_stand(Path('/s/short.yaml'), 100.0, out,
