@@ -11,6 +11,7 @@ from pathlib import Path
 import re
 import signal
 import subprocess
+import sys
 import time
 
 import pytest
@@ -20,6 +21,9 @@ from bacal_core.files.calfile import read_calibration
 from bacal_core.files.truth import read_truth
 from bacal_core.recording.reader import Bag
 from bacal_core.report.content import from_calibration, truth_rows
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from run_checks import assert_calibrated  # noqa: E402, I100
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
@@ -57,7 +61,7 @@ def test_demo_calibrates_records_and_reports(tmp_path, ros_env):
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGINT)
             proc.wait(30)
-    assert proc.returncode == 0, stderr + stdout[-3000:]
+    assert_calibrated(proc.returncode, out / 'calibration.yaml', stderr + stdout)
     assert f'ROS_DOMAIN_ID={ros_env["ROS_DOMAIN_ID"]},' in stdout
     for line in ('recording', 'calibration', 'report'):
         assert re.search(rf'^  {line} +{re.escape(str(out))}', stdout, re.MULTILINE), stdout

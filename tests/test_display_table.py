@@ -11,6 +11,7 @@ import math
 from pathlib import Path
 import re
 import subprocess
+import sys
 
 import pytest
 import yaml
@@ -19,6 +20,9 @@ from bacal_core.files.calfile import read_calibration
 from bacal_core.files.truth import read_truth
 from bacal_core.recording.reader import Bag
 from bacal_core.report.content import from_calibration, truth_rows
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from run_checks import assert_calibrated  # noqa: E402, I100
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
@@ -40,7 +44,7 @@ def test_an_operator_read_table_calibrates_and_rejects_a_misread_dwell(tmp_path,
     demo = subprocess.run([str(REPO / 'bacal'), 'demo', '--output', str(out), '--scenario',
                            str(path), '--speed', '30', '--timeout', '240'], env=env,
                           capture_output=True, text=True, timeout=330)
-    assert demo.returncode == 0, demo.stderr + demo.stdout[-3000:]
+    assert_calibrated(demo.returncode, out / 'calibration.yaml', demo.stderr + demo.stdout)
     assert 'waiting for reading at' in demo.stdout
 
     cal = read_calibration(out / 'calibration.yaml')
@@ -74,7 +78,7 @@ def test_an_operator_read_table_calibrates_and_rejects_a_misread_dwell(tmp_path,
     replay = subprocess.run([str(REPO / 'bacal'), 'replay', str(out / 'recording'), '--output',
                              str(replayed)], env=ros_env, capture_output=True, text=True,
                             timeout=120)
-    assert replay.returncode == 0, replay.stderr
+    assert_calibrated(replay.returncode, replayed, replay.stderr)
     other = read_calibration(replayed)
     for name in cal.names[:24]:
         assert abs(other.values[name] - cal.values[name]) <= 1e-6 * cal.sigmas[name], name

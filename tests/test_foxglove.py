@@ -17,6 +17,7 @@ import shutil
 import signal
 import socket
 import subprocess
+import sys
 import time
 
 import pytest
@@ -24,6 +25,9 @@ import pytest
 from bacal_core.recording.schema import message_definition
 from bacal_core.run import monitoring, topics
 from bacal_core.run.status import RunStatus
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from run_checks import assert_calibrated  # noqa: E402, I100
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
@@ -105,7 +109,7 @@ def test_demo_serves_every_topic_to_a_foxglove_client(tmp_path, ros_env, client_
     finally:
         stop(demo)
         stop(client)
-    assert demo.returncode == 0, stderr + stdout[-3000:]
+    assert_calibrated(demo.returncode, tmp_path / 'demo' / 'calibration.yaml', stderr + stdout)
     assert f'Foxglove: open ws://127.0.0.1:{port}' in stdout
     assert client.returncode == 0, client_err
     report = json.loads(seen)

@@ -11,6 +11,7 @@ import os
 from pathlib import Path
 import signal
 import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -18,6 +19,9 @@ import yaml
 
 from bacal_core.files.calfile import read_calibration
 from bacal_core.run.session import NOT_ACCEPTED_EXIT
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from run_checks import assert_calibrated  # noqa: E402, I100
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
@@ -61,14 +65,16 @@ def demo_run(tmp_path_factory, ros_env) -> Path:
     env.pop('ROS_DOMAIN_ID')  # the demo leases a free one itself
     out = tmp_path_factory.mktemp('live') / 'run'
     result = run_demo(out, env)
-    assert result.returncode == 0, result.stderr + result.stdout[-3000:]
+    assert_calibrated(result.returncode, out / 'calibration.yaml', result.stderr + result.stdout)
     return out
 
 
 def test_live_calibration_equals_the_replay_of_its_recording(demo_run, tmp_path):
     live = read_calibration(demo_run / 'calibration.yaml')
     result = replay(demo_run, tmp_path / 'replay.yaml')
-    assert result.returncode == 0, result.stderr
+    # the replay judges the same calibration the same way
+    assert assert_calibrated(result.returncode, tmp_path / 'replay.yaml', result.stderr) == \
+        yaml.safe_load((demo_run / 'calibration.yaml').read_text())['acceptance']
     assert 'the dwells of the last live estimate' in result.stderr
     again = read_calibration(tmp_path / 'replay.yaml')
     assert_same(live, again, RTOL)
