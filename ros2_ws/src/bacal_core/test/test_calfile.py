@@ -209,3 +209,56 @@ def test_acceptance_round_trip():
 def test_a_malformed_acceptance_section_is_refused(section, match):
     with pytest.raises(CalibrationFileError, match=match):
         read_calibration(sample_text(acceptance=section))
+
+
+def alternative(**edits) -> dict:
+    """Return a χ-fixed ``alternative`` section as the pipeline writes it, with ``edits``."""
+    params = {n: {'value': float(TRUTH[n]), 'sigma': 0.5, 'unit': REPORT_UNITS[n]}
+              for n in PARAMETER_NAMES}
+    params.update({f'jump2_b_{ch}': {'value': 6.0, 'sigma': 0.7, 'unit': 'ug'} for ch in 'xyz'})
+    section = {'reason': 'face-2 bias jump flagged with χ estimated (jump_b_x)',
+               'options': {'chi_mode': 'fixed', 'chi_arcsec': 8.0, 'chi_sigma_arcsec': 0.5},
+               'parameters': params, 'chi2': 44.7, 'dof': 58,
+               'verdict': {'status': 'accepted', 'reasons': []}}
+    section.update(edits)
+    return section
+
+
+def test_alternative_round_trip():
+    cal = read_calibration(sample_text(acceptance={'status': 'not_accepted',
+                                                   'reasons': ['jump_b_x: jumped']},
+                                       alternative=alternative()))
+    alt = cal.sections['alternative']
+    assert alt['options']['chi_mode'] == 'fixed' and alt['parameters']['jump2_b_z']['value'] == 6
+    # the file's own calibration is untouched by it
+    assert 'jump2_b_x' not in cal.values and not cal.accepted
+
+
+@pytest.mark.parametrize('edits, match', [
+    ({'reason': ''}, 'alternative.reason: expected a non-empty string'),
+    ({'options': {'chi_mode': 'estimate', 'chi_arcsec': 8.0, 'chi_sigma_arcsec': 0.5}},
+     r'alternative.options: expected \{chi_mode: fixed'),
+    ({'options': {'chi_mode': 'fixed', 'chi_arcsec': None, 'chi_sigma_arcsec': 0.5}},
+     'alternative.options.chi_arcsec: expected a number'),
+    ({'options': {'chi_mode': 'fixed', 'chi_arcsec': 8.0, 'chi_sigma_arcsec': -1.0}},
+     'alternative.options.chi_sigma_arcsec: negative sigma'),
+    ({'parameters': {n: {'value': 1.0, 'sigma': 1.0, 'unit': REPORT_UNITS[n]}
+                     for n in PARAMETER_NAMES}},
+     'alternative.parameters: a χ-fixed estimate without jump2_b_x, jump2_b_y, jump2_b_z'),
+    ({'parameters': {'b_x': {'value': 1.0, 'sigma': 1.0, 'unit': 'ug'}}},
+     'alternative.parameters: missing parameter'),
+    ({'chi2': 'large'}, "alternative.chi2: expected a number, got 'large'"),
+    ({'verdict': {'status': 'accepted', 'reasons': ['x']}},
+     r'alternative.verdict.reasons: 1 reason\(s\) with status'),
+    ({'extra': 1}, r'alternative: expected \{chi2, dof, options, parameters, reason, verdict\}'),
+])
+def test_a_malformed_alternative_section_is_refused(edits, match):
+    with pytest.raises(CalibrationFileError, match=match):
+        read_calibration(sample_text(alternative=alternative(**edits)))
+
+
+def test_a_wrong_unit_in_the_alternative_names_its_key():
+    section = alternative()
+    section['parameters']['jump2_b_y']['unit'] = 'ppm'
+    with pytest.raises(CalibrationFileError, match='alternative.parameters.jump2_b_y.unit: wrong'):
+        read_calibration(sample_text(alternative=section))

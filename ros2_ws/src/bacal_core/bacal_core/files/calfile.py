@@ -18,6 +18,10 @@ Optional sections (docs/method.md §8.3), in this order when present: ``acceptan
 it is not accepted, reason ``no acceptance status``), ``model`` (A, A⁻¹, C_k A⁻¹),
 ``stand``, ``run``, ``estimator``, ``covariance``, ``accuracy`` (requirements and the one
 verdict of the calibration: ``checks`` label -> bool, ``failed`` labels, ``passed``),
+``alternative`` (only when a face-2 bias jump was flagged with χ estimated: the χ-fixed
+estimate of the same run, ``reason``, ``options`` {chi_mode: fixed, chi_arcsec,
+chi_sigma_arcsec}, ``parameters`` as above with ``jump2_b_*``, ``chi2``, ``dof`` and its
+``verdict`` {status, reasons}; the file's own parameters stay the χ-estimated ones),
 ``envelope`` (``cap_10deg``/``cap_45deg``: max_ug, rms_ug per axis), ``diagnostics``,
 ``residuals`` (per dwell: face, phi_deg, ug), ``control_test`` (same shape), ``provenance``.
 
@@ -42,12 +46,16 @@ from bacal_core.parameters import FAMILY, PARAMETER_NAMES, REPORT_UNITS
 
 FORMAT = 'bacal-calibration/1'
 OPTIONAL_SECTIONS = ('acceptance', 'model', 'stand', 'run', 'estimator', 'covariance', 'accuracy',
-                     'envelope', 'diagnostics', 'residuals', 'control_test', 'provenance')
+                     'alternative', 'envelope', 'diagnostics', 'residuals', 'control_test',
+                     'provenance')
 #: Largest accepted max |C Cᵀ − I| of ``C_stand_block`` (1e-8 rad ≈ 0.002″).
 ORTHONORMAL_TOL = 1e-8
 ACCEPTED, NOT_ACCEPTED = 'accepted', 'not_accepted'
 #: The reason given for a file written before the ``acceptance`` section existed.
 NO_STATUS = 'no acceptance status'
+#: The keys of the ``alternative`` section and the face-2 bias jumps its parameters must hold.
+ALTERNATIVE_KEYS = {'reason', 'options', 'parameters', 'chi2', 'dof', 'verdict'}
+JUMP_NAMES = ('jump2_b_x', 'jump2_b_y', 'jump2_b_z')
 
 _CHECKSUM_LINE = re.compile(r'^checksum: *(\S*) *$')
 
@@ -261,8 +269,8 @@ def read_calibration(source: str | Path) -> Calibration:
     CalibrationFileError
         Wrong or missing format, unknown section, missing or unknown parameter, wrong unit,
         non-finite value, negative sigma, malformed or non-orthonormal ``C_stand_block``, a
-        malformed ``acceptance`` section, missing checksum or checksum mismatch. The message
-        names the key.
+        malformed ``acceptance`` or ``alternative`` section, missing checksum or checksum
+        mismatch. The message names the key.
     """
     if isinstance(source, Path) or ('\n' not in source and Path(source).is_file()):
         text = Path(source).read_text(encoding='utf-8')
@@ -290,36 +298,66 @@ def read_calibration(source: str | Path) -> Calibration:
     sections = {k: doc[k] for k in OPTIONAL_SECTIONS if k in doc}
     if 'acceptance' in sections:
         _check_acceptance(sections['acceptance'])
+    if 'alternative' in sections:
+        _check_alternative(sections['alternative'])
     return Calibration(values=values, sigmas=sigmas, units=units, C_stand_block=C,
                        sections=sections, checksum=found)
 
 
-def _check_acceptance(section: Any) -> None:
+def _check_acceptance(section: Any, where: str = 'acceptance') -> None:
     if not isinstance(section, dict) or set(section) != {'status', 'reasons'}:
-        raise _fail('acceptance', f'expected {{status, reasons}}, got {section!r}')
+        raise _fail(where, f'expected {{status, reasons}}, got {section!r}')
     status, reasons = section['status'], section['reasons']
     if status not in (ACCEPTED, NOT_ACCEPTED):
-        raise _fail('acceptance.status', f'{status!r} is neither {ACCEPTED!r} nor '
+        raise _fail(f'{where}.status', f'{status!r} is neither {ACCEPTED!r} nor '
                     f'{NOT_ACCEPTED!r}')
     if not isinstance(reasons, list) or not all(isinstance(r, str) and r for r in reasons):
-        raise _fail('acceptance.reasons', f'expected a list of non-empty strings, got '
+        raise _fail(f'{where}.reasons', f'expected a list of non-empty strings, got '
                     f'{reasons!r}')
     if (status == ACCEPTED) == bool(reasons):
-        raise _fail('acceptance.reasons', f'{len(reasons)} reason(s) with status {status!r}: '
+        raise _fail(f'{where}.reasons', f'{len(reasons)} reason(s) with status {status!r}: '
                     'an accepted calibration has none, a not accepted one at least one')
 
 
-def _read_parameters(params: Any) -> tuple[dict[str, float], dict[str, float], dict[str, str]]:
+def _check_alternative(section: Any) -> None:
+    if not isinstance(section, dict) or set(section) != ALTERNATIVE_KEYS:
+        raise _fail('alternative', f'expected {{{", ".join(sorted(ALTERNATIVE_KEYS))}}}, got '
+                    f'{section!r}')
+    if not isinstance(section['reason'], str) or not section['reason']:
+        raise _fail('alternative.reason', f'expected a non-empty string, got '
+                    f'{section["reason"]!r}')
+    options = section['options']
+    if (not isinstance(options, dict)
+            or set(options) != {'chi_mode', 'chi_arcsec', 'chi_sigma_arcsec'}
+            or options['chi_mode'] != 'fixed'):
+        raise _fail('alternative.options', 'expected {chi_mode: fixed, chi_arcsec, '
+                    f'chi_sigma_arcsec}}, got {options!r}')
+    _finite_number(options['chi_arcsec'], 'alternative.options.chi_arcsec')
+    if _finite_number(options['chi_sigma_arcsec'], 'alternative.options.chi_sigma_arcsec') < 0:
+        raise _fail('alternative.options.chi_sigma_arcsec',
+                    f'negative sigma {options["chi_sigma_arcsec"]!r}')
+    values, _, _ = _read_parameters(section['parameters'], 'alternative.parameters')
+    missing = [name for name in JUMP_NAMES if name not in values]
+    if missing:
+        raise _fail('alternative.parameters', f'a χ-fixed estimate without {", ".join(missing)}')
+    for key in ('chi2', 'dof'):
+        if _finite_number(section[key], f'alternative.{key}') < 0:
+            raise _fail(f'alternative.{key}', f'negative {section[key]!r}')
+    _check_acceptance(section['verdict'], 'alternative.verdict')
+
+
+def _read_parameters(params: Any, where: str = 'parameters'
+                     ) -> tuple[dict[str, float], dict[str, float], dict[str, str]]:
     if not isinstance(params, dict):
-        raise _fail('parameters', f'missing or not a mapping: {params!r}')
+        raise _fail(where, f'missing or not a mapping: {params!r}')
     missing = [name for name in PARAMETER_NAMES if name not in params]
     if missing:
-        raise _fail('parameters', f'missing parameter(s) {", ".join(missing)}')
+        raise _fail(where, f'missing parameter(s) {", ".join(missing)}')
     values: dict[str, float] = {}
     sigmas: dict[str, float] = {}
     units: dict[str, str] = {}
     for name, entry in params.items():
-        key = f'parameters.{name}'
+        key = f'{where}.{name}'
         if name not in REPORT_UNITS:
             raise _fail(key, 'unknown parameter')
         if not isinstance(entry, dict) or set(entry) != {'value', 'sigma', 'unit'}:
