@@ -10,13 +10,17 @@ call. Its `CalibrationResult` carries everything the calibration file and the re
   and reasons into the ``acceptance`` section);
 - the working-envelope accuracy over the ±10° and ±45° tilt caps (max and RMS per axis), §6.3;
 - residuals, χ², redundant-pair z-scores, the bias-jump test, 3φ/4φ harmonics and the control
-  test (§4.8), and the iterations.
+  test (§4.8), and the iterations;
+- when a face-2 bias jump is flagged with χ estimated, the χ-fixed estimate of the same run at
+  the stand's attested χ (`CalibrationResult.alternative`, the file's ``alternative`` section).
+  It is shown beside the calibration, never in its place: the calibration stays the
+  χ-estimated one, not accepted, with the reason and the replay command.
 
 ``CalibrationResult.to_yaml()`` gives the ``bacal-calibration/1`` file text (docs/interface.md
 §3, `calfile.format_calibration`).
 """
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 import math
 from typing import Any, Sequence
 
@@ -27,7 +31,8 @@ from bacal_core.files.calfile import format_calibration
 from bacal_core.geometry import log_so3
 from bacal_core.method.crosscheck import estimate_lm
 from bacal_core.method.diagnostics import Diagnostics, evaluate, Z_LIMIT
-from bacal_core.method.solver import Estimate, estimate, EstimatorOptions, implausible
+from bacal_core.method.solver import (Estimate, estimate, EstimationError, EstimatorOptions,
+                                      implausible)
 from bacal_core.model import model_matrix
 from bacal_core.parameters import ENVELOPE_TARGETS_UG, REPORT_UNITS, REQUIREMENTS
 from bacal_core.provenance import software_version
@@ -71,8 +76,14 @@ class Verdict:
     @classmethod
     def of(cls, requirements: dict[str, dict[str, Any]], envelope: dict[float, EnvelopeAccuracy],
            diagnostics: Diagnostics, estimate: Estimate,
-           plan_missing: Sequence[str] | None = None) -> 'Verdict':
-        """Collect the checks of one calibration (see `CalibrationResult`)."""
+           plan_missing: Sequence[str] | None = None, chi_note: str = '',
+           chi_arcsec: float | None = None) -> 'Verdict':
+        """Collect the checks of one calibration (see `CalibrationResult`).
+
+        ``chi_note`` says where the χ-fixed estimate is (or why there is none) and
+        ``chi_arcsec`` is the attested χ the replay command names (``X`` when unknown); both
+        go into the text of a flagged bias jump.
+        """
         checks: dict[str, bool] = {}
         details: dict[str, str] = {}
 
@@ -108,8 +119,9 @@ class Verdict:
             check(f'jump_b_{ch}', not j['flagged'],
                   f'face-2 bias jump {j["value_ug"]:.2f} ± {j["sigma_ug"]:.2f} μg '
                   f'(|z| = {abs(j["z"]):.1f} > {Z_LIMIT:g}): the bias changed between the faces '
-                  '(power cycle, shock); re-estimate with χ fixed at the attested value: '
-                  './bacal replay RECORDING --chi fixed --chi-arcsec X')
+                  f'(power cycle, shock); {chi_note}re-estimate with χ fixed at the attested '
+                  'value: ./bacal replay RECORDING --chi fixed --chi-arcsec '
+                  + ('X' if chi_arcsec is None else f'{chi_arcsec:g}'))
         if d.control is not None:
             worst = float(np.max(d.control.max_abs_ug[:2]))
             check('control test', d.control.passed, f'horizontal residual up to {worst:.3g} μg, '
@@ -167,6 +179,12 @@ class CalibrationResult:
     plan_missing : list of str or None
         The planned positions without an accepted dwell (``'face 2 at 45°'``); None when no
         plan was given (the ``'plan complete'`` check is then left out).
+    alternative : CalibrationResult or None
+        The χ-fixed estimate of the same run at the attested χ, made when a bias jump was
+        flagged with χ estimated and the stand attests χ (`stand.chi_known` and
+        `priors.chi_sigma_arcsec`); None otherwise.
+    alternative_error : str or None
+        Why that estimate could not be made (the solver's message), if it failed.
     """
 
     run: RunData
@@ -186,6 +204,8 @@ class CalibrationResult:
     diagnostics: Diagnostics
     lm_difference_over_sigma: float | None = None
     plan_missing: list[str] | None = None
+    alternative: 'CalibrationResult | None' = None
+    alternative_error: str | None = None
     _requirements: dict[str, dict[str, Any]] = field(default_factory=dict, repr=False)
 
     @property
@@ -214,8 +234,42 @@ class CalibrationResult:
     @property
     def verdict(self) -> Verdict:
         """Return the one pass/fail of this calibration."""
+        chi = _attested_chi(self.run, self.priors)
+        if self.alternative is not None:
+            note = "the χ-fixed estimate is in the file's alternative section and the report; "
+        elif self.alternative_error is not None:
+            note = f'the χ-fixed estimate failed ({self.alternative_error}); '
+        elif chi is None:
+            note = ('the stand attests no χ (chi_arcsec with chi_sigma_arcsec), so no χ-fixed '
+                    'estimate was made; ')
+        else:
+            note = ''
         return Verdict.of(self.requirements, self.envelope, self.diagnostics, self.estimate,
-                          self.plan_missing)
+                          self.plan_missing, note, None if chi is None else chi[0])
+
+    @property
+    def jump_flagged(self) -> list[str]:
+        """Return the channels whose face-2 bias jump failed its test (χ estimated only)."""
+        return [ch for ch, j in self.diagnostics.bias_jump.items() if j['flagged']]
+
+    def alternative_section(self) -> dict[str, Any] | None:
+        """Return the file's ``alternative`` section (None without a χ-fixed estimate)."""
+        alt = self.alternative
+        if alt is None:
+            return None
+        chi = _attested_chi(self.run, self.priors)
+        assert chi is not None
+        jumps = ', '.join(f'jump_b_{ch}' for ch in self.jump_flagged)
+        verdict = alt.verdict
+        return {'reason': f'face-2 bias jump flagged with χ estimated ({jumps}): the biases '
+                          'changed between the two set-ups (power cycle, shock); the same run '
+                          'estimated with χ held at its attested value and per-face biases',
+                'options': {'chi_mode': 'fixed', 'chi_arcsec': chi[0],
+                            'chi_sigma_arcsec': chi[1]},
+                'parameters': {n: {'value': v, 'sigma': s, 'unit': REPORT_UNITS[n]}
+                               for n, (v, s) in alt.report().items()},
+                'chi2': alt.diagnostics.chi2, 'dof': alt.diagnostics.dof,
+                'verdict': {'status': verdict.status, 'reasons': verdict.reasons}}
 
     def report(self) -> dict[str, tuple[float, float]]:
         """Return name -> (value, total sigma), reporting units."""
@@ -277,6 +331,7 @@ class CalibrationResult:
                                                  for c, a in self.envelope_noise.items()},
                          'checks': verdict.checks, 'failed': verdict.failed,
                          'passed': verdict.passed},
+            **({'alternative': alt} if (alt := self.alternative_section()) is not None else {}),
             'envelope': {f'cap_{c:g}deg': a.as_dict() for c, a in self.envelope.items()},
             'diagnostics': {'iterations': [dict(it) for it in est.iterations], **d.as_dict()},
             'residuals': [{'face': int(f), 'phi_deg': math.degrees(float(p)),
@@ -290,6 +345,13 @@ class CalibrationResult:
     def to_yaml(self) -> str:
         """Return the ``bacal-calibration/1`` file text."""
         return format_calibration(self.report(), self.C_stand_block, self.file_sections())
+
+
+def _attested_chi(run: RunData, priors: Priors) -> tuple[float, float] | None:
+    """Return the stand's attested (χ, σ_χ) in arcsec, None unless both are known."""
+    if run.stand.chi_known is None or priors.chi_sigma_arcsec is None:
+        return None
+    return run.stand.chi_known / ARCSEC, priors.chi_sigma_arcsec
 
 
 def _embed(names: list[str], free: Array, cov: Array, held_var: dict[str, float]) -> Array:
@@ -331,6 +393,8 @@ def calibrate(run: RunData, options: EstimatorOptions | None = None,
     Returns
     -------
     CalibrationResult
+        With ``alternative``, the χ-fixed estimate at the stand's attested χ, when χ is
+        estimated, a face-2 bias jump is flagged and the stand attests χ.
 
     Raises
     ------
@@ -369,7 +433,15 @@ def calibrate(run: RunData, options: EstimatorOptions | None = None,
         s = np.sqrt(np.diag(cov.noise))
         diff = (lm.value[free] - est.value[free]) / s
         lm_diff = float(np.max(np.abs(diff)))
-    return CalibrationResult(run, options, priors, provenance, est, cov, names, value,
-                             np.sqrt(np.diag(total)), np.sqrt(np.diag(noise)), total, noise,
-                             env['total'], env['noise'], diagnostics, lm_diff,
-                             None if plan_missing is None else list(plan_missing))
+    result = CalibrationResult(run, options, priors, provenance, est, cov, names, value,
+                               np.sqrt(np.diag(total)), np.sqrt(np.diag(noise)), total, noise,
+                               env['total'], env['noise'], diagnostics, lm_diff,
+                               None if plan_missing is None else list(plan_missing))
+    if (options.chi_mode != 'fixed' and result.jump_flagged
+            and _attested_chi(run, priors) is not None):
+        try:
+            result.alternative = calibrate(run, replace(options, chi_mode='fixed'), priors,
+                                           provenance, control, False, caps_deg, plan_missing)
+        except (EstimationError, CalibrationError) as exc:
+            result.alternative_error = str(exc)
+    return result

@@ -181,3 +181,63 @@ def test_drift_extension_is_carried_through():
     assert any('drift is estimated' in n for n in result.diagnostics.notes)
     cal = read_calibration(result.to_yaml())
     assert cal.units['d_z'] == 'ug/h'
+
+
+#: Face-2 bias change x, y, z of a power-cycled block, μg.
+JUMP_UG = (6.0, 5.0, -4.0)
+
+
+def jump_run(seed: int = 21, attested: bool = True):
+    rng = np.random.default_rng(seed)
+    truth = draw_truth(rng, SETUP)
+    if attested:
+        truth = dataclasses.replace(truth, told=dataclasses.replace(
+            truth.told, chi_known=truth.params.chi))
+    return truth, synthesize_run(truth, Plan.build('thesis'), rng, SETUP, bias_jump_ug=JUMP_UG)
+
+
+@pytest.fixture(scope='module')
+def jumped():
+    truth, run = jump_run()
+    return truth, calibrate(run, EstimatorOptions(), Priors(chi_sigma_arcsec=0.5))
+
+
+def test_a_bias_jump_brings_the_chi_fixed_estimate_beside_the_calibration(jumped):
+    truth, result = jumped
+    assert result.options.chi_mode == 'estimate' and 'jump2_b_x' not in result.names
+    assert {'jump_b_x', 'jump_b_z'} <= set(result.verdict.failed)
+    chi = truth.params.report()['chi']
+    reason = next(r for r in result.verdict.reasons if r.startswith('jump_b_x'))
+    assert "the χ-fixed estimate is in the file's alternative section" in reason
+    assert reason.endswith(f'./bacal replay RECORDING --chi fixed --chi-arcsec {chi:g}')
+    cal = read_calibration(result.to_yaml())
+    # the calibration stays the χ-estimated one: nothing is silently replaced
+    assert cal.status == 'not_accepted' and 'jump2_b_x' not in cal.values
+    np.testing.assert_array_equal([cal.values[n] for n in result.names], result.value)
+    alt = cal.sections['alternative']
+    assert alt['options'] == {'chi_mode': 'fixed', 'chi_arcsec': pytest.approx(chi),
+                              'chi_sigma_arcsec': 0.5}
+    assert 'power cycle, shock' in alt['reason']
+    assert alt['parameters']['chi'] == {'value': pytest.approx(chi), 'sigma': 0.5,
+                                        'unit': 'arcsec'}
+    assert alt['chi2'] == result.alternative.diagnostics.chi2
+    assert alt['verdict']['status'] == result.alternative.verdict.status
+    for ch, injected in zip('xyz', JUMP_UG):
+        p = alt['parameters'][f'jump2_b_{ch}']
+        assert abs(p['value'] - injected) < 4.0 * p['sigma'], (ch, p)
+
+
+def test_no_alternative_without_a_jump(case):
+    _, _, result = case
+    assert result.alternative is None
+    assert 'alternative' not in read_calibration(result.to_yaml()).sections
+
+
+def test_a_jump_without_an_attested_chi_says_so():
+    _, run = jump_run(attested=False)
+    result = calibrate(run, EstimatorOptions(), Priors(chi_sigma_arcsec=0.5))
+    assert result.alternative is None
+    assert 'alternative' not in read_calibration(result.to_yaml()).sections
+    reason = next(r for r in result.verdict.reasons if r.startswith('jump_b_x'))
+    assert 'the stand attests no χ' in reason
+    assert reason.endswith('--chi fixed --chi-arcsec X')
