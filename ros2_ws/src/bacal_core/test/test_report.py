@@ -8,6 +8,7 @@ installs it when it runs as root. Without it those tests skip, except under CI, 
 """
 
 import base64
+import dataclasses
 import math
 import os
 from pathlib import Path
@@ -483,3 +484,51 @@ def test_the_verdict_is_the_headline_naming_the_failed_checks():
     unjudged = render_html(build_sections(content.from_calibration(calibration(
         synthetic_document()))))
     assert '<section id="verdict" class="verdict none"><h2>No verdict' in unjudged
+
+
+def jump_calibration():
+    """Calibrate a seeded run whose face-2 biases jumped, χ attested, and read the file back."""
+    rng = np.random.default_rng(21)
+    setup = MonteCarloSetup(noise=NoiseModel(sigma_ug=1.0))
+    drawn = draw_truth(rng, setup)
+    told = dataclasses.replace(drawn.told, chi_known=drawn.params.chi)
+    run = synthesize_run(dataclasses.replace(drawn, told=told), Plan.build('thesis'), rng, setup,
+                         bias_jump_ug=(6.0, 5.0, -4.0))
+    result = calibrate(run, EstimatorOptions(), Priors(chi_sigma_arcsec=0.5))
+    return drawn, read_calibration(result.to_yaml())
+
+
+def test_a_bias_jump_shows_both_estimates_side_by_side():
+    drawn, cal = jump_calibration()
+    sections = build_sections(from_calibration(cal))
+    assert [s.anchor for s in sections][:3] == ['verdict', 'parameters', 'jump']
+    sec = sections[2]
+    assert sec.title == 'Bias jump between the faces'
+    text = ' '.join(b for kind, b in sec.blocks if kind == 'p')
+    assert 'power cycle or a shock' in text and 'not accepted' in text
+    chi = drawn.params.report()['chi']
+    assert text.endswith(f'./bacal replay RECORDING --chi fixed --chi-arcsec {chi:g}')
+    header, rows = sec.tables[0]
+    assert header[:2] == ['parameter', 'χ estimated (this calibration)']
+    assert header[2].startswith('χ fixed at ')
+    rows = {r[0]: r for r in rows}
+    alt = cal.sections['alternative']['parameters']
+    assert rows['jump2_b_x'][1] == '—' and rows['jump2_b_x'][3] == 'μg'
+    assert rows['jump2_b_x'][2].startswith(f"{alt['jump2_b_x']['value']:.3f} ± ")
+    assert rows['b_x'][1].startswith(f"{cal.values['b_x']:.3f} ± ")
+    assert rows['verdict'][1] == 'not accepted'
+    assert '## Bias jump between the faces' in render_markdown(sections)
+    assert '<section id="jump"><h2>Bias jump between the faces</h2>' in render_html(sections)
+
+
+def test_no_bias_jump_section_without_a_jump():
+    doc = with_accuracy(synthetic_document(), failed=('m_y σ',))
+    assert 'jump' not in [s.anchor for s in build_sections(from_calibration(calibration(doc)))]
+
+
+def test_a_jump_without_a_chi_fixed_estimate_says_why():
+    doc = with_accuracy(synthetic_document(), failed=('jump_b_x',))
+    sections = {s.anchor: s for s in build_sections(from_calibration(calibration(doc)))}
+    text = ' '.join(b for kind, b in sections['jump'].blocks if kind == 'p')
+    assert 'The stand attests no χ' in text
+    assert text.endswith('--chi fixed --chi-arcsec X') and not sections['jump'].tables

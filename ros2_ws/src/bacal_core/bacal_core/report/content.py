@@ -9,6 +9,9 @@ section the file does not carry is listed in ``missing``, never filled in.
 
 The simulated truth (`bacal_core.files.truth`) adds the estimate against the truth in σ units and
 the noise-free control test against the true block on the true stand.
+
+When a face-2 bias jump was flagged with χ estimated, the file's ``alternative`` section (the
+χ-fixed estimate of the same run) is read into `Alternative` and shown beside the calibration.
 """
 
 from dataclasses import dataclass, field
@@ -98,6 +101,48 @@ class Mounting:
         return bool(np.max(np.abs(self.nominal - np.eye(3))) < 1e-9)
 
 
+@dataclass(frozen=True)
+class Alternative:
+    """
+    The χ-fixed estimate a flagged bias jump brought into the file (its ``alternative`` section).
+
+    Attributes
+    ----------
+    reason : str
+        Why it was made (the flagged jumps and what they mean).
+    chi_arcsec, chi_sigma_arcsec : float
+        The attested χ it holds and its 1σ [arcsec].
+    parameters : list of ParameterRow
+        Its estimate in the file's order, with the face-2 bias jumps ``jump2_b_*`` [μg].
+    chi2, dof : float
+        Its residual χ² and degrees of freedom.
+    status : str
+        ``accepted`` or ``not_accepted`` by its own checks; ``reasons`` the failed ones.
+    """
+
+    reason: str
+    chi_arcsec: float
+    chi_sigma_arcsec: float
+    parameters: list[ParameterRow]
+    chi2: float
+    dof: float
+    status: str
+    reasons: list[str]
+
+
+def alternative_of(cal: Calibration) -> Alternative | None:
+    """Return the file's χ-fixed alternative (None without one; the reader checked its form)."""
+    alt = cal.sections.get('alternative')
+    if alt is None:
+        return None
+    return Alternative(reason=alt['reason'], chi_arcsec=float(alt['options']['chi_arcsec']),
+                       chi_sigma_arcsec=float(alt['options']['chi_sigma_arcsec']),
+                       parameters=[ParameterRow(n, float(e['value']), float(e['sigma']),
+                                                e['unit']) for n, e in alt['parameters'].items()],
+                       chi2=float(alt['chi2']), dof=float(alt['dof']),
+                       status=alt['verdict']['status'], reasons=list(alt['verdict']['reasons']))
+
+
 def mounting_of(cal: Calibration) -> Mounting | None:
     """Return the mounting of a calibration file (None when it lacks any of e_x, e_y, e_z)."""
     if any(n not in cal.values for n in MOUNTING):
@@ -153,6 +198,8 @@ class ReportData:
         Noise-free control test against the truth (:func:`control_test_from_truth`).
     info : dict
         Provenance and run description shown in the header (plain strings and numbers).
+    alternative : Alternative or None
+        The χ-fixed estimate made because a bias jump was flagged (`alternative_of`).
     missing : list of str
         Sections the source did not carry.
     """
@@ -178,6 +225,7 @@ class ReportData:
     truth: Truth | None = None
     truth_control: list[dict] = field(default_factory=list)
     info: dict[str, Any] = field(default_factory=dict)
+    alternative: Alternative | None = None
     missing: list[str] = field(default_factory=list)
 
     def parameter(self, name: str) -> ParameterRow:
@@ -389,7 +437,7 @@ def from_calibration(cal: Calibration, truth: Truth | None = None) -> ReportData
         from its optional sections when present: ``diagnostics`` (iterations, chi2, dof, the
         χ² test, consistency, bias_jump, harmonics, notes, control_test), ``residuals``,
         ``envelope``, ``control_test``, ``accuracy`` (the verdict), ``provenance``, ``stand``,
-        ``run``, ``estimator``.
+        ``run``, ``estimator``, ``alternative``.
     truth : Truth, optional
         The simulated truth.
 
@@ -399,7 +447,7 @@ def from_calibration(cal: Calibration, truth: Truth | None = None) -> ReportData
     """
     rows = [ParameterRow(n, cal.values[n], cal.sigmas[n], cal.units[n]) for n in cal.names]
     data = ReportData(parameters=rows, C_stand_block=np.array(cal.C_stand_block, dtype=float),
-                      mounting=mounting_of(cal))
+                      mounting=mounting_of(cal), alternative=alternative_of(cal))
     doc = cal.sections
     raw_diag = doc.get('diagnostics')
     _read_diagnostics(data, raw_diag if isinstance(raw_diag, dict) else {})

@@ -15,8 +15,8 @@ import yaml
 
 from bacal_core.geometry import log_so3
 from bacal_core.parameters import PARAMETERS
-from bacal_core.report.content import (CHANNELS, MOUNTING, ReportData, TRUTH_FLAG_SIGMA,
-                                       truth_rows)
+from bacal_core.report.content import (CHANNELS, MOUNTING, ParameterRow, ReportData,
+                                       TRUTH_FLAG_SIGMA, truth_rows)
 from bacal_core.report.figures import (figure_control, figure_convergence, figure_residuals,
                                        figure_truth)
 
@@ -213,6 +213,46 @@ def parameters_section(data: ReportData) -> Section:
     return sec
 
 
+def _estimate(row: ParameterRow | None) -> str:
+    return '—' if row is None else f'{_fmt(row.value)} ± {_fmt(row.sigma)}'
+
+
+def bias_jump_section(data: ReportData) -> Section | None:
+    """Return the χ-estimated and χ-fixed estimates side by side (None without a flagged jump)."""
+    alt = data.alternative
+    if alt is None and not any(label.startswith('jump_b_') for label in data.failed):
+        return None
+    sec = Section('jump', 'Bias jump between the faces')
+    sec.para("The block's biases changed between the two face set-ups (a power cycle or a "
+             'shock, for instance): with biases taken as continuous the two faces disagree, '
+             'so χ, which is estimated from that continuity, cannot be trusted and this '
+             'calibration is not accepted (docs/method.md §3.1, §3.2). Holding χ at its '
+             'attested value instead estimates a bias jump per channel for face 2.')
+    chi = 'X' if alt is None else f'{alt.chi_arcsec:g}'
+    if alt is None:
+        sec.para('The stand attests no χ (chi_arcsec with chi_sigma_arcsec), so no χ-fixed '
+                 'estimate was made.')
+    else:
+        sec.para(f'{alt.reason[:1].upper()}{alt.reason[1:]}. Both estimates of the same '
+                 'dwells, value ± 1σ; the file keeps the χ-estimated one as its calibration.')
+        main = {r.name: r for r in data.parameters}
+        other = {r.name: r for r in alt.parameters}
+        names = list(main) + [n for n in other if n not in main]
+        fixed = f'χ fixed at {alt.chi_arcsec:.3g} ± {alt.chi_sigma_arcsec:.3g}″'
+        rows = [[n, _estimate(main.get(n)), _estimate(other.get(n)),
+                 _unit((main.get(n) or other[n]).unit)] for n in names]
+        rows.append(['χ² / dof', '—' if data.chi2 is None or data.dof is None
+                     else f'{data.chi2:.2f} / {data.dof:g}', f'{alt.chi2:.2f} / {alt.dof:g}', ''])
+        rows.append(['verdict', {None: '—', True: 'accepted', False: 'not accepted'}[data.overall],
+                     alt.status.replace('_', ' '), ''])
+        sec.table(['parameter', 'χ estimated (this calibration)', fixed, 'unit'], rows)
+        if alt.reasons:
+            sec.para('The χ-fixed estimate fails: ' + '; '.join(alt.reasons) + '.')
+    sec.para('To make the χ-fixed estimate the calibration, re-estimate the recording with χ '
+             f'fixed: ./bacal replay RECORDING --chi fixed --chi-arcsec {chi}')
+    return sec
+
+
 def _vec(values: Any, unit: str, digits: int) -> str:
     return '(' + ', '.join(f'{v:+.{digits}f}{unit}' for v in values) + ')'
 
@@ -399,7 +439,7 @@ def missing_section(data: ReportData) -> Section | None:
 #: The sections in reading order: the verdict, what was calibrated, the evidence, then where it
 #: came from.
 SECTIONS: tuple[Callable[[ReportData], Section | None], ...] = (
-    verdict_section, parameters_section, mounting_section, residuals_section,
+    verdict_section, parameters_section, bias_jump_section, mounting_section, residuals_section,
     convergence_section, consistency_section, envelope_section, control_section, truth_section,
     missing_section, provenance_section)
 
