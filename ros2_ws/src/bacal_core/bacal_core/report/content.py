@@ -8,7 +8,9 @@ The verdicts are the file's own: the pipeline's ``accuracy`` section (``checks``
 section the file does not carry is listed in ``missing``, never filled in.
 
 The simulated truth (`bacal_core.files.truth`) adds the estimate against the truth in σ units and
-the noise-free control test against the true block on the true stand.
+the noise-free control test against the true block on the true stand. One module for the whole
+file-to-report reading (a little over 500 lines): each section's parsing uses the same unit and
+verdict helpers.
 
 When a face-2 bias jump was flagged with χ estimated, the file's ``alternative`` section (the
 χ-fixed estimate of the same run) is read into `Alternative` and shown beside the calibration.
