@@ -9,8 +9,10 @@ import re
 import subprocess
 
 REPO = Path(__file__).resolve().parents[1]
-OUTSIDE = re.compile(r'\.\./shared|shared/docs|shared/data|BACAL_SHARED_DIR|METHOD\.md|'
-                     r'ARCHITECTURE\.md|LAYOUT-REVIEW')
+# spelled in pieces, so this file does not name what it looks for
+OUTSIDE = re.compile('|'.join((r'\.\./' + 'shared', 'shared/' + 'docs', 'shared/' + 'data',
+                               'BACAL_' + 'SHARED_DIR', 'METHOD' + r'\.md',
+                               'ARCHITECTURE' + r'\.md', 'LAYOUT-' + 'REVIEW')))
 REFERENCE = re.compile(r'docs/(method|interface|DESIGN)\.md,? (?:§|section )([0-9]+(?:\.[0-9]+)*)')
 HEADING = re.compile(r'^#{2,4} ([0-9]+(?:\.[0-9]+)*)\.? ', re.MULTILINE)
 
@@ -19,7 +21,7 @@ def tracked_text_files() -> list[Path]:
     names = subprocess.run(['git', 'ls-files', '-z'], cwd=REPO, capture_output=True,
                            check=True).stdout.decode().split('\0')
     paths = [REPO / n for n in names if n and not n.endswith(('.lock', '.png', '.json'))]
-    return [p for p in paths if p.is_file() and p != Path(__file__).resolve()]
+    return [p for p in paths if p.is_file()]
 
 
 def test_no_file_refers_outside_the_repository():
