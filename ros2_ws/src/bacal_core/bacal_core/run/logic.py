@@ -42,6 +42,9 @@ Data recorded while the face is 0 or unknown are never used; a face change abort
 After a dwell, the next one at the same still position starts at once if the plan's next
 position on this face is that angle (the time-symmetric schedule repeats its turning points; a
 rejected dwell is retried); otherwise the table must move first.
+
+The state machine and the dwell evaluation share the open dwell's bookkeeping, which is why
+they stay in one module of slightly over 500 lines.
 """
 
 from dataclasses import dataclass, field
