@@ -34,8 +34,7 @@ from typing import Any
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Vector3Stamped
 from rclpy.clock import Clock, ClockType
-from rclpy.lifecycle import (LifecycleNode, LifecyclePublisher, LifecycleState,
-                             TransitionCallbackReturn)
+from rclpy.lifecycle import LifecyclePublisher, LifecycleState, TransitionCallbackReturn
 from rclpy.qos import qos_profile_sensor_data
 from rclpy.time import Time
 from sensor_msgs.msg import Imu
@@ -48,6 +47,7 @@ from bacal_accel.codec import (AccelCodec, check_scale, DecoderStats, dialect_na
 from bacal_core.run import topics
 from bacal_core.spec import ParameterSpec
 from bacal_ros import diagnostics, params, qos
+from bacal_ros.driver import DriverNode
 from bacal_ros.link import LinkMonitor, PORT
 from bacal_ros.main import autostart, run_node
 
@@ -94,7 +94,7 @@ PARAMETERS = (
 )
 
 
-class AccelNode(LifecycleNode):
+class AccelNode(DriverNode):
     """Lifecycle driver of the accelerometer-block electronics."""
 
     def __init__(self, node_name: str = 'accel_driver', **kwargs: Any) -> None:
@@ -183,19 +183,7 @@ class AccelNode(LifecycleNode):
                 self._active = False
             return super().on_deactivate(state)
 
-    def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
-        self.close()
-        return TransitionCallbackReturn.SUCCESS
-
-    def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
-        self.close()
-        return TransitionCallbackReturn.SUCCESS
-
-    def on_error(self, state: LifecycleState) -> TransitionCallbackReturn:
-        self.close()
-        return TransitionCallbackReturn.SUCCESS
-
-    def close(self) -> None:
+    def release(self) -> None:
         """Stop the reader thread, close the port and remove the publishers."""
         with self._pub_lock, self._lock:
             self._active = False
@@ -453,7 +441,7 @@ def _start(node: AccelNode) -> bool:
 
 def main(args: list[str] | None = None) -> int:
     """Run the driver until SIGINT or SIGTERM; with ``autostart`` configure and activate first."""
-    return run_node('accel_driver', AccelNode, args, start=_start, close=AccelNode.close)
+    return run_node('accel_driver', AccelNode, args, start=_start, close=AccelNode.release)
 
 
 if __name__ == '__main__':

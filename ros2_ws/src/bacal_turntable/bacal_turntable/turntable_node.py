@@ -43,8 +43,7 @@ from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.clock import Clock, ClockType
-from rclpy.lifecycle import (LifecycleNode, LifecyclePublisher, LifecycleState,
-                             TransitionCallbackReturn)
+from rclpy.lifecycle import LifecyclePublisher, LifecycleState, TransitionCallbackReturn
 from rclpy.publisher import Publisher
 from rclpy.subscription import Subscription
 from rclpy.time import Time
@@ -56,6 +55,7 @@ from std_msgs.msg import Float64
 from bacal_core.run import topics
 from bacal_core.spec import ParameterSpec
 from bacal_ros import diagnostics, params, qos
+from bacal_ros.driver import DriverNode
 from bacal_ros.link import LinkMonitor, PORT
 from bacal_ros.main import autostart, run_node
 from bacal_turntable.codec import (DeviceError, dialect_names, FramingError, get_dialect, Identity,
@@ -99,7 +99,7 @@ PARAMETERS = (
 )
 
 
-class TurntableNode(LifecycleNode):
+class TurntableNode(DriverNode):
     """Lifecycle driver of the rotary table: port in configure, polling while active."""
 
     def __init__(self, **kwargs: Any) -> None:
@@ -165,14 +165,6 @@ class TurntableNode(LifecycleNode):
                 self.get_logger().warning(f'deactivated: could not stop the move: {exc}')
         return super().on_deactivate(state)
 
-    def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
-        self._teardown()
-        return TransitionCallbackReturn.SUCCESS
-
-    def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
-        self._teardown()
-        return TransitionCallbackReturn.SUCCESS
-
     def _stop_polling(self) -> None:
         if self._poll_timer is not None:
             self.destroy_timer(self._poll_timer)
@@ -181,7 +173,8 @@ class TurntableNode(LifecycleNode):
             self.destroy_subscription(self._target_sub)
             self._target_sub = None
 
-    def _teardown(self) -> None:
+    def release(self) -> None:
+        """Stop polling, close the port, remove the timers and publishers."""
         self._stop_polling()
         for timer in (self._link_timer, self._diag_timer):
             if timer is not None:
