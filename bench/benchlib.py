@@ -23,7 +23,7 @@ BENCH = Path(__file__).resolve().parent
 
 
 def machine() -> dict[str, Any]:
-    """The machine the figures were measured on: CPU, cores, memory, OS and Python."""
+    """Describe the machine the figures were measured on: CPU, cores, memory, OS, Python."""
     cpu = platform.processor() or platform.machine()
     try:
         for line in Path('/proc/cpuinfo').read_text().splitlines():
@@ -46,7 +46,7 @@ def machine() -> dict[str, Any]:
 
 
 def command() -> str:
-    """The command that reruns this benchmark as it was run."""
+    """Return the command that reruns this benchmark as it was run."""
     name = os.environ.get('BACAL_BENCH_NAME')
     args = shlex.join(sys.argv[1:])
     if name:
