@@ -11,9 +11,11 @@ from rosbags.interfaces import QosDurability
 from rosbags.rosbag2 import Reader as RosbagsReader
 from rosbags.serde import SerdeError
 from sensor_msgs.msg import JointState
+from std_msgs.msg import UInt8
 import yaml
 
 from bacal_core.recording.errors import BagError
+from bacal_core.recording.reader import Bag
 from bacal_core.recording.schema import type_description_hash
 from bacal_core.recording.writer import BagWriter
 
@@ -126,3 +128,44 @@ def test_fast_cdr_empty_float64_sequence_pitfall(position, velocity, effort, ros
     else:
         with pytest.raises(SerdeError, match='CDR message size mismatch'):
             TYPESTORE.deserialize_cdr(data, 'sensor_msgs/msg/JointState')
+
+
+def test_resume_adds_the_next_file_and_metadata_covers_every_file(tmp_path):
+    directory = tmp_path / 'rec'
+    first = BagWriter(directory, chunk_size=1024, custom_data={'started_utc': 'first'})
+    first.add_topic('/bacal/run/face', 'std_msgs/msg/UInt8', [LATCHED])
+    for i in range(40):
+        first.write('/bacal/run/face', 1000 + i, serialize_message(UInt8(data=1)))
+    first.flush()
+    first.write('/bacal/run/face', 2000, serialize_message(UInt8(data=1)))  # never flushed
+    # the writer is killed hard: no footer, no metadata.yaml; the unflushed message is lost
+    first._stream.flush()
+    with pytest.raises(BagError, match='exists already'):
+        BagWriter(directory)
+    second = BagWriter(directory, custom_data={'started_utc': 'second'}, resume=True)
+    assert second.file_name == 'rec_1.mcap'
+    second.add_topic('/bacal/run/face', 'std_msgs/msg/UInt8', [LATCHED])
+    for i in range(5):
+        second.write('/bacal/run/face', 5000 + i, serialize_message(UInt8(data=2)))
+    second.close()
+    info = yaml.safe_load((directory / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    assert info['relative_file_paths'] == ['rec_0.mcap', 'rec_1.mcap']
+    assert [f['message_count'] for f in info['files']] == [40, 5]
+    assert info['message_count'] == 45
+    assert info['starting_time']['nanoseconds_since_epoch'] == 1000
+    assert info['duration']['nanoseconds'] == 5004 - 1000
+    assert info['custom_data'] == {'started_utc': 'first', 'recorder_restarts': '1'}
+    with Bag(directory) as bag:
+        faces = [m.data for _, _, m in bag.messages()]
+        assert bag.topics['/bacal/run/face'].message_count == 45
+        assert any('ends without a footer' in w for w in bag.warnings), bag.warnings
+    assert faces == [1] * 40 + [2] * 5
+    with pytest.raises(BagError, match='finished recording'):
+        BagWriter(directory, resume=True)
+
+
+def test_resume_refuses_a_folder_that_is_not_the_recordings(tmp_path):
+    (tmp_path / 'rec').mkdir()
+    (tmp_path / 'rec' / 'notes.txt').write_text('x')
+    with pytest.raises(BagError, match=r'notes.txt: is not a file of the recording'):
+        BagWriter(tmp_path / 'rec', resume=True)

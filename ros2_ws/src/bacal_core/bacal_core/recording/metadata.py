@@ -144,25 +144,49 @@ def topics_from_info(where: Path, info: dict) -> dict[str, TopicInfo]:
     return out
 
 
+@dataclass(frozen=True)
+class FileInfo:
+    """One storage file of a recording: name, message count and log-time range (ns)."""
+
+    path: str
+    message_count: int
+    first_ns: int | None
+    last_ns: int | None
+
+    def entry(self) -> dict:
+        """Return the file's ``files`` entry of metadata.yaml."""
+        start = self.first_ns or 0
+        return {'path': self.path, 'starting_time': {'nanoseconds_since_epoch': start},
+                'duration': {'nanoseconds': (self.last_ns - start)
+                             if self.last_ns is not None else 0},
+                'message_count': self.message_count}
+
+
 def bagfile_information(topics: Iterable[TopicInfo], file_name: str, first_ns: int | None,
-                        last_ns: int | None, data: dict[str, str]) -> dict:
-    """Return the version 9 rosbag2_bagfile_information of a one-file recording.
+                        last_ns: int | None, data: dict[str, str],
+                        earlier: Iterable[FileInfo] = ()) -> dict:
+    """Return the version 9 rosbag2_bagfile_information of a recording.
 
     Parameters
     ----------
     topics : iterable of TopicInfo
-        The recorded topics with their message counts, in registration order.
+        The recorded topics with their message counts over every file, in registration order.
     file_name : str
-        The ``.mcap`` file's name, relative to the recording directory.
+        The last ``.mcap`` file's name, relative to the recording directory.
     first_ns, last_ns : int or None
-        Earliest and latest log time written, ns (None: no message).
+        Earliest and latest log time written in ``file_name``, ns (None: no message).
     data : dict of str to str
         ``custom_data`` (empty: written as null, as rosbag2 does).
+    earlier : iterable of FileInfo
+        The files written before ``file_name`` (a recorder that was restarted), in order.
     """
     topics = list(topics)
-    start = first_ns or 0
-    duration = (last_ns - start) if last_ns is not None else 0
     count = sum(t.message_count for t in topics)
+    files = [*earlier, FileInfo(file_name, count - sum(f.message_count for f in earlier),
+                                first_ns, last_ns)]
+    times = [t for f in files for t in (f.first_ns, f.last_ns) if t is not None]
+    start = min(times) if times else 0
+    duration = (max(times) - start) if times else 0
     return {
         'version': ROSBAG2_VERSION,
         'storage_identifier': 'mcap',
@@ -178,11 +202,8 @@ def bagfile_information(topics: Iterable[TopicInfo], file_name: str, first_ns: i
             for t in topics],
         'compression_format': '',
         'compression_mode': '',
-        'relative_file_paths': [file_name],
-        'files': [{'path': file_name,
-                   'starting_time': {'nanoseconds_since_epoch': start},
-                   'duration': {'nanoseconds': duration},
-                   'message_count': count}],
+        'relative_file_paths': [f.path for f in files],
+        'files': [f.entry() for f in files],
         'custom_data': dict(data) or None,
         'ros_distro': ROS_DISTRO,
     }

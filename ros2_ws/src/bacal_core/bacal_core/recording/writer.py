@@ -11,7 +11,11 @@ offered QoS and type hash in each channel's metadata, so ``ros2 bag``, Foxglove 
     writer.close()                          # summary, footer, metadata.yaml
 
 Until ``close`` the directory holds no metadata.yaml, and what ``flush`` pushed out is readable
-(``recovery``): a writer killed hard loses only the open chunk.
+(``recovery``): a writer killed hard loses only the open chunk. A writer opened with
+``resume=True`` on such an unfinished directory (the recorder restarted after it was killed)
+adds the next file of the split layout, ``<name>_<k+1>.mcap``, keeps the recording's
+``custom_data`` (counting the restart in ``recorder_restarts``) and on ``close`` writes a
+metadata.yaml that covers every file, the earlier ones counted from what they hold.
 """
 
 from dataclasses import dataclass
@@ -22,8 +26,10 @@ from typing import Iterable
 from mcap.writer import CompressionType, Writer
 
 from bacal_core.recording.errors import BagError, PathLike
-from bacal_core.recording.metadata import (BACAL_METADATA_RECORD, bagfile_information, qos_yaml,
-                                           ROS_DISTRO, to_yaml, TopicInfo, write_info)
+from bacal_core.recording.mcap_file import McapFile
+from bacal_core.recording.metadata import (BACAL_METADATA_RECORD, bagfile_information, FileInfo,
+                                           METADATA_FILE, qos_yaml, ROS_DISTRO, to_yaml,
+                                           TopicInfo, write_info)
 from bacal_core.recording.schema import message_definition, split_type, type_description_hash
 
 
@@ -54,26 +60,36 @@ class BagWriter:
         Stored as metadata.yaml ``custom_data`` and as the MCAP metadata record ``bacal``.
     library : str
         The MCAP header's library string.
+    resume : bool
+        Continue an unfinished recording in ``directory`` (no metadata.yaml: its writer died)
+        with a new file; a directory that does not exist is created as without it.
 
     Raises
     ------
     BagError
-        When ``directory`` exists already.
+        When ``directory`` exists already (with ``resume``: when it holds a finished recording,
+        files that are not its MCAP files, or cannot be read).
     ValueError
         When ``chunk_size`` is below 1024 bytes.
     """
 
     def __init__(self, directory: PathLike, chunk_size: int = 256 * 1024,
                  custom_data: dict[str, str] | None = None,
-                 library: str = 'bacal-recorder') -> None:
+                 library: str = 'bacal-recorder', resume: bool = False) -> None:
         self.directory = Path(directory)
-        if self.directory.exists():
-            raise BagError(self.directory, 'exists already; a recording is never overwritten')
         if chunk_size < 1024:
             raise ValueError(f'chunk_size must be at least 1024 bytes, got {chunk_size}')
         self.custom_data = {str(k): str(v) for k, v in (custom_data or {}).items()}
-        self.directory.mkdir(parents=True)
-        self.file_name = f'{self.directory.name}_0.mcap'
+        self.earlier: list[FileInfo] = []
+        self._earlier_topics: dict[str, TopicInfo] = {}
+        if self.directory.exists() and not resume:
+            raise BagError(self.directory, 'exists already; a recording is never overwritten')
+        if self.directory.exists():
+            index = self._continue()
+        else:
+            self.directory.mkdir(parents=True)
+            index = 0
+        self.file_name = f'{self.directory.name}_{index}.mcap'
         self._stream = open(self.directory / self.file_name, 'wb')
         self._writer = Writer(self._stream, chunk_size=chunk_size,
                               compression=CompressionType.ZSTD, enable_crcs=True,
@@ -89,15 +105,59 @@ class BagWriter:
         self._closed = False
         self.last_flush = time.monotonic()
 
+    def _continue(self) -> int:
+        """Take in the files of an unfinished recording; return the index of the next file."""
+        if (self.directory / METADATA_FILE).exists():
+            raise BagError(self.directory, f'holds a finished recording ({METADATA_FILE}); '
+                           'it is never continued')
+        prefix = f'{self.directory.name}_'
+        names = sorted(self.directory.iterdir(), key=lambda p: p.name)
+        indices: dict[int, Path] = {}
+        for path in names:
+            number = path.name[len(prefix):-len('.mcap')]
+            if not (path.name.startswith(prefix) and path.suffix == '.mcap'
+                    and number.isdigit()):
+                raise BagError(path, f'is not a file of the recording ({prefix}<k>.mcap); '
+                               'the recording is not continued')
+            indices[int(number)] = path
+        recorded: dict[str, str] = {}
+        for index in sorted(indices):
+            storage = McapFile(indices[index])
+            span = storage.time_range()
+            topics = storage.topics()
+            self.earlier.append(FileInfo(indices[index].name,
+                                         sum(t.message_count for t in topics.values()),
+                                         None if span is None else span.start_ns,
+                                         None if span is None else span.end_ns))
+            for name, t in topics.items():
+                known = self._earlier_topics.get(name)
+                count = t.message_count + (known.message_count if known else 0)
+                self._earlier_topics[name] = TopicInfo(
+                    name, t.type_name, t.serialization_format,
+                    (known or t).offered_qos_profiles, t.type_description_hash, count)
+            if not recorded:
+                recorded = storage.embedded_metadata().get(BACAL_METADATA_RECORD, {})
+        restarts = int(recorded.get('recorder_restarts', '0') or 0) + 1
+        self.custom_data = {**self.custom_data, **recorded,
+                            'recorder_restarts': str(restarts)}
+        return max(indices) + 1 if indices else 0
+
     @property
     def message_count(self) -> int:
-        """Messages written so far."""
+        """Messages written so far into this writer's file."""
         return sum(t.count for t in self._topics.values())
 
     @property
     def topics(self) -> dict[str, TopicInfo]:
-        """What has been recorded so far, by topic name."""
-        return {t.name: t.info() for t in self._topics.values()}
+        """What has been recorded so far, by topic name (earlier files of a resumed one too)."""
+        out = dict(self._earlier_topics)
+        for t in self._topics.values():
+            known = out.get(t.name)
+            mine = t.info()
+            out[t.name] = mine if known is None else TopicInfo(
+                t.name, t.type_name, 'cdr', mine.offered_qos_profiles, t.type_hash,
+                known.message_count + t.count)
+        return out
 
     def add_topic(self, name: str, type_name: str,
                   offered_qos_profiles: Iterable[dict] = (),
@@ -163,7 +223,7 @@ class BagWriter:
     def info(self) -> dict:
         """Return the rosbag2_bagfile_information mapping of what is written so far."""
         return bagfile_information(self.topics.values(), self.file_name, self._first_ns,
-                                   self._last_ns, self.custom_data)
+                                   self._last_ns, self.custom_data, self.earlier)
 
     def close(self) -> None:
         """Finish the MCAP file (summary, footer) and write metadata.yaml."""
