@@ -15,7 +15,7 @@ bacal_estimator:
     g_local_mps2: 9.81921           # local gravity from the gravimetric survey, m/s^2 (St Petersburg)
     level_arcsec: [0.1, -0.2]       # [lambda_1, lambda_2] face-3 level readings per set-up, arcsec; settable during the run
     chi_mode: estimate              # axis elevation chi: 'estimate' (biases continuous) or 'fixed' (per-face biases)
-    chi_arcsec: 0.0                 # attested chi, arcsec; required when chi_mode is 'fixed', unused otherwise
+    chi_arcsec: 0.0                 # attested chi, arcsec (the virtual stand writes its true chi); required when chi_mode is 'fixed'; with 'estimate' the chi of the alternative estimate made on a bias jump
     # --- dwell detection ---
     settle_s: 60.0                  # table still this long before averaging starts, s
     dwell_s: 200.0                  # averaging interval per position, s
@@ -43,7 +43,7 @@ bacal_estimator:
     lambda_sigma_arcsec: 0.5        # 1 sigma of each level reading, arcsec
     delta_sigma_arcsec: 0.5         # 1 sigma of the attested Delta, arcsec
     g_sigma_ppm: 1.0                # 1 sigma of local gravity, ppm
-    chi_sigma_arcsec: 0.5           # 1 sigma of the attested chi (chi_mode fixed only), arcsec
+    chi_sigma_arcsec: 0.5           # 1 sigma of the attested chi_arcsec, arcsec
     # --- node ---
     output_dir: ''                  # run folder for calibration.yaml; '' publishes the result topic only
     drive_table: false              # publish /bacal/turntable/target for a motorised table

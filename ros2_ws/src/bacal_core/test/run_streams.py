@@ -9,7 +9,7 @@ import numpy as np
 from bacal_core.model import Parameters, predict, Stand
 from bacal_core.run.logic import NS
 from bacal_core.run.plan import Plan
-from bacal_core.units import ARCSEC, G0
+from bacal_core.units import ARCSEC, G0, UG
 
 
 @dataclass
@@ -122,12 +122,17 @@ TRUTH = Parameters.from_report({'b_x': 250.0, 'b_y': -180.0, 'b_z': 120.0, 'm_x'
                                 'beta_y': -10.0, 'chi': 8.0})
 
 
-def synthetic_run(faces=(1, 2)) -> Streams:
-    """Return a run of PLAN on ``faces`` with outputs of the TRUTH block (5.5 s a position)."""
+def synthetic_run(faces=(1, 2), jump_ug=(0.0, 0.0, 0.0)) -> Streams:
+    """Return a run of PLAN on ``faces`` with outputs of the TRUTH block (5.5 s a position).
+
+    ``jump_ug`` is added to the biases on face 2 (a power cycle or a shock at the re-mount), μg.
+    """
     current = {'face': 1}
+    jump = np.asarray(jump_ug, dtype=float) * UG
 
     def truth_y(phi):
-        return predict(np.array([phi]), current['face'], TRUTH, STAND)[0] * G0
+        y = predict(np.array([phi]), current['face'], TRUTH, STAND)[0]
+        return (y + (jump if current['face'] == 2 else 0.0)) * G0
 
     s = Streams(seed=21, angle_dt=0.1, window_dt=0.5, sigma_y=1e-5, truth_y=truth_y)
     s.hold(1.0)

@@ -43,6 +43,10 @@ def test_values_build_the_stand_options_and_priors():
     assert config.priors_kwargs()['chi_sigma_arcsec'] == 0.5
     free = StandConfig.from_values(REQUIRED)
     assert free.stand().chi_known is None and free.priors_kwargs()['chi_sigma_arcsec'] is None
+    attested = StandConfig.from_values({**REQUIRED, 'chi_arcsec': 8.0})
+    assert attested.options_kwargs()['chi_mode'] == 'estimate'
+    assert attested.stand().chi_known == pytest.approx(8.0 * ARCSEC)
+    assert attested.priors_kwargs()['chi_sigma_arcsec'] == 0.5
 
 
 def test_the_noise_floor_reaches_the_run_logic_default_method_value():

@@ -240,3 +240,33 @@ def test_a_complete_recording_is_accepted(tmp_path, capsys):
     cal = read_calibration(out)
     assert cal.accepted and cal.reasons == []
     assert cal.compensator().T.shape == (3, 3)
+
+
+def test_a_bias_jump_with_chi_attested_gives_the_chi_fixed_estimate_too(tmp_path, capsys):
+    bag = write_bag(tmp_path / 'rec', synthetic_run(jump_ug=(40.0, 0.0, 0.0)).events())
+    out = tmp_path / 'cal.yaml'
+    stand = params(tmp_path, chi_mode='estimate', chi_arcsec=TRUTH.report()['chi'],
+                   chi_sigma_arcsec=0.5)
+    code, _, err = run([bag, '--params-file', stand, '--output', out], capsys)
+    assert code == NOT_ACCEPTED_EXIT, err
+    last = err.splitlines()[-1]
+    assert 'face-2 bias jump' in last and "in the file's alternative section" in last, last
+    assert ('re-estimate with χ fixed at the attested value: ./bacal replay RECORDING --chi '
+            'fixed --chi-arcsec 8;') in last, last
+    cal = read_calibration(out)
+    alt = cal.sections['alternative']
+    assert alt['options'] == {'chi_mode': 'fixed', 'chi_arcsec': TRUTH.report()['chi'],
+                              'chi_sigma_arcsec': 0.5}
+    jump = alt['parameters']['jump2_b_x']
+    assert abs(jump['value'] - 40.0) < 4 * jump['sigma'], jump
+    assert alt['verdict'] == {'status': 'accepted', 'reasons': []}
+    assert alt['reason'].startswith('face-2 bias jump flagged with χ estimated (jump_b_x)')
+
+
+def test_without_an_attested_chi_a_bias_jump_says_none_was_made(tmp_path, capsys):
+    bag = write_bag(tmp_path / 'rec', synthetic_run(jump_ug=(40.0, 0.0, 0.0)).events())
+    out = tmp_path / 'cal.yaml'
+    code, _, err = run([bag, '--params-file', params(tmp_path), '--output', out], capsys)
+    assert code == NOT_ACCEPTED_EXIT, err
+    assert 'the stand attests no χ' in err.splitlines()[-1]
+    assert 'alternative' not in read_calibration(out).sections

@@ -21,7 +21,7 @@ import yaml
 from bacal_core.files.truth import Truth
 from bacal_core.parameters import DRIFT_NAMES, jump_names, PARAMETER_NAMES
 from bacal_core.run.config import format_parameter_file
-from bacal_sim.devices import AccelEmulator, TurntableEmulator
+from bacal_sim.devices import AccelEmulator, FRAME_SIZE, TurntableEmulator
 from bacal_sim.physics import BiasProcess, BlockNoise, BlockTruth, IN_HAND_NOISE, output_to_mps2
 from bacal_sim.ptylink import PtyPort
 from bacal_sim.scenario import Fault, Scenario
@@ -99,13 +99,20 @@ class VirtualStand:
         self.face = 0
         self.setups: list[dict[str, Any]] = []
         self.faults: list[tuple[float, str, Fault]] = sorted(
-            ((f.at_s, 'start', f) for f in scenario.faults), key=lambda e: e[0])
+            ((f.at_s, 'start', f) for f in scenario.faults if not f.averaging),
+            key=lambda e: e[0])
+        self.triggered = [f for f in scenario.faults if f.averaging]
+        self.averaging_phases = 0
+        self.run_state = ''
         self.fault_log: list[dict[str, Any]] = []
         self.accel_buffer = bytearray()
         self.typed: list[tuple[float, float]] = []
         self.typed_buffer = bytearray()
         self.frames_lost_link = 0
+        self.frames_lost_hang = 0
+        self.commands_unanswered = 0
         self.links_down: set[str] = set()
+        self.hung: set[str] = set()
         self.started = False
 
     # --- lifecycle ------------------------------------------------------------------------
@@ -135,8 +142,19 @@ class VirtualStand:
         return self.operator.on_next_angle(max(t, self.t), float(angle_rad))
 
     def on_run_state(self, t: float, state: str) -> bool:
-        """Pass the ``/bacal/run/status`` state received at ``t`` to the operator."""
-        return self.operator.on_run_state(max(t, self.t), state)
+        """Pass the ``/bacal/run/status`` state received at ``t`` to the operator.
+
+        A change into ``averaging`` also counts the averaging phases and arms the faults that
+        count their time from that phase (`Fault.averaging`).
+        """
+        t = max(t, self.t)
+        if state == 'averaging' and self.run_state != 'averaging':
+            self.averaging_phases += 1
+            due = [f for f in self.triggered if f.averaging == self.averaging_phases]
+            self.faults += [(t + f.at_s, 'start', f) for f in due]
+            self.faults.sort(key=lambda e: e[0])
+        self.run_state = state
+        return self.operator.on_run_state(t, state)
 
     # --- simulation -----------------------------------------------------------------------
 
@@ -206,7 +224,7 @@ class VirtualStand:
         line = format_reading(shown)
         port = self.ports.get('turntable')
         if port is not None:
-            if self.link_up('turntable'):
+            if self.link_up('turntable') and 'turntable' not in self.hung:
                 port.write(line)
         else:
             self.typed_buffer += line
@@ -216,7 +234,16 @@ class VirtualStand:
 
     def _apply_fault(self, t: float, phase: str, fault: Fault) -> None:
         entry = {'kind': fault.kind, 'device': fault.device, 'at_s': t, 'phase': phase}
-        if fault.kind == 'link_drop':
+        if fault.kind == 'hang':
+            if phase == 'start':
+                self.hung.add(fault.device)
+                self.faults.append((t + fault.duration_s, 'end', fault))
+                self.faults.sort(key=lambda e: e[0])
+            else:
+                self.hung.discard(fault.device)
+                if fault.device == 'turntable':
+                    self.turntable.splitter.clear()  # it forgets what came while it hung
+        elif fault.kind == 'link_drop':
             port = self.ports.get(fault.device)
             if phase == 'start':
                 if port is not None:
@@ -254,7 +281,10 @@ class VirtualStand:
         y = self.block_output(times)
         data = self.accel.encode(times, output_to_mps2(y))
         if not self.link_up('accel'):
-            self.frames_lost_link += len(data) // 25
+            self.frames_lost_link += len(data) // FRAME_SIZE
+            return
+        if 'accel' in self.hung:
+            self.frames_lost_hang += len(data) // FRAME_SIZE
             return
         port = self.ports.get('accel')
         if port is not None:
@@ -285,7 +315,13 @@ class VirtualStand:
         return out
 
     def turntable_io(self, data: bytes, t: float) -> bytes:
-        """Answer turntable command bytes received at ``t``; return the reply bytes."""
+        """Answer turntable command bytes received at ``t``; return the reply bytes.
+
+        While the controller hangs (a ``hang`` fault) it answers nothing and forgets the bytes.
+        """
+        if 'turntable' in self.hung:
+            self.commands_unanswered += data.count(b'\n')
+            return b''
         return self.turntable.feed(data, max(t, self.t))
 
     def service_turntable(self, t: float) -> int:
@@ -307,6 +343,8 @@ class VirtualStand:
                'frames_dropped_fault': acc.frames_dropped_fault,
                'frames_corrupted_fault': acc.frames_corrupted_fault,
                'frames_lost_link': self.frames_lost_link,
+               'frames_lost_hang': self.frames_lost_hang,
+               'turntable_commands_unanswered': self.commands_unanswered,
                'over_range_frames': acc.over_range_frames,
                'turntable_commands': tt.commands, 'turntable_error_replies': tt.error_replies,
                'turntable_corrupted_replies': tt.corrupted_replies}
@@ -341,6 +379,7 @@ class VirtualStand:
                        'table': {k: v for k, v in asdict(sc.table).items() if k != 'identity'},
                        'operator_power': sc.operator.power, 'setups': self.setups},
             'faults': [asdict(f) for f in sc.faults],
+            'fault_log': self.fault_log,
             'accel': asdict(sc.accel)}
         if sc.plan is not None:
             sections['plan'] = {**asdict(sc.plan), 'angles_deg': sc.plan.angles_deg()}
@@ -360,8 +399,9 @@ class VirtualStand:
         """Return the estimator's stand parameters (docs/interface.md §2) for this scenario.
 
         The known (attested) stand quantities, the suggested plan and its dwell settings, and
-        ``chi_mode`` 'estimate' when the block stays powered through the re-mount (biases
-        continuous) or 'fixed' at the true χ when it is power-cycled (docs/method.md §3.2).
+        the attested χ (the true one), and ``chi_mode`` 'estimate' when the block stays powered
+        through the re-mount (biases continuous) or 'fixed' when it is power-cycled
+        (docs/method.md §3.2).
         """
         sc = self.scenario
         stand = sc.stand
@@ -371,11 +411,8 @@ class VirtualStand:
             'g_local_mps2': float(stand.known_g_local_mps2),
             'level_arcsec': [float(v) for v in stand.known_level_arcsec],
         }
-        if sc.operator.power == 'kept':
-            out['chi_mode'] = 'estimate'
-        else:
-            out['chi_mode'] = 'fixed'
-            out['chi_arcsec'] = float(sc.parameters['chi'])
+        out['chi_mode'] = 'estimate' if sc.operator.power == 'kept' else 'fixed'
+        out['chi_arcsec'] = float(sc.parameters['chi'])
         if sc.plan is not None:
             out.update({'plan': sc.plan.name, 'plan_step_deg': float(sc.plan.step_deg),
                         'plan_half_range_deg': float(sc.plan.half_range_deg),

@@ -18,7 +18,7 @@ from typing import Any, Mapping
 
 import yaml
 
-from bacal_core.files.yamlio import load_yaml, plain, Source, YamlSourceError
+from bacal_core.files.yamlio import brief, load_yaml, plain, Source, YamlSourceError
 from bacal_core.method.solver import EstimatorOptions
 from bacal_core.model import Stand
 from bacal_core.run.plan import Plan, PLAN_NAMES, PlanError
@@ -53,7 +53,9 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
           "across the set-ups) or 'fixed' at chi_arcsec with per-face biases",
           choices=('estimate', 'fixed'), group='options'),
     _spec('chi_arcsec', 'double', None, ('attested axis elevation chi, arcsec; required when '
-                                         "chi_mode is 'fixed', unused otherwise"),
+                                         "chi_mode is 'fixed'; with 'estimate' the chi of the "
+                                         'chi-fixed alternative made when a face-2 bias jump '
+                                         'is flagged'),
           unit='arcsec', low=-3600.0, high=3600.0, required=False, group='stand'),
     # dwell detection (run logic)
     _spec('settle_s', 'double', 60.0, 'time the table must be still before averaging starts, s',
@@ -113,8 +115,7 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
           unit='arcsec', low=0.0, high=3600.0, group='priors'),
     _spec('g_sigma_ppm', 'double', 1.0, '1 sigma of the local gravity, ppm', unit='ppm',
           low=0.0, high=1e4, group='priors'),
-    _spec('chi_sigma_arcsec', 'double', 0.5, ('1 sigma of the attested chi when chi_mode is '
-                                              "'fixed', arcsec"),
+    _spec('chi_sigma_arcsec', 'double', 0.5, '1 sigma of the attested chi (chi_arcsec), arcsec',
           unit='arcsec', low=0.0, high=3600.0, group='priors'),
     # node
     _spec('output_dir', 'string', '', "run output folder (calibration.yaml is written there); '' "
@@ -206,8 +207,15 @@ def load_parameter_file(path_or_text: Source, node_name: str = NODE_NAME) -> dic
         data, source = load_yaml(path_or_text, 'parameter')
     except YamlSourceError as exc:
         raise StandConfigError(str(exc)) from None
+    return parameters_from_document(data, source, node_name)
+
+
+def parameters_from_document(data: Any, source: str,
+                             node_name: str = NODE_NAME) -> dict[str, Any]:
+    """Return the estimator parameters of a parsed parameter file (`load_parameter_file`)."""
     wildcard, node = parameter_sections(data, source, node_name)
-    unknown = sorted(k for k in node if k not in SPECS and k not in ROS_BUILTIN)
+    unknown = sorted(brief(k) if not isinstance(k, str) else k
+                     for k in node if k not in SPECS and k not in ROS_BUILTIN)
     if unknown:
         raise StandConfigError(f'{source}: unknown parameter(s) {", ".join(unknown)} in the '
                                f'{node_name!r} section')
@@ -232,7 +240,8 @@ class StandConfig:
         StandConfigError
             Naming the unknown, missing or invalid parameter.
         """
-        unknown = sorted(k for k in given if k not in SPECS)
+        unknown = sorted(brief(k) if not isinstance(k, str) else k
+                         for k in given if k not in SPECS)
         if unknown:
             raise StandConfigError(f'unknown parameter(s) {", ".join(unknown)}')
         missing = [p.name for p in PARAMETERS
@@ -271,8 +280,7 @@ class StandConfig:
         return Stand.from_report(gamma_deg=v['gamma_deg'], delta_arcsec=v['delta_arcsec'],
                                  level_arcsec=tuple(v['level_arcsec']),
                                  g_local_mps2=v['g_local_mps2'],
-                                 chi_arcsec=v['chi_arcsec'] if v['chi_mode'] == 'fixed'
-                                 else None)
+                                 chi_arcsec=v['chi_arcsec'])
 
     def run_settings(self) -> RunSettings:
         """Return the dwell detection settings."""
@@ -288,9 +296,9 @@ class StandConfig:
         return {n: self.values[n] for n in group_names('options')}
 
     def priors_kwargs(self) -> dict[str, Any]:
-        """Return the keyword arguments of ``covariance.Priors`` (χ's only when χ is fixed)."""
+        """Return the keyword arguments of ``covariance.Priors`` (χ's only when χ is attested)."""
         kwargs = {n: self.values[n] for n in group_names('priors')}
-        if self.values['chi_mode'] != 'fixed':
+        if self.values['chi_arcsec'] is None:
             kwargs['chi_sigma_arcsec'] = None
         return kwargs
 
