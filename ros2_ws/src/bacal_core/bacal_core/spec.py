@@ -11,6 +11,8 @@ from dataclasses import dataclass
 import math
 from typing import Any
 
+from bacal_core.files.yamlio import brief
+
 TYPES = ('double', 'integer', 'bool', 'string', 'double_array', 'string_array')
 
 
@@ -68,46 +70,48 @@ class ParameterSpec:
         name = self.name
         if self.kind == 'double':
             if isinstance(value, bool) or not isinstance(value, float):
-                raise ParameterError(f'{name} must be a float ({self.unit}), got {value!r}'
+                raise ParameterError(f'{name} must be a float ({self.unit}), got {brief(value)}'
                                      + (f' (write {value}.0)' if isinstance(value, int)
                                         and not isinstance(value, bool) else ''))
             self._range(value)
             return value
         if self.kind == 'integer':
             if isinstance(value, bool) or not isinstance(value, int):
-                raise ParameterError(f'{name} must be an integer, got {value!r}')
+                raise ParameterError(f'{name} must be an integer, got {brief(value)}')
             self._range(value)
             return value
         if self.kind == 'bool':
             if not isinstance(value, bool):
-                raise ParameterError(f'{name} must be true or false, got {value!r}')
+                raise ParameterError(f'{name} must be true or false, got {brief(value)}')
             return value
         if self.kind == 'string':
             if not isinstance(value, str):
-                raise ParameterError(f'{name} must be a string, got {value!r}')
+                raise ParameterError(f'{name} must be a string, got {brief(value)}')
             if self.choices and value not in self.choices:
                 raise ParameterError(f'{name} must be one of {", ".join(self.choices)}, '
-                                     f'got {value!r}')
+                                     f'got {brief(value)}')
             return value
         if self.kind == 'string_array':
             if not isinstance(value, (list, tuple)) or any(not isinstance(v, str) for v in value):
-                raise ParameterError(f'{name} must be a list of strings, got {value!r}')
+                raise ParameterError(f'{name} must be a list of strings, got {brief(value)}')
             return [str(v) for v in value]
         if not isinstance(value, (list, tuple)) or any(
                 isinstance(v, bool) or not isinstance(v, float) for v in value):
             raise ParameterError(f'{name} must be a list of floats ({self.unit}), got '
-                                 f'{value!r}')
+                                 f'{brief(value)}')
         if self.length is not None and len(value) != self.length:
             raise ParameterError(f'{name} must hold {self.length} values, got {len(value)}: '
-                                 f'{list(value)!r}')
+                                 f'{brief(list(value))}')
         for v in value:
             self._range(v)
         return [float(v) for v in value]
 
     def _range(self, value: float) -> None:
-        if not math.isfinite(value):
+        if isinstance(value, float) and not math.isfinite(value):
             raise ParameterError(f'{self.name} must be finite, got {value!r}')
         if (self.low is not None and value < self.low) or \
                 (self.high is not None and value > self.high):
-            raise ParameterError(f'{self.name}={value!r} is outside [{self.low:g}, '
-                                 f'{self.high:g}] {self.unit}'.rstrip())
+            low = '-inf' if self.low is None else f'{self.low:g}'
+            high = 'inf' if self.high is None else f'{self.high:g}'
+            raise ParameterError(f'{self.name}={brief(value)} is outside [{low}, {high}] '
+                                 f'{self.unit}'.rstrip())

@@ -40,6 +40,7 @@ import numpy as np
 import yaml
 
 from bacal_core.compensation import Compensator, DEFAULT_PASSES
+from bacal_core.files.yamlio import brief, parse_yaml, read_source, YamlSourceError
 from bacal_core.geometry import check_rotation
 from bacal_core.model import Parameters
 from bacal_core.parameters import FAMILY, PARAMETER_NAMES, REPORT_UNITS
@@ -228,16 +229,25 @@ def format_calibration(parameters: Mapping[str, tuple[float, float]],
     return body + f'checksum: {checksum_of(body)}\n'
 
 
+def _name(key: Any) -> str:
+    """Return a mapping key as a message names it: a short string as it is, else bounded."""
+    return key if isinstance(key, str) and len(key) <= 80 else brief(key)
+
+
 def _fail(key: str, problem: str) -> CalibrationFileError:
     return CalibrationFileError(f'{key}: {problem}')
 
 
 def _finite_number(value: Any, key: str) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise _fail(key, f'expected a number, got {value!r}')
-    if not math.isfinite(value):
+        raise _fail(key, f'expected a number, got {brief(value)}')
+    try:
+        number = float(value)
+    except OverflowError:
+        raise _fail(key, f'{brief(value)} is too large for a float') from None
+    if not math.isfinite(number):
         raise _fail(key, f'non-finite value {value!r}')
-    return float(value)
+    return number
 
 
 def _split_checksum(text: str) -> tuple[str, str]:
@@ -272,27 +282,44 @@ def read_calibration(source: str | Path) -> Calibration:
         malformed ``acceptance`` or ``alternative`` section, missing checksum or checksum
         mismatch. The message names the key.
     """
-    if isinstance(source, Path) or ('\n' not in source and Path(source).is_file()):
-        text = Path(source).read_text(encoding='utf-8')
-    else:
-        text = source
-    body, found = _split_checksum(text)
     try:
-        doc = yaml.safe_load(body)
-    except yaml.YAMLError as exc:
-        raise CalibrationFileError(f'not valid YAML: {exc}') from None
+        text, name = read_source(source, 'calibration')
+        body, found = _split_checksum(text)
+        doc = parse_yaml(body, name)
+    except YamlSourceError as exc:
+        raise CalibrationFileError(str(exc)) from None
+    return calibration_from_document(doc, body, found)
+
+
+def calibration_from_document(doc: Any, body: str, found: str) -> Calibration:
+    """Check a parsed calibration file (`read_calibration` after the YAML parse).
+
+    Parameters
+    ----------
+    doc : Any
+        The parsed YAML above the checksum line.
+    body : str
+        The text above the checksum line, which ``found`` must be the checksum of.
+    found : str
+        The checksum the file gives.
+
+    Raises
+    ------
+    CalibrationFileError
+        As `read_calibration`.
+    """
     if not isinstance(doc, dict):
         raise _fail('format', f'the file is not a YAML mapping but {type(doc).__name__}')
     if 'format' not in doc:
         raise _fail('format', f'missing (expected {FORMAT!r})')
     if doc['format'] != FORMAT:
-        raise _fail('format', f'{doc["format"]!r} is not {FORMAT!r}')
+        raise _fail('format', f'{brief(doc["format"])} is not {FORMAT!r}')
     expected = checksum_of(body)
     if found != expected:
         raise _fail('checksum', f'mismatch: file says {found!r}, content hashes to {expected!r}')
     for key in doc:
         if key not in ('format', 'parameters', 'alignment', *OPTIONAL_SECTIONS):
-            raise _fail(str(key), 'unknown section')
+            raise _fail(_name(key), 'unknown section')
     values, sigmas, units = _read_parameters(doc.get('parameters'))
     C = _read_alignment(doc.get('alignment'))
     sections = {k: doc[k] for k in OPTIONAL_SECTIONS if k in doc}
@@ -306,14 +333,14 @@ def read_calibration(source: str | Path) -> Calibration:
 
 def _check_acceptance(section: Any, where: str = 'acceptance') -> None:
     if not isinstance(section, dict) or set(section) != {'status', 'reasons'}:
-        raise _fail(where, f'expected {{status, reasons}}, got {section!r}')
+        raise _fail(where, f'expected {{status, reasons}}, got {brief(section)}')
     status, reasons = section['status'], section['reasons']
     if status not in (ACCEPTED, NOT_ACCEPTED):
-        raise _fail(f'{where}.status', f'{status!r} is neither {ACCEPTED!r} nor '
+        raise _fail(f'{where}.status', f'{brief(status)} is neither {ACCEPTED!r} nor '
                     f'{NOT_ACCEPTED!r}')
     if not isinstance(reasons, list) or not all(isinstance(r, str) and r for r in reasons):
         raise _fail(f'{where}.reasons', f'expected a list of non-empty strings, got '
-                    f'{reasons!r}')
+                    f'{brief(reasons)}')
     if (status == ACCEPTED) == bool(reasons):
         raise _fail(f'{where}.reasons', f'{len(reasons)} reason(s) with status {status!r}: '
                     'an accepted calibration has none, a not accepted one at least one')
@@ -322,16 +349,16 @@ def _check_acceptance(section: Any, where: str = 'acceptance') -> None:
 def _check_alternative(section: Any) -> None:
     if not isinstance(section, dict) or set(section) != ALTERNATIVE_KEYS:
         raise _fail('alternative', f'expected {{{", ".join(sorted(ALTERNATIVE_KEYS))}}}, got '
-                    f'{section!r}')
+                    f'{brief(section)}')
     if not isinstance(section['reason'], str) or not section['reason']:
         raise _fail('alternative.reason', f'expected a non-empty string, got '
-                    f'{section["reason"]!r}')
+                    f'{brief(section["reason"])}')
     options = section['options']
     if (not isinstance(options, dict)
             or set(options) != {'chi_mode', 'chi_arcsec', 'chi_sigma_arcsec'}
             or options['chi_mode'] != 'fixed'):
         raise _fail('alternative.options', 'expected {chi_mode: fixed, chi_arcsec, '
-                    f'chi_sigma_arcsec}}, got {options!r}')
+                    f'chi_sigma_arcsec}}, got {brief(options)}')
     _finite_number(options['chi_arcsec'], 'alternative.options.chi_arcsec')
     if _finite_number(options['chi_sigma_arcsec'], 'alternative.options.chi_sigma_arcsec') < 0:
         raise _fail('alternative.options.chi_sigma_arcsec',
@@ -342,14 +369,14 @@ def _check_alternative(section: Any) -> None:
         raise _fail('alternative.parameters', f'a χ-fixed estimate without {", ".join(missing)}')
     for key in ('chi2', 'dof'):
         if _finite_number(section[key], f'alternative.{key}') < 0:
-            raise _fail(f'alternative.{key}', f'negative {section[key]!r}')
+            raise _fail(f'alternative.{key}', f'negative {brief(section[key])}')
     _check_acceptance(section['verdict'], 'alternative.verdict')
 
 
 def _read_parameters(params: Any, where: str = 'parameters'
                      ) -> tuple[dict[str, float], dict[str, float], dict[str, str]]:
     if not isinstance(params, dict):
-        raise _fail(where, f'missing or not a mapping: {params!r}')
+        raise _fail(where, f'missing or not a mapping: {brief(params)}')
     missing = [name for name in PARAMETER_NAMES if name not in params]
     if missing:
         raise _fail(where, f'missing parameter(s) {", ".join(missing)}')
@@ -357,13 +384,13 @@ def _read_parameters(params: Any, where: str = 'parameters'
     sigmas: dict[str, float] = {}
     units: dict[str, str] = {}
     for name, entry in params.items():
-        key = f'{where}.{name}'
+        key = f'{where}.{_name(name)}'
         if name not in REPORT_UNITS:
             raise _fail(key, 'unknown parameter')
         if not isinstance(entry, dict) or set(entry) != {'value', 'sigma', 'unit'}:
-            raise _fail(key, f'expected {{value, sigma, unit}}, got {entry!r}')
+            raise _fail(key, f'expected {{value, sigma, unit}}, got {brief(entry)}')
         if entry['unit'] != REPORT_UNITS[name]:
-            raise _fail(f'{key}.unit', f'wrong unit {entry["unit"]!r}, expected '
+            raise _fail(f'{key}.unit', f'wrong unit {brief(entry["unit"])}, expected '
                         f'{REPORT_UNITS[name]!r}')
         values[name] = _finite_number(entry['value'], f'{key}.value')
         sigma = _finite_number(entry['sigma'], f'{key}.sigma')
@@ -377,16 +404,19 @@ def _read_parameters(params: Any, where: str = 'parameters'
 def _read_alignment(alignment: Any) -> np.ndarray:
     key = 'alignment.C_stand_block'
     if not isinstance(alignment, dict) or 'C_stand_block' not in alignment:
-        raise _fail(key, f'missing (alignment is {alignment!r})')
+        raise _fail(key, f'missing (alignment is {brief(alignment)})')
     if set(alignment) != {'C_stand_block'}:
-        extra = sorted(set(alignment) - {'C_stand_block'})
-        raise _fail('alignment', f'unknown key(s) {extra}')
+        extra = sorted(brief(k) for k in set(alignment) - {'C_stand_block'})
+        raise _fail('alignment', f'unknown key(s) {", ".join(extra)}')
     rows = alignment['C_stand_block']
     if (not isinstance(rows, list) or len(rows) != 3
             or not all(isinstance(r, list) and len(r) == 3 for r in rows)):
-        raise _fail(key, f'expected a 3x3 list of lists, got {rows!r}')
+        raise _fail(key, f'expected a 3x3 list of lists, got {brief(rows)}')
     C = np.array([[_finite_number(v, f'{key}[{i}][{j}]') for j, v in enumerate(r)]
                   for i, r in enumerate(rows)])
+    if np.max(np.abs(C)) > 1.0 + ORTHONORMAL_TOL:
+        raise _fail(key, f'an element of magnitude {np.max(np.abs(C)):g} > 1: not a rotation '
+                    'matrix')
     try:
         return check_rotation(key, C, ORTHONORMAL_TOL)
     except ValueError as exc:

@@ -7,6 +7,8 @@ document never parses as its own file name or a file name as a document).
 
 import os
 from pathlib import Path
+import re
+import reprlib
 import tempfile
 from typing import Any
 
@@ -14,9 +16,45 @@ import yaml
 
 Source = str | Path
 
+#: Deepest nesting `parse_yaml` accepts: flow brackets, and block indentation in columns (the
+#: pure-Python loader's time grows with the square of the depth: 900 levels take seconds).
+MAX_FLOW_DEPTH = 64
+MAX_INDENT = 128
+_FLOW = re.compile(r'[\[\]{}]')
+_DEEP_BLOCK = re.compile(r'^(?:[ \t]|[-?:][ \t])' + f'{{{MAX_INDENT + 1}}}', re.MULTILINE)
+
 
 class YamlSourceError(ValueError):
     """A source that cannot be read or parsed; the message names the file (or ``<what> text``)."""
+
+
+class _Brief(reprlib.Repr):
+    """`reprlib.Repr` that also bounds integers too long to print (Python refuses 4300 digits)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.maxlevel = 3
+        self.maxdict = self.maxlist = self.maxtuple = self.maxset = 10
+        self.maxstring = self.maxother = 80
+        self.maxlong = 40
+
+    def repr_int(self, x: int, level: int) -> str:
+        if x.bit_length() > 128:
+            return f'<integer of {x.bit_length()} bits>'
+        return super().repr_int(x, level)
+
+
+_BRIEF = _Brief()
+
+
+def brief(value: Any) -> str:
+    """
+    Return a bounded ``repr`` of a parsed value, for messages that quote it.
+
+    Nesting, long containers and long strings are cut (``...``), so a message stays one short
+    line and costs little even for a YAML alias bomb (shared lists nested many levels deep).
+    """
+    return _BRIEF.repr(value)
 
 
 def plain(value: Any) -> Any:
@@ -88,17 +126,45 @@ def read_source(source: Source, what: str) -> tuple[str, str]:
         return path.read_text(encoding='utf-8'), str(path)
     except FileNotFoundError:
         raise YamlSourceError(f'{path}: no such {what} file') from None
-    except (OSError, UnicodeDecodeError) as exc:
+    except (OSError, UnicodeDecodeError, ValueError) as exc:
         why = exc.strerror if isinstance(exc, OSError) and exc.strerror else str(exc)
-        raise YamlSourceError(f'{path}: cannot read the {what} file: {why}') from None
+        raise YamlSourceError(f'{brief(str(path))}: cannot read the {what} file: {why}') from None
 
 
 def parse_yaml(text: str, name: str) -> Any:
-    """Return the parsed ``text``; `YamlSourceError` ``<name>: not valid YAML: <why>``."""
+    """
+    Return the parsed ``text``; `YamlSourceError` ``<name>: not valid YAML: <why>``.
+
+    Besides malformed YAML this refuses nesting deeper than `MAX_FLOW_DEPTH` flow levels or
+    indented beyond column `MAX_INDENT` (the loader would take seconds), and what the safe
+    loader turns into a Python error: an integer of more digits than Python converts, an
+    impossible date.
+    """
+    _check_depth(text, name)
     try:
         return yaml.safe_load(text)
     except yaml.YAMLError as exc:
-        raise YamlSourceError(f'{name}: not valid YAML: {str(exc).splitlines()[0]}') from None
+        why = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise YamlSourceError(f'{name}: not valid YAML: {why}') from None
+    except RecursionError:
+        raise YamlSourceError(f'{name}: not valid YAML: nested too deeply') from None
+    except (ValueError, OverflowError) as exc:
+        raise YamlSourceError(f'{name}: not valid YAML: a value cannot be read: '
+                              f'{str(exc).splitlines()[0] if str(exc) else exc!r}') from None
+
+
+def _check_depth(text: str, name: str) -> None:
+    depth = 0
+    for match in _FLOW.finditer(text):
+        depth = depth + 1 if match.group() in '[{' else max(depth - 1, 0)
+        if depth > MAX_FLOW_DEPTH:
+            raise YamlSourceError(f'{name}: not valid YAML: flow collections nested deeper than '
+                                  f'{MAX_FLOW_DEPTH} levels (at offset {match.start()})')
+    deep = _DEEP_BLOCK.search(text)
+    if deep is not None:
+        line = text.count('\n', 0, deep.start()) + 1
+        raise YamlSourceError(f'{name}: not valid YAML: line {line} is indented beyond column '
+                              f'{MAX_INDENT} (nested too deeply)')
 
 
 def load_yaml(source: Source, what: str) -> tuple[Any, str]:
