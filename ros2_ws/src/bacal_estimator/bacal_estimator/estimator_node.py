@@ -20,6 +20,13 @@ the stamp of the first table and accelerometer message the node received (a reco
 earlier holds more), the parameters in effect (``level_arcsec`` may be set during the run) and
 which dwells each estimate used, so a replay of the recording reproduces the live result bit for
 bit.
+
+Each closed dwell and each ``level_arcsec`` set is also written to the run journal,
+``<output_dir>/run_journal.yaml`` (`bacal_core.run.journal`, atomic). Started with ``resume:
+true`` (the supervisor restarts a dead estimator so), the node takes the journal's dwell records
+and level history back, publishes a ``resume`` run input naming them and goes on with the next
+position: no accepted dwell is lost, only the one in progress when it died. A journal written
+under other run settings or another plan is refused and the node exits with status 2.
 """
 
 from dataclasses import dataclass, replace
@@ -42,17 +49,26 @@ from std_srvs.srv import Trigger
 from bacal_core.files.yamlio import write_atomically
 from bacal_core.pipeline import CalibrationResult
 from bacal_core.run import monitoring, topics
-from bacal_core.run.config import PARAMETERS, SPECS, StandConfig, StandConfigError
+from bacal_core.run.config import (group_names, PARAMETERS, SPECS, StandConfig,
+                                   StandConfigError)
 from bacal_core.run.inputs import add_imu, add_joint_state, stamp_to_ns
+from bacal_core.run.journal import (Journal, JOURNAL_FILE, journal_settings, JournalError,
+                                    read_journal, write_journal)
 from bacal_core.run.logic import DwellClosed, FaceChanged, InputRejected, PlanComplete, RunLogic
 from bacal_core.run.records import DwellRecord, RunInput
 from bacal_core.run.session import calibrate_run, not_accepted_line
 from bacal_core.run.status import RunStatus
+from bacal_core.spec import ParameterSpec
 from bacal_ros import diagnostics
 from bacal_ros.main import run_node
 from bacal_ros.params import declare, ros_value
 from bacal_ros.qos import COMMAND, DATA, DIAGNOSTICS, EVENTS, HISTORY, LATCHED
 
+
+#: The node's own parameter beside the stand parameters (`bacal_core.run.config.PARAMETERS`).
+RESUME = ParameterSpec('resume', 'bool', False, 'take the dwell records and level history of '
+                       'this run back from <output_dir>/run_journal.yaml (set when the '
+                       'supervisor restarts the estimator)')
 
 #: The estimate series of `monitoring.estimate_series` and the topics they go to.
 ESTIMATE_TOPICS = {'fit': topics.FIT, 'parameters': topics.ESTIMATE_PARAMETERS,
@@ -149,7 +165,11 @@ class EstimatorNode(Node):
     def __init__(self) -> None:
         super().__init__('bacal_estimator')
         self.config = StandConfig.from_values(declare(self, PARAMETERS, check=False))
+        resume = bool(declare(self, (RESUME,))['resume'])
         self.logic = RunLogic(self.config.run_settings(), self.config.plan())
+        self.journal_path = (Path(self.config['output_dir']) / JOURNAL_FILE
+                             if self.config['output_dir'] else None)
+        self.journal_error = ''
         self.estimates = 0
         self.last_error = ''
         self.level_history: list[dict[str, Any]] = []
@@ -184,12 +204,57 @@ class EstimatorNode(Node):
 
         self._publish_inputs(RunInput('parameters', self._now_ns(),
                                       parameters=dict(self.config.values)))
+        resumed = self._resume() if resume else None
         self._publish_progress(force=True)
         out = self.config['output_dir'] or '(none: result topic only)'
         self.get_logger().info(
             f'estimator ready: plan {self.config["plan"]} ({len(self.logic.plan.positions)} '
             f'positions), settle {self.config["settle_s"]:g} s, dwell {self.config["dwell_s"]:g}'
             f' s, output_dir {out}')
+        if resumed is not None and resumed.accepted and self.logic.progress.complete:
+            self._estimate('plan complete (resumed)')
+
+    # ------------------------------------------------------------------ journal
+
+    def _journal_settings(self) -> dict[str, Any]:
+        return journal_settings(self.config.values, group_names('run'))
+
+    def _resume(self) -> Journal | None:
+        """Take the journal's records back; JournalError (status 2) for a foreign journal."""
+        if self.journal_path is None or not self.journal_path.is_file():
+            where = self.journal_path or 'no output_dir'
+            self.get_logger().warning(f'resume: no run journal ({where}); starting the run '
+                                      'afresh')
+            return None
+        try:
+            journal = read_journal(self.journal_path, self._journal_settings())
+        except JournalError as exc:
+            raise JournalError(f'resume: {exc}') from None
+        self.logic.restore(journal.records)
+        self.level_history = list(journal.level_history)
+        self._publish_inputs(RunInput('resume', self._now_ns(),
+                                      dwells=tuple(r.index for r in journal.records)))
+        done = sum(self.logic.progress.done)
+        self.get_logger().warning(
+            f'resumed from {self.journal_path}: {len(journal.records)} dwell records '
+            f'({len(journal.accepted)} accepted), {done} of {len(self.logic.plan.positions)} '
+            'positions done')
+        return journal
+
+    def _write_journal(self) -> None:
+        if self.journal_path is None:
+            return
+        journal = Journal(self._journal_settings(), list(self.logic.records),
+                          list(self.level_history))
+        try:
+            write_journal(self.journal_path, journal)
+        except OSError as exc:
+            error = f'cannot write the run journal {self.journal_path}: {exc}'
+            if error != self.journal_error:
+                self.get_logger().error(f'{error}; a restart would lose the dwells since')
+            self.journal_error = error
+            return
+        self.journal_error = ''
 
     # ------------------------------------------------------------------ inputs
 
@@ -237,6 +302,7 @@ class EstimatorNode(Node):
             self.level_history.append(entry)
             self.get_logger().info(f'level_arcsec set to {config["level_arcsec"]} at '
                                    f'{stamp / 1e9:.3f} s')
+            self._write_journal()
         self._publish_inputs(RunInput('parameters', stamp, parameters=dict(config.values)))
         return SetParametersResult(successful=True)
 
@@ -246,6 +312,8 @@ class EstimatorNode(Node):
         if not events:
             return
         interim = False
+        if any(isinstance(event, DwellClosed) for event in events):
+            self._write_journal()
         for event in events:
             if isinstance(event, DwellClosed):
                 rec = event.record
@@ -409,8 +477,8 @@ class EstimatorNode(Node):
         status = self._status()
         self._publish_status(status)
         level, message = diagnostics.OK, status.state
-        if self.last_error:
-            level, message = diagnostics.ERROR, self.last_error
+        if self.last_error or self.journal_error:
+            level, message = diagnostics.ERROR, self.last_error or self.journal_error
         elif status.state == 'waiting_for_data':
             level = diagnostics.WARN
         doc = status.to_dict()
@@ -422,8 +490,9 @@ class EstimatorNode(Node):
 
 
 def main(args: list[str] | None = None) -> int:
-    """Run the estimator; exit status 2 with one line on stderr for a bad stand parameter."""
-    return run_node('estimator', EstimatorNode, args, close=EstimatorNode.close)
+    """Run the estimator; status 2 with one line on stderr for a bad parameter or journal."""
+    return run_node('estimator', EstimatorNode, args, errors=(JournalError,),
+                    close=EstimatorNode.close)
 
 
 if __name__ == '__main__':

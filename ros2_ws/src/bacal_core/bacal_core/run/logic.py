@@ -25,10 +25,11 @@ Covariance of the dwell mean: with n windows, reported covariances C_k and windo
 the reported covariance of the mean is mean(C_k)/n, the observed one cov(y_k)/n. Their per-channel
 ratio r = var(y_k)/mean(C_k)_ii follows χ²(n−1)/(n−1) when the windows are what they claim; a
 ratio outside the two-sided ``variance_alpha`` quantiles rejects the dwell (window variance out
-of family). Accepted dwells carry mean(C_k)/n scaled per channel by max(1, r), so the weight
-never claims more than either the device or the scatter supports, plus B² I for the flicker
-floor B (``noise_floor_ug``, docs/method.md §6.1: σ²(T) = N²/T + B²), which the scatter of windows
-within one dwell cannot see: it moves the whole dwell mean.
+of family). Accepted dwells carry mean(C_k)/n scaled per channel by r: the variance the scatter
+of the windows shows (unbiased, n − 1 degrees of freedom), with the correlation of the channels
+the device reports. That is the white part only: `bacal_core.method.noise` pools it over the
+dwells of the run and adds the flicker floor B (docs/method.md §6.1: σ²(T) = N²/T + B²), which
+the scatter of windows within one dwell cannot see, as it moves the whole dwell mean.
 
 A table read by the operator (``second_reading_tolerance_arcsec`` > 0, the ``bacal-display/1``
 dialect) is read twice per dwell. Its readings with a velocity are the operator's; those without
@@ -61,7 +62,7 @@ from bacal_core.run.plan import angle_difference, FACES, Plan, PlanProgress
 from bacal_core.run.records import DwellRecord
 from bacal_core.run.settings import RunSettings
 from bacal_core.run.status import RunStatus
-from bacal_core.units import ARCSEC as ARCSEC_RAD, G0, UG
+from bacal_core.units import ARCSEC as ARCSEC_RAD
 
 NS = 1_000_000_000
 
@@ -147,7 +148,6 @@ class RunLogic:
         self._horizon = seconds_to_ns(settings.reorder_horizon_s)
         self._max_gap = seconds_to_ns(max(settings.max_angle_gap_s,
                                           (1.0 - settings.min_coverage) * settings.dwell_s))
-        self._floor_var = (settings.noise_floor_ug * UG * G0) ** 2
         self._second = settings.second_reading_tolerance_arcsec * ARCSEC_RAD
         self._lo_hi_cache: dict[int, tuple[float, float]] = {}
         self._queue: list[tuple[int, int, int, Any]] = []
@@ -211,6 +211,19 @@ class RunLogic:
     def reset(self) -> None:
         """Forget the dwells and the progress of this run; the mounted face stays."""
         self._clear_run()
+
+    def restore(self, records: list[DwellRecord]) -> None:
+        """Take back the dwell records an earlier process of this run made (a restart).
+
+        The plan progress follows the accepted ones; the next record is numbered after them.
+        A plan already complete raises no second `PlanComplete`.
+        """
+        self._clear_run()
+        self.records.extend(records)
+        for record in self.records:
+            if record.accepted and record.plan_index is not None:
+                self.progress.mark(record.plan_index)
+        self._completed = self.progress.complete
 
     # ---------------------------------------------------------------- results
 
@@ -504,8 +517,8 @@ class RunLogic:
                 return self._rejected(seg, f'window variance out of family: channel {axis} '
                                       f'scatter/reported = {r:.3f} outside [{lo:.3f}, {hi:.3f}] '
                                       f'(n={n} windows)', **span)
-        scale = np.sqrt(np.maximum(1.0, ratio))
-        cov = reported / n * np.outer(scale, scale) + self._floor_var * np.eye(3)
+        scale = np.sqrt(ratio)
+        cov = reported / n * np.outer(scale, scale)
         plan_index = self.progress.match(seg.face, phi)
         return DwellRecord(index=len(self.records), face=seg.face, accepted=True, reason='',
                            y=y, cov=cov, n_windows=n, plan_index=plan_index, **span)

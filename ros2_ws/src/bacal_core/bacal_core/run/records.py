@@ -132,7 +132,7 @@ def format_dwell_records(records: Sequence[DwellRecord]) -> str:
 #: Run-input kinds and the fields each carries besides ``kind`` and ``stamp_ns``.
 RUN_INPUT_FIELDS: dict[str, tuple[str, ...]] = {
     'parameters': ('parameters',), 'face': ('face',), 'first_data': ('stream',),
-    'estimate': ('dwells',), 'reset': ()}
+    'estimate': ('dwells',), 'reset': (), 'resume': ('dwells',)}
 
 
 @dataclass(frozen=True)
@@ -155,7 +155,8 @@ class RunInput:
     reason : str or None
         ``estimate``: why it was made (optional).
     dwells : tuple of int or None
-        ``estimate``: indices of the dwell records it used.
+        ``estimate``: indices of the dwell records it used; ``resume`` (a restarted estimator):
+        indices of the records it took back from its journal.
     """
 
     kind: str
@@ -196,4 +197,5 @@ class RunInput:
                    face=int(entry['face']) if kind == 'face' else None,
                    stream=str(entry['stream']) if kind == 'first_data' else None,
                    reason=entry.get('reason'),
-                   dwells=tuple(int(i) for i in dwells or ()) if kind == 'estimate' else None)
+                   dwells=tuple(int(i) for i in dwells or ())
+                   if kind in ('estimate', 'resume') else None)
