@@ -11,6 +11,10 @@ The drivers are never autostarted: they are configured and activated once the re
 estimator subscribe to the data topics (`DATA_LISTENERS`, ``bacal_bringup.activation``), so the
 recording holds every message the estimator decides on and a replay reproduces the live run.
 
+The recorder and the estimator carry ``restart_parameters`` (``resume: true``): the supervisor
+restarts them with it when they die mid-run, so the recorder continues its recording with a new
+file and the estimator takes its accepted dwells back from its journal (docs/reliability.md).
+
 Pure: no rclpy. Executables and shared files are found by lookup functions (the ament index at
 run time).
 """
@@ -33,6 +37,8 @@ DRIVER_CONFIGS = {'turntable': ('bacal_turntable', 'turntable.yaml'),
                   'accel': ('bacal_accel', 'accel.yaml')}
 #: The virtual stand's stand parameter file, in bacal_bringup's ``config/``.
 VIRTUAL_STAND_FILE = 'virtual_stand.yaml'
+#: What the recorder and the estimator are restarted with when they die during a run.
+RESUME = {'resume': True}
 #: Wall seconds the activator waits for each step (nodes up, subscriptions, transitions).
 ACTIVATION_TIMEOUT_S = 60.0
 
@@ -50,11 +56,16 @@ class NodeCommand:
     stop_rank: int = STOP_FIRST
     node_name: str = ''
     lifecycle: bool = False
+    restart_parameters: dict[str, Any] | None = None
 
-    def argv(self, lookup: Callable[[str, str], Path]) -> list[str]:
-        """Return the command line, with the executable found by ``lookup(pkg, exe)``."""
+    def argv(self, lookup: Callable[[str, str], Path], restart: bool = False) -> list[str]:
+        """Return the command line, with the executable found by ``lookup(pkg, exe)``.
+
+        ``restart``: the command that restarts the process (its ``restart_parameters`` added).
+        """
         args = [str(lookup(self.package, self.executable)), *self.extra_args]
-        ros = [f'{k}:={ros_value(v)}' for k, v in self.parameters.items()]
+        parameters = {**self.parameters, **((self.restart_parameters or {}) if restart else {})}
+        ros = [f'{k}:={ros_value(v)}' for k, v in parameters.items()]
         if ros or self.params_files:
             args.append('--ros-args')
             for path in self.params_files:
@@ -137,7 +148,8 @@ def stand_graph(params_file: Path, output_dir: Path, turntable_port: str | None,
         NodeCommand('recorder', 'bacal_recording', 'recorder', params_files=files,
                     parameters={**common, 'output_dir': str(Path(output_dir) / 'recording'),
                                 'stand_params_file': str(Path(params_file).resolve())},
-                    stop_rank=STOP_LAST, node_name='bacal_recorder'),
+                    stop_rank=STOP_LAST, node_name='bacal_recorder',
+                    restart_parameters=RESUME),
         # the long-lived owner of /bacal/run/face: operators and set_face set its parameter
         NodeCommand('face', 'bacal_bringup', 'face', parameters=common,
                     node_name=topics.FACE_OWNER.lstrip('/')),
@@ -152,7 +164,7 @@ def stand_graph(params_file: Path, output_dir: Path, turntable_port: str | None,
         NodeCommand('estimator', 'bacal_estimator', 'estimator', params_files=files,
                     parameters={**common, 'output_dir': str(output_dir),
                                 **(estimator_parameters or {})},
-                    node_name='bacal_estimator'),
+                    node_name='bacal_estimator', restart_parameters=RESUME),
         # the stand in 3D from the table angle and the face (it only listens)
         NodeCommand('stand_view', 'bacal_bringup', 'stand_view',
                     parameters={**common, 'stand_params_files': [str(p) for p in files]},

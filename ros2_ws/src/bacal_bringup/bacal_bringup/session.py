@@ -147,7 +147,10 @@ class RunSession:
     def start(self, command: NodeCommand) -> None:
         """Start one process of the graph."""
         try:
-            self.supervisor.start(command.name, command.argv(self.lookup), command.stop_rank)
+            again = (command.argv(self.lookup, restart=True)
+                     if command.restart_parameters is not None else None)
+            self.supervisor.start(command.name, command.argv(self.lookup), command.stop_rank,
+                                  restart_argv=again)
         except (HostError, SupervisorError) as exc:
             raise SessionError(str(exc)) from None
         if command.node_name:
@@ -172,13 +175,28 @@ class RunSession:
                 return
 
     def check_children(self) -> None:
-        """Raise SessionError naming a child that exited on its own, with its log's tail."""
-        dead = self.supervisor.exited()
-        if dead:
-            child = dead[0]
+        """Restart a restartable child that died; raise SessionError naming any other.
+
+        The recorder and the estimator are restarted (`graph.RESUME`) up to the supervisor's
+        ``max_restarts`` each, with one message naming the status and the log; any other
+        child that exits on its own, or one restarted too often, ends the run with its log's
+        tail.
+        """
+        for child in self.supervisor.exited():
             lines = [ln.strip() for ln in self.supervisor.log_tail(child.name, 40).splitlines()
                      if ln.strip()]
             last = f': {lines[-1]}' if lines else ''
+            if child.restartable:
+                code = child.returncode
+                try:
+                    self.supervisor.restart(child)
+                except SupervisorError as exc:
+                    raise SessionError(f'{child.name} exited with status {code}{last}; '
+                                       f'{exc}; every other process was stopped') from None
+                self.view.message(f'warning: {child.name} exited with status {code}; '
+                                  f'restarted ({child.restarts} of {child.max_restarts}, see '
+                                  f'{child.log_path})')
+                continue
             raise SessionError(f'{child.name} exited with status {child.returncode}{last} '
                                f'(see {child.log_path}); every other process was stopped')
 

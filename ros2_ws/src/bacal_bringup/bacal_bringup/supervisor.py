@@ -8,11 +8,15 @@ files). A child whose supervisor dies, even by SIGKILL, gets SIGINT from the ker
 PR_SET_PDEATHSIG), so nothing is left running. Stragglers get SIGKILL. Each child's output
 goes to ``<log_dir>/<name>.log``.
 
+A child started with a ``restart_argv`` (the recorder and the estimator: they pick up their
+unfinished recording and their dwell journal) is started again with it by `restart` when it
+exits on its own, at most ``max_restarts`` times; the others end the run when they die.
+
 Pure: no rclpy; times are monotonic wall-clock seconds.
 """
 
 import ctypes
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 import os
 from pathlib import Path
 import signal
@@ -49,6 +53,15 @@ class Child:
     log_path: Path
     log: IO[bytes]
     stopping: bool = False
+    restart_argv: list[str] | None = None
+    max_restarts: int = 0
+    restarts: int = 0
+    exit_codes: list[int] = field(default_factory=list)
+
+    @property
+    def restartable(self) -> bool:
+        """Tell whether `Supervisor.restart` may start this child again."""
+        return self.restart_argv is not None and self.restarts < self.max_restarts
 
     @property
     def returncode(self) -> int | None:
@@ -73,22 +86,59 @@ class Supervisor:
         self.env = dict(env)
         self.children: list[Child] = []
 
-    def start(self, name: str, argv: list[str], stop_rank: int = 0) -> Child:
-        """Start ``argv`` as child ``name`` in its own session; output to ``<name>.log``."""
+    def start(self, name: str, argv: list[str], stop_rank: int = 0,
+              restart_argv: list[str] | None = None, max_restarts: int = 3) -> Child:
+        """Start ``argv`` as child ``name`` in its own session; output to ``<name>.log``.
+
+        ``restart_argv``: the command `restart` starts when the child dies (None: never).
+        """
         if any(c.name == name for c in self.children):
             raise SupervisorError(f'a child named {name!r} is already running')
         log_path = self.log_dir / f'{name}.log'
         log = open(log_path, 'ab')
         try:
-            proc = subprocess.Popen(argv, env=self.env, stdin=subprocess.DEVNULL, stdout=log,
+            proc = self._popen(name, argv, log)
+        except SupervisorError:
+            log.close()
+            raise
+        child = Child(name, list(argv), stop_rank, proc, log_path, log,
+                      restart_argv=None if restart_argv is None else list(restart_argv),
+                      max_restarts=max_restarts if restart_argv is not None else 0)
+        self.children.append(child)
+        return child
+
+    def _popen(self, name: str, argv: list[str], log: IO[bytes]) -> subprocess.Popen:
+        try:
+            return subprocess.Popen(argv, env=self.env, stdin=subprocess.DEVNULL, stdout=log,
                                     stderr=subprocess.STDOUT, start_new_session=True,
                                     preexec_fn=_interrupt_when_orphaned)
         except OSError as exc:
-            log.close()
             raise SupervisorError(f'cannot start {name} ({argv[0]}): {exc.strerror}') from exc
-        child = Child(name, list(argv), stop_rank, proc, log_path, log)
-        self.children.append(child)
-        return child
+
+    def restart(self, child: Child) -> None:
+        """Start a child that exited on its own again, with its ``restart_argv``.
+
+        Raises
+        ------
+        SupervisorError
+            When the child may not be restarted (no ``restart_argv``, ``max_restarts`` used up)
+            or cannot be started.
+        """
+        code = child.returncode
+        if code is None:
+            raise SupervisorError(f'{child.name} is still running')
+        if not child.restartable or child.restart_argv is None:
+            raise SupervisorError(f'{child.name} may not be restarted (restarted '
+                                  f'{child.restarts} of {child.max_restarts} times)')
+        # its process group may hold a forked straggler of the dead leader
+        self._signal(child, signal.SIGKILL)
+        child.exit_codes.append(code)
+        child.log.write(f'--- {child.name} exited with status {code}; restarted by the '
+                        f'supervisor ({child.restarts + 1} of {child.max_restarts}) ---\n'
+                        .encode())
+        child.log.flush()
+        child.process = self._popen(child.name, child.restart_argv, child.log)
+        child.restarts += 1
 
     def get(self, name: str) -> Child:
         """Return the child called ``name``."""

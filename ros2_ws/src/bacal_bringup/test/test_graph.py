@@ -35,6 +35,15 @@ def test_command_lines_are_those_ros2_run_would_get():
                                           '-p', 'use_sim_time:=false']
 
 
+def test_only_the_recorder_and_the_estimator_are_restarted_and_they_resume():
+    nodes = stand_graph(Path('/s.yaml'), Path('/run'), '/dev/ttyA', '/dev/ttyB', True)
+    restarted = {n.name: n for n in nodes if n.restart_parameters is not None}
+    assert sorted(restarted) == ['estimator', 'recorder']
+    for node in restarted.values():
+        first, again = node.argv(lookup), node.argv(lookup, restart=True)
+        assert again == [*first, '-p', 'resume:=true']
+
+
 def test_parameter_values_use_yaml_syntax():
     assert ros_value([0.1, -0.2]) == '[0.1, -0.2]'
     assert ros_value('socket://host:5000') == "'socket://host:5000'"

@@ -36,6 +36,27 @@ def test_a_dying_child_ends_the_run_with_its_last_log_line(tmp_path, monkeypatch
     assert survivor_child.returncode is not None, 'the other child was left running'
 
 
+def test_a_restartable_child_is_restarted_with_its_restart_command(tmp_path, monkeypatch,
+                                                                   ros_env):
+    monkeypatch.setenv('ROS_DOMAIN_ID', ros_env['ROS_DOMAIN_ID'])
+    script = tmp_path / 'recorder.py'
+    script.write_text('import sys, time\nprint(sys.argv[1:], flush=True)\n'
+                      'if "--restarted" not in sys.argv:\n    sys.exit(-9 % 256)\n'
+                      'time.sleep(60)\n')
+    out = tmp_path / 'run'
+    stream = io.StringIO()
+    with RunSession(out, ProgressView(stream, tty=False),
+                    lookup=lambda package, exe: script) as session:
+        session.start(NodeCommand('recorder', 'pkg', 'recorder', restart_parameters={}))
+        child = session.supervisor.get('recorder')
+        session.spin(3.0)
+        assert child.returncode is None and child.restarts == 1
+    assert stream.getvalue().splitlines()[0] == (
+        f'warning: recorder exited with status 247; restarted (1 of 3, see '
+        f'{out / "logs" / "recorder.log"})')
+    assert "['--restarted']" in (out / 'logs' / 'recorder.log').read_text()
+
+
 def test_outputs_are_listed_one_aligned_line_each(tmp_path, monkeypatch, ros_env):
     monkeypatch.setenv('ROS_DOMAIN_ID', ros_env['ROS_DOMAIN_ID'])
     out = tmp_path / 'run'
@@ -54,6 +75,8 @@ def python_scripts(monkeypatch):
     """Run the stand-in scripts with this interpreter (they are not executable files)."""
     import bacal_bringup.graph as graph
 
-    def argv(self, lookup):
-        return [sys.executable, str(lookup(self.package, self.executable)), *self.extra_args]
+    def argv(self, lookup, restart=False):
+        extra = ('--restarted',) if restart else ()
+        return [sys.executable, str(lookup(self.package, self.executable)), *self.extra_args,
+                *extra]
     monkeypatch.setattr(graph.NodeCommand, 'argv', argv)

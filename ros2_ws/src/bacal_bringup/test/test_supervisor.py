@@ -150,3 +150,40 @@ def test_children_are_interrupted_when_the_supervisor_is_killed(tmp_path):
         assert time.monotonic() < deadline, 'the orphan did not get SIGINT'
         time.sleep(0.02)
     assert record.read_text().startswith('orphan ')
+
+
+def test_restart_starts_the_restart_command_into_the_same_log_up_to_max_restarts(tmp_path):
+    sup = Supervisor(tmp_path, dict(os.environ))
+    die = [sys.executable, '-c', 'import sys; print("first", flush=True); sys.exit(9)']
+    again = [sys.executable, '-c', 'import sys; print("again", flush=True); sys.exit(4)']
+    child = sup.start('recorder', die, restart_argv=again, max_restarts=2)
+    for expected in (9, 4):
+        deadline = time.monotonic() + 10
+        while not sup.exited():
+            assert time.monotonic() < deadline
+            time.sleep(0.02)
+        assert child.returncode == expected
+        assert child.restartable
+        sup.restart(child)
+    deadline = time.monotonic() + 10
+    while not sup.exited():
+        assert time.monotonic() < deadline
+        time.sleep(0.02)
+    assert not child.restartable and child.exit_codes == [9, 4]
+    with pytest.raises(SupervisorError, match=r'recorder may not be restarted \(restarted 2 of '
+                       r'2 times\)'):
+        sup.restart(child)
+    log = (tmp_path / 'recorder.log').read_text().splitlines()
+    assert log == ['first', '--- recorder exited with status 9; restarted by the supervisor '
+                   '(1 of 2) ---', 'again', '--- recorder exited with status 4; restarted by '
+                   'the supervisor (2 of 2) ---', 'again']
+    sup.stop(timeout=2)
+
+
+def test_a_child_without_restart_command_is_not_restartable(tmp_path):
+    sup = Supervisor(tmp_path, dict(os.environ))
+    child = sup.start('accel', [sys.executable, '-c', 'raise SystemExit(3)'])
+    child.process.wait(10)
+    assert not child.restartable
+    with pytest.raises(SupervisorError, match='accel may not be restarted'):
+        sup.restart(child)

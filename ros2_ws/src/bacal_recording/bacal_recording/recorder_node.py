@@ -13,6 +13,11 @@ metadata.yaml version 9 and one MCAP file, with the stand parameters (never a pa
 (``bacal_core.recording.selection``). The open chunk is closed every ``flush_period_s`` of wall
 time, so a recorder killed hard loses at most that much; on SIGINT/SIGTERM the file is finished
 (summary, footer, metadata.yaml). A bad parameter ends the recorder with status 2 and one line.
+
+With ``resume`` (the supervisor sets it when it restarts a recorder that died) an unfinished
+``output_dir`` is continued with the next file of the split layout (``writer``): the latched
+topics come again from their publishers, what was published on the volatile ones while no
+recorder ran is lost (docs/reliability.md).
 """
 
 import datetime
@@ -67,6 +72,9 @@ PARAMETERS = (
                   'given to this node that launch_ros did not write, if any'),
     ParameterSpec('scenario', 'string', '', 'scenario of the run (name or YAML text) stored '
                   'in the recording; empty: none'),
+    ParameterSpec('resume', 'bool', False, 'continue an unfinished recording in output_dir '
+                  '(its recorder died) with a new file instead of refusing an existing '
+                  'directory'),
     ParameterSpec('stop_grace_s', 'double', 5.0, 'after SIGINT/SIGTERM, record on until no '
                   "other node publishes the drivers' or the estimator's topics, at most this "
                   'long, s (bacal_recording.linger)', 's', 0.0, 60.0),
@@ -145,9 +153,16 @@ class RecorderNode(Node):
         now = datetime.datetime.now().astimezone()
         custom = selection.run_metadata(settings['stand_params_file'], settings['scenario'],
                                         sys.argv, now)
-        return BagWriter(settings['output_dir'] or selection.default_output(now),
-                         chunk_size=settings['chunk_size_bytes'], custom_data=custom,
-                         library=f'bacal-recorder {custom["software_version"]}')
+        writer = BagWriter(settings['output_dir'] or selection.default_output(now),
+                           chunk_size=settings['chunk_size_bytes'], custom_data=custom,
+                           library=f'bacal-recorder {custom["software_version"]}',
+                           resume=settings['resume'])
+        if writer.earlier:
+            self.get_logger().warning(
+                f'continuing the unfinished recording {writer.directory} with '
+                f'{writer.file_name} after {len(writer.earlier)} file(s) holding '
+                f'{sum(f.message_count for f in writer.earlier)} messages')
+        return writer
 
     def _start_timers(self, discovery_period_s: float, flush_period_s: float) -> None:
         """Discovery, flush and diagnostics run on wall time (sim time may stand still)."""
