@@ -29,7 +29,7 @@ ALLOWED = {
 }
 #: Third-party top-level modules the pure library may use (what `pip install bacal_core` brings).
 CORE_THIRD_PARTY = {'numpy', 'scipy', 'filterpy', 'yaml', 'matplotlib', 'mcap', 'mcap_ros2',
-                    'zstandard'}
+                    'zstandard', 'rosbags'}
 #: Modules of the drivers that must stay pure (protocols, averaging): all but the nodes.
 DRIVER_PACKAGES = ('bacal_turntable', 'bacal_accel')
 ROS_MODULES = {'rclpy', 'rosidl_runtime_py', 'rosidl_parser', 'ament_index_python', 'launch',

@@ -14,6 +14,8 @@
   <!-- pip-only rosdep keys: filterpy; mcap-ros2-support, which brings mcap and zstandard -->
   <exec_depend>python3-filterpy-pip</exec_depend>
   <exec_depend>mcap-ros2-support</exec_depend>
+  <!-- recordings decode with rosbags' CDR deserializer -->
+  <exec_depend>python3-rosbags-pip</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
   <!-- the recordings of the tests are written and checked with the ROS serializer and rosbags -->

@@ -15,7 +15,7 @@ setup(
     ],
     python_requires='>=3.10',
     install_requires=['setuptools', 'numpy', 'scipy', 'filterpy', 'PyYAML', 'matplotlib', 'mcap',
-                      'mcap-ros2-support', 'zstandard'],
+                      'mcap-ros2-support', 'zstandard', 'rosbags'],
     zip_safe=True,
     maintainer='bacal developers',
     maintainer_email='bacal@example.org',

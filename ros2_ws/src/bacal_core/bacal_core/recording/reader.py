@@ -1,10 +1,11 @@
 """Read rosbag2 recordings (metadata.yaml + MCAP or sqlite3 storage, CDR messages) without ROS.
 
 Decoding uses the message definition stored in the recording itself (MCAP ``ros2msg`` schemas,
-sqlite3 ``message_definitions``; else the installed one, ``sqlite3_file``) with
-mcap-ros2-support, so a recording decodes without the ROS packages that produced it, whichever
-recorder wrote it (bacal's, ``ros2 bag record``, the ``rosbags`` writer). The replay, play and
-info tools build on this API::
+sqlite3 ``message_definitions``; else the installed one, ``sqlite3_file``) with the ``rosbags``
+CDR deserializer (its numeric arrays turned into lists, ``uint8``/``byte`` arrays into bytes, as
+``messages`` promises), so a recording decodes without the ROS packages that produced it,
+whichever recorder wrote it (bacal's, ``ros2 bag record``, the ``rosbags`` writer). Only the
+topics asked for are decoded. The replay, play and info tools build on this API::
 
     with Bag(path) as bag:                  # a rosbag2 directory, or a bare .mcap or .db3 file
         bag.path                            # Path given
@@ -38,21 +39,19 @@ why; the other topics decode. Errors are ``errors.BagError`` subclasses naming t
 problem.
 """
 
-import contextlib
 import heapq
-import io
 import logging
 from pathlib import Path
 from typing import Any, Callable, Iterable, Iterator
 
 from mcap.records import Schema
-from mcap_ros2.decoder import DecoderFactory
 
 from bacal_core.recording.errors import (BagDecodeError, BagFormatError, BagNotFoundError,
                                          PathLike)
 from bacal_core.recording.mcap_file import McapFile
 from bacal_core.recording.metadata import (BACAL_METADATA_RECORD, custom_data, METADATA_FILE,
                                            read_info, TopicInfo, topics_from_info)
+from bacal_core.recording.schema import ros_type_name
 from bacal_core.recording.sqlite3_file import Sqlite3File
 from bacal_core.recording.storage import (find_storage_files, RawMessage, storage_of,
                                           StorageFile, StoredMessage, SUFFIXES, TimeRange)
@@ -315,12 +314,79 @@ class Bag:
 
 
 def _parse(schema: Schema) -> Callable[[bytes], Any]:
-    """Return the CDR decoder of a ``ros2msg`` schema (the parser's own printout silenced)."""
-    with contextlib.redirect_stderr(io.StringIO()), contextlib.redirect_stdout(io.StringIO()):
-        decoder = DecoderFactory().decoder_for('cdr', schema)
-    if decoder is None:
-        raise ValueError('mcap-ros2-support offers no decoder for it')
-    return decoder
+    """Return the CDR decoder of a ``ros2msg`` schema (rosbags, a type store of its own).
+
+    Bytes after the message are ignored, as by the ROS deserializer: rclpy pads the end of a
+    message to eight bytes, which rosbags' own size check refuses.
+    """
+    from rosbags.typesys import get_typestore, get_types_from_msg, Stores
+    name = ros_type_name(schema.name)
+    store = get_typestore(Stores.EMPTY)
+    store.register(get_types_from_msg(bytes(schema.data).decode(), name))
+    msgdef = store.get_msgdef(name)
+    cls, little, big = msgdef.cls, msgdef.deserialize_cdr_le, msgdef.deserialize_cdr_be
+    plain = _plain_converter(name, store.fielddefs, {})
+
+    def decode(data: bytes) -> Any:
+        head = data[:2]
+        if head == b'\x00\x01':
+            msg = little(data[4:], 0, cls, store)[0]
+        elif head == b'\x00\x00':
+            msg = big(data[4:], 0, cls, store)[0]
+        else:
+            raise ValueError(f'CDR encapsulation {bytes(data[:4])!r} is not plain CDR')
+        return msg if plain is None else plain(msg)
+    return decode
+
+
+#: Element types whose arrays decode as ``bytes``; every other numeric array becomes a list.
+_BYTE_TYPES = ('uint8', 'byte', 'octet')
+
+
+def _plain_converter(name: str, fielddefs: dict[str, Any],
+                     cache: dict[str, Callable[[Any], Any] | None]
+                     ) -> Callable[[Any], Any] | None:
+    """Return what turns the numpy arrays of a decoded ``name`` into lists (None: it has none).
+
+    rosbags decodes numeric arrays as numpy arrays; the reader's messages carry lists (bytes
+    for ``uint8``), so a field compares and prints the same whatever decoded it.
+    """
+    from rosbags.typesys.base import Nodetype
+    if name in cache:
+        return cache[name]
+    cache[name] = None
+    steps: list[tuple[str, str, Callable[[Any], Any] | None]] = []
+    for field, (kind, detail) in fielddefs[name][1]:
+        if kind == Nodetype.NAME:
+            sub = _plain_converter(detail, fielddefs, cache)
+            if sub is not None:
+                steps.append((field, 'one', sub))
+        elif kind in (Nodetype.ARRAY, Nodetype.SEQUENCE):
+            (element_kind, element), _ = detail
+            if element_kind == Nodetype.BASE and element[0] not in ('string', 'wstring'):
+                steps.append((field, 'bytes' if element[0] in _BYTE_TYPES else 'list', None))
+            elif element_kind == Nodetype.NAME:
+                sub = _plain_converter(element, fielddefs, cache)
+                if sub is not None:
+                    steps.append((field, 'each', sub))
+    if not steps:
+        return None
+
+    def convert(msg: Any) -> Any:
+        for field, how, sub in steps:
+            value = getattr(msg, field)
+            if how == 'list':
+                setattr(msg, field, value.tolist())
+            elif how == 'bytes':
+                setattr(msg, field, value.tobytes())
+            elif how == 'one':
+                sub(value)  # type: ignore[misc]
+            else:
+                for item in value:
+                    sub(item)  # type: ignore[misc]
+        return msg
+    cache[name] = convert
+    return convert
 
 
 def read_messages(path: PathLike, topics: Iterable[str] | None = None

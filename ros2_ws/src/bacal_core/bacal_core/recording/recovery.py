@@ -18,7 +18,7 @@ from mcap.exceptions import McapError
 from mcap.opcode import Opcode
 from mcap.reader import make_reader
 from mcap.records import Channel, Chunk, Footer, Header, Message, Metadata, Schema
-from mcap.stream_reader import breakup_chunk
+from mcap.stream_reader import get_chunk_data_stream
 
 from bacal_core.recording.errors import BagFormatError, BagNotFoundError
 
@@ -101,13 +101,17 @@ def file_messages(scan: FileScan, wanted: set[str] | None,
                 records = [rec]
             else:
                 try:
-                    records = breakup_chunk(rec, validate_crc=True)
+                    taken = _chunk_messages(scan, rec, wanted, count_only, unknown)
                 except Exception as exc:  # noqa: B902 - zstd, lz4 and CRC errors share no base
                     scan.warnings.append(
                         f'{scan.path}: skipped a corrupt chunk ({type(exc).__name__}: {exc}); '
                         f'its messages between log times {rec.message_start_time} and '
                         f'{rec.message_end_time} ns are lost')
                     continue
+                for r in taken:
+                    heapq.heappush(heap, (r.log_time, seq, r))
+                    seq += 1
+                continue
         for r in records:
             if isinstance(r, Schema):
                 scan.schemas[r.id] = r
@@ -132,6 +136,76 @@ def file_messages(scan: FileScan, wanted: set[str] | None,
     for cid, n in sorted(unknown.items()):
         scan.warnings.append(f'{scan.path}: skipped {n} messages of channel id {cid}, whose '
                              'channel record is lost')
+
+
+def _chunk_messages(scan: FileScan, chunk: Chunk, wanted: set[str] | None, count_only: bool,
+                    unknown: dict[int, int]) -> list[Message]:
+    """Read one chunk into ``scan`` (schemas, channels, counts, times); return its wanted messages.
+
+    The same records as ``breakup_chunk`` with its CRC check, but a message of a topic not
+    wanted is only counted, never built; nothing reaches ``scan`` unless the whole chunk reads.
+    """
+    stream, size = get_chunk_data_stream(chunk, validate_crc=True)
+    data = stream.read(size)
+    channels: dict[int, Channel] = {}
+    schemas: dict[int, Schema] = {}
+    counts: dict[int, int] = {}
+    missing: dict[int, int] = {}
+    take: dict[int, bool] = {}
+    out: list[Message] = []
+    first = last = None
+    offset = 0
+    unpack_record, unpack_message = _RECORD.unpack_from, _MESSAGE.unpack_from
+    while offset < size:
+        opcode, length = unpack_record(data, offset)
+        body = offset + 9
+        offset = body + length
+        if offset > size:
+            raise McapError(f'chunk record (opcode 0x{opcode:02x}) runs past the chunk end')
+        if opcode == Opcode.MESSAGE:
+            if length < _MESSAGE.size:
+                raise McapError(f'message record of {length} bytes, shorter than its header')
+            channel_id, sequence, log_time, publish_time = unpack_message(data, body)
+            wanted_here = take.get(channel_id)
+            if wanted_here is None:
+                channel = channels.get(channel_id) or scan.channels.get(channel_id)
+                if channel is None:
+                    missing[channel_id] = missing.get(channel_id, 0) + 1
+                    continue
+                wanted_here = take[channel_id] = not count_only and (
+                    wanted is None or channel.topic in wanted)
+            counts[channel_id] = counts.get(channel_id, 0) + 1
+            if first is None or log_time < first:
+                first = log_time
+            if last is None or log_time > last:
+                last = log_time
+            if wanted_here:
+                out.append(Message(channel_id=channel_id, sequence=sequence, log_time=log_time,
+                                   publish_time=publish_time, data=data[body + 22:offset]))
+        elif opcode in (Opcode.SCHEMA, Opcode.CHANNEL):
+            record = ReadDataStream(io.BytesIO(data[body:offset]))
+            if opcode == Opcode.SCHEMA:
+                schema = Schema.read(record)
+                schemas[schema.id] = schema
+            else:
+                channel = Channel.read(record)
+                channels[channel.id] = channel
+                take.pop(channel.id, None)
+    scan.schemas.update(schemas)
+    scan.channels.update(channels)
+    for channel_id, n in counts.items():
+        scan.counts[channel_id] = scan.counts.get(channel_id, 0) + n
+    for channel_id, n in missing.items():
+        unknown[channel_id] = unknown.get(channel_id, 0) + n
+    if first is not None and (scan.first_ns is None or first < scan.first_ns):
+        scan.first_ns = first
+    if last is not None and (scan.last_ns is None or last > scan.last_ns):
+        scan.last_ns = last
+    return out
+
+
+_RECORD = struct.Struct('<BQ')
+_MESSAGE = struct.Struct('<HIQQ')
 
 
 def _load_summary(scan: FileScan) -> None:
