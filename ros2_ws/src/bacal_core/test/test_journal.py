@@ -32,8 +32,8 @@ def slow_run(seed: int) -> Streams:
 
 
 @pytest.mark.parametrize('killed_after', [2, 7])
-def test_a_restored_run_keeps_every_closed_dwell_and_loses_only_the_open_one(tmp_path,
-                                                                            killed_after):
+def test_a_restored_run_keeps_every_closed_dwell_and_loses_only_the_open_one(
+        tmp_path, killed_after):
     events = slow_run(seed=8).events()
     whole = RunLogic(SETTINGS, SMALL_PLAN)
     feed(whole, events)
@@ -77,14 +77,14 @@ def test_a_complete_restored_plan_raises_no_second_plan_complete(tmp_path):
 def test_a_journal_of_other_settings_or_a_broken_one_is_refused_by_name(tmp_path):
     path = tmp_path / 'run_journal.yaml'
     write_journal(path, Journal(RUN))
-    with pytest.raises(JournalError, match=r"written with dwell_s=20.0, now dwell_s=30.0; a "
+    with pytest.raises(JournalError, match=r'written with dwell_s=20.0, now dwell_s=30.0; a '
                        'journal resumes only the run it was written for'):
         read_journal(path, {**RUN, 'dwell_s': 30.0})
     path.write_text('format: other\n')
     with pytest.raises(JournalError, match='not a run journal'):
         read_journal(path, RUN)
-    path.write_text("format: bacal-run-journal/1\nsettings: {plan: thesis, dwell_s: 20.0, "
-                    "settle_s: 5.0}\nrecords: [{index: 0}]\n")
+    path.write_text('format: bacal-run-journal/1\nsettings: {plan: thesis, dwell_s: 20.0, '
+                    'settle_s: 5.0}\nrecords: [{index: 0}]\n')
     with pytest.raises(JournalError, match='dwell record: missing face'):
         read_journal(path, RUN)
     with pytest.raises(JournalError, match='cannot read'):
