@@ -15,6 +15,9 @@ from bacal_core.model import generalized_coefficients, Parameters, predict, Stan
 from bacal_core.parameters import (DRIFT_NAMES, INDEX, jump_names, N_PARAMETERS,
                                    PARAMETER_NAMES)
 from bacal_core.run.dwell import Dwell, RunData
+from bacal_core.run.plan import Plan
+from bacal_core.uncertainty.covariance import NoiseModel
+from bacal_core.uncertainty.design import predict_plan_accuracy, Timing
 from bacal_core.units import ARCSEC, G0, UG
 
 LOW = np.arange(-45.0, 45.0 + 1e-9, 15.0)
@@ -42,10 +45,13 @@ def simulate(truth, stand, seed, plan=THESIS_PLAN, sigma_ug=1.0, sigma_phi_arcse
     cov = np.eye(3) * (sigma_ug * UG * G0) ** 2
     dwells, t = [], 0.0
     for face in faces:
-        for phi in plan:
-            true_phi = phi + rng.normal() * sigma_phi_arcsec * ARCSEC
+        # per dwell: the angle noise, then the output noise (one stream, in dwell order)
+        draws = [(rng.normal(), rng.normal(size=3)) for _ in plan]
+        true_phi = np.asarray(plan) + np.array([d[0] for d in draws]) * sigma_phi_arcsec * ARCSEC
+        clean = predict(true_phi, face, truth, stand)
+        for phi, y0, (_, noise) in zip(plan, clean, draws):
             t_mid = t + SETTLE_S + DWELL_S / 2
-            y = predict([true_phi], face, truth, stand)[0] + rng.normal(size=3) * sigma_ug * UG
+            y = y0 + noise * sigma_ug * UG
             y = y + np.asarray(drift_ug_per_h) * UG * t_mid / 3600.0
             if face == 2:
                 y = y + np.asarray(jump_ug) * UG
@@ -220,9 +226,11 @@ def test_two_step_equals_lm(method_vectors, seed, options):
     assert two.converged and lm.converged
     assert two.names == lm.names
     free = two.free
-    np.testing.assert_array_less(np.abs(two.value - lm.value)[free] / two.sigma[free], 1e-3)
-    np.testing.assert_allclose(two.sigma, lm.sigma, rtol=1e-6)
-    assert two.chi2 == pytest.approx(lm.chi2, rel=1e-6)
+    # observed: max |two-step - LM| / sigma 2.2e-5 (seeds 21, 24: the unmodelled drift), 1e-6
+    # and 2e-9 (seeds 22, 23); sigma within 1.6e-9, chi2 within 6e-11 (docs/method.md §4.7)
+    np.testing.assert_array_less(np.abs(two.value - lm.value)[free] / two.sigma[free], 1e-4)
+    np.testing.assert_allclose(two.sigma, lm.sigma, rtol=1e-8)
+    assert two.chi2 == pytest.approx(lm.chi2, rel=1e-9)
 
 
 def test_filterpy_and_information_steps_give_the_same_estimate(method_vectors):
@@ -251,12 +259,14 @@ def test_delta_mistold_moves_scale_factors_and_azimuth_only(method_vectors):
     moved = noise_free(method_vectors, stand, told)
     d = dict(zip(PARAMETER_NAMES, moved.value - base.value))
     k = 0.5 * ARCSEC / 1e-6
-    assert d['m_x'] == pytest.approx(-k, rel=2e-3)
-    assert d['m_y'] == pytest.approx(+k, rel=2e-3)
-    assert d['m_x'] == pytest.approx(-2.42, abs=0.01)
-    assert d['e_z'] == pytest.approx(0.5, rel=2e-3)
+    # observed at the vectors' block: m_x, m_y within 3.3e-5 relative, e_z within 1.9e-4,
+    # every other parameter within 1.8e-3 (second order in the block's raw errors)
+    assert d['m_x'] == pytest.approx(-k, rel=2e-4)
+    assert d['m_y'] == pytest.approx(+k, rel=2e-4)
+    assert d['m_x'] == pytest.approx(-2.42, abs=0.005)
+    assert d['e_z'] == pytest.approx(0.5, rel=1e-3)
     others = [n for n in PARAMETER_NAMES if n not in ('m_x', 'm_y', 'e_z')]
-    assert max(abs(d[n]) for n in others) < 0.01
+    assert max(abs(d[n]) for n in others) < 5e-3
 
 
 def test_lambda_injected_alone_moves_only_mounting_angles(method_vectors):
@@ -266,16 +276,27 @@ def test_lambda_injected_alone_moves_only_mounting_angles(method_vectors):
     moved = noise_free(method_vectors, tilted, stand)
     d = dict(zip(PARAMETER_NAMES, moved.value - base.value))
     mounting = ('e_x', 'e_y', 'e_z', 'beta_x', 'beta_y')
-    assert max(abs(d[n]) for n in PARAMETER_NAMES if n not in mounting) < 1e-3
+    # observed: 8.9e-5 at most on the intrinsic parameters and chi
+    assert max(abs(d[n]) for n in PARAMETER_NAMES if n not in mounting) < 5e-4
     # the estimator absorbs the untold lambda_1 as a rotation about the axis, (c, -s, 0) in F1:
-    # section 3.2's de_x/dlambda_1 = -0.707 for a told lambda, here the told error is -lambda
-    s = math.sqrt(0.5)
-    assert d['e_x'] == pytest.approx(+s * 1.0, abs=0.01)
-    assert d['e_y'] == pytest.approx(-s * 1.0, abs=0.01)
-    assert math.hypot(d['beta_x'], d['beta_y']) > 0.5
+    # section 3.2's de_x/dlambda_1 = -0.707 for a told lambda, here the told error is -lambda.
+    # Face 2 turns about its own axis direction (c, s, 0) in F2 by lambda_2, and beta is face 2
+    # against face 1: d beta = lambda_2 (c, s) - d e_xy. Observed within 7e-4 of first order.
+    s = c = math.sqrt(0.5)
+    l1, l2 = 1.0, -0.7
+    assert d['e_x'] == pytest.approx(+c * l1, abs=2e-3)
+    assert d['e_y'] == pytest.approx(-s * l1, abs=2e-3)
+    assert d['e_z'] == pytest.approx(0.0, abs=5e-4)
+    assert d['beta_x'] == pytest.approx(c * l2 - c * l1, abs=2e-3)
+    assert d['beta_y'] == pytest.approx(s * l2 + s * l1, abs=2e-3)
 
 
-def drift_batch(v, drift_option, runs=24):
+#: Seeded runs of the drift test: a standard deviation of this many standard normals has a
+#: standard error of 1 / sqrt(2 * DRIFT_RUNS) = 0.071.
+DRIFT_RUNS = 100
+
+
+def drift_batch(v, drift_option, runs=DRIFT_RUNS):
     stand = vector_stand(v)
     truth = vector_truth(v)
     rate = np.array([3.0, -2.0, 5.0])
@@ -295,11 +316,22 @@ def test_drift_option_recovers_drift_and_keeps_biases_unbiased(method_vectors):
     est, z = drift_batch(method_vectors, True)
     assert est.names[24:] == list(DRIFT_NAMES)
     assert est.face_coefficients[1].shape == (18,)
-    # each estimate within 4.5 sigma; batch means within ~3 standard errors
+    n = len(z)
+    # each of the 27 x DRIFT_RUNS errors within 4.5 sigma (observed 3.0); per parameter the
+    # batch mean within 3.5 standard errors (observed 2.5) and the spread within 3.5 standard
+    # errors of 1 (observed 0.88-1.08 over the 27 parameters)
     assert np.max(np.abs(z)) < 4.5
-    assert np.all(np.abs(z.mean(axis=0)) < 3.0 / math.sqrt(len(z)) * 1.2)
-    assert np.all((z.std(axis=0) > 0.55) & (z.std(axis=0) < 1.5))
-    assert np.all(est.sigma[24:] < 0.3)  # ug/h on the time-symmetric schedule
+    assert np.all(np.abs(z.mean(axis=0)) < 3.5 / math.sqrt(n))
+    spread = z.std(axis=0, ddof=1)
+    assert np.all(np.abs(spread - 1.0) < 3.5 / math.sqrt(2 * n)), spread
+    # the drift sigma is the design tool's for this schedule (observed within 4e-5 relative);
+    # docs/method.md §3.2: about 0.1-0.25 ug/h at sigma_a = 1 ug
+    acc = predict_plan_accuracy(Plan.build('time_symmetric'), DWELL_S, NoiseModel(sigma_ug=1.0),
+                                0.2, stand=vector_stand(method_vectors), drift=True,
+                                timing=Timing(SETTLE_S, REMOUNT_S))
+    cov = acc.covariance
+    predicted = [cov.sigma_noise[cov.names.index(name)] for name in DRIFT_NAMES]
+    np.testing.assert_allclose(est.sigma[24:], predicted, rtol=1e-3)
 
 
 def test_unmodelled_drift_biases_the_biases(method_vectors):
@@ -365,8 +397,9 @@ def test_error_nan_option(good_run):
 def test_error_singular_design_gamma_zero(method_vectors):
     stand = Stand(gamma=0.0, delta=0.0, g_ratio=method_vectors['G_local_over_g0'])
     run = simulate(vector_truth(method_vectors), stand, 42)
-    # From nominal: the polar initializer already fails on the singular gain matrix.
-    with pytest.raises(EstimationError, match=r'singular design: rank 1[0-9] of 24 unknowns; the '
+    # From nominal: the polar initializer already fails on the singular gain matrix. At the
+    # nominal start the rank is the structural 15 of docs/method.md §1.5.
+    with pytest.raises(EstimationError, match=r'singular design: rank 15 of 24 unknowns; the '
                        r'data carry no information on m_x, k_x, k_xy, k_xz, k_yx, k_zx'):
         estimate(run, EstimatorOptions(initializer='nominal'))
 
