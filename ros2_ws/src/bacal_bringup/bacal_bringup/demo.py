@@ -121,7 +121,7 @@ def main(argv: list[str] | None = None) -> int:
         return run_demo(args)
     except SessionError as exc:
         print(f'demo: {exc}', file=sys.stderr)
-        return 1
+        return exc.exit_code
     except (KeyboardInterrupt, ExternalShutdownException):
         where = '' if args.output is None else f' in {args.output / "recording"}'
         print(f'demo: interrupted; every process stopped, the recording is kept{where}',

@@ -229,7 +229,7 @@ def main(argv: list[str] | None = None) -> int:
         return run(args)
     except SessionError as exc:
         print(f'run: {exc}', file=sys.stderr)
-        return 1
+        return exc.exit_code
     except (KeyboardInterrupt, ExternalShutdownException, EOFError):
         print('run: interrupted; every process stopped, the recording is kept', file=sys.stderr)
         return 130

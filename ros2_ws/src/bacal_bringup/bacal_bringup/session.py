@@ -25,6 +25,7 @@ from bacal_bringup.graph import driver_configs, NodeCommand
 from bacal_bringup.progress import ProgressView
 from bacal_bringup.supervisor import choose_domain_id, Supervisor, SupervisorError
 from bacal_core.files.truth import read_truth, TruthError
+from bacal_core.recording.writer import DISK_FULL_EXIT
 from bacal_core.report.content import from_calibration, load_calibration, ReportError
 from bacal_core.report.render import write_report
 from bacal_core.report.sections import summary_line
@@ -37,7 +38,15 @@ from bacal_ros.qos import LATCHED
 
 
 class SessionError(RuntimeError):
-    """The run cannot go on; the message says what failed and where its log is."""
+    """The run cannot go on; the message says what failed and where its log is.
+
+    ``exit_code`` is the front door's status for it: 1, or `DISK_FULL_EXIT` when the recorder
+    stopped because its disk is full.
+    """
+
+    def __init__(self, message: str, exit_code: int = 1) -> None:
+        super().__init__(message)
+        self.exit_code = exit_code
 
 
 class Interrupt(StopRequest):
@@ -186,6 +195,10 @@ class RunSession:
             lines = [ln.strip() for ln in self.supervisor.log_tail(child.name, 40).splitlines()
                      if ln.strip()]
             last = f': {lines[-1]}' if lines else ''
+            if child.returncode == DISK_FULL_EXIT:
+                raise SessionError(f'{lines[-1] if lines else child.name + " failed"}; the run '
+                                   'is stopped, everything recorded until then is kept (see '
+                                   f'{child.log_path})', exit_code=DISK_FULL_EXIT)
             if child.restartable:
                 code = child.returncode
                 try:

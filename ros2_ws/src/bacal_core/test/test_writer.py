@@ -17,7 +17,7 @@ import yaml
 from bacal_core.recording.errors import BagError
 from bacal_core.recording.reader import Bag
 from bacal_core.recording.schema import type_description_hash
-from bacal_core.recording.writer import BagWriter
+from bacal_core.recording.writer import BagWriteError, BagWriter
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bag_checks import LATCHED, TYPESTORE, write_recording  # noqa: E402, I100
@@ -169,3 +169,35 @@ def test_resume_refuses_a_folder_that_is_not_the_recordings(tmp_path):
     (tmp_path / 'rec' / 'notes.txt').write_text('x')
     with pytest.raises(BagError, match=r'notes.txt: is not a file of the recording'):
         BagWriter(tmp_path / 'rec', resume=True)
+
+
+def test_a_full_file_system_fails_the_writer_naming_the_file_and_the_space(tmp_path):
+    import resource
+    import signal
+
+    directory = tmp_path / 'rec'
+    writer = BagWriter(directory, chunk_size=1024)
+    writer.add_topic('/bacal/run/face', 'std_msgs/msg/UInt8', [LATCHED])
+    for i in range(20):
+        writer.write('/bacal/run/face', 1000 + i, serialize_message(UInt8(data=1)))
+    writer.flush()
+    kept = (directory / 'rec_0.mcap').stat().st_size
+    previous = resource.getrlimit(resource.RLIMIT_FSIZE)
+    handler = signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+    resource.setrlimit(resource.RLIMIT_FSIZE, (kept + 100, previous[1]))
+    try:
+        with pytest.raises(BagWriteError, match=r'rec_0.mcap: no room left \(File too large; '
+                           r'\d+ bytes free on its file system\); the recording is kept up to '
+                           'its last flushed chunk'):
+            for i in range(2000):
+                writer.write('/bacal/run/face', 2000 + i, serialize_message(UInt8(data=2)))
+        with pytest.raises(BagWriteError):
+            writer.flush()
+        writer.close()
+    finally:
+        resource.setrlimit(resource.RLIMIT_FSIZE, previous)
+        signal.signal(signal.SIGXFSZ, handler)
+    assert writer.failed is not None and not (directory / 'metadata.yaml').exists()
+    with Bag(directory) as bag:
+        faces = [m.data for _, _, m in bag.messages()]
+    assert faces[:20] == [1] * 20 and set(faces[20:]) <= {2}

@@ -18,6 +18,11 @@ With ``resume`` (the supervisor sets it when it restarts a recorder that died) a
 ``output_dir`` is continued with the next file of the split layout (``writer``): the latched
 topics come again from their publishers, what was published on the volatile ones while no
 recorder ran is lost (docs/reliability.md).
+
+A write the file system refuses (disk full, quota, file size limit) ends the recorder with
+status 6 (`writer.DISK_FULL_EXIT`) and one line naming the file and the space left; what was
+flushed before stays readable. The supervisor does not restart it: ``demo`` and ``run`` stop
+the run with the same status and line.
 """
 
 import datetime
@@ -35,7 +40,7 @@ from rclpy.qos import (DurabilityPolicy, HistoryPolicy, LivelinessPolicy, qos_pr
 
 from bacal_core.recording import selection
 from bacal_core.recording.errors import BagError
-from bacal_core.recording.writer import BagWriter
+from bacal_core.recording.writer import BagWriteError, BagWriter, DISK_FULL_EXIT
 from bacal_core.run import topics
 from bacal_core.spec import ParameterSpec
 from bacal_recording.linger import linger
@@ -251,17 +256,36 @@ class RecorderNode(Node):
                     f'no /clock yet: dropped {self.dropped_pending} messages beyond '
                     f'{MAX_PENDING} held', throttle_duration_sec=5.0)
             return
-        if self.pending:
-            for held_topic, held in self.pending:
-                self.writer.write(held_topic, now, held)
-            self.pending.clear()
-        self.writer.write(topic, now, data)
+        if self.writer.failed is not None:
+            return
+        try:
+            if self.pending:
+                for held_topic, held in self.pending:
+                    self.writer.write(held_topic, now, held)
+                self.pending.clear()
+            self.writer.write(topic, now, data)
+        except BagWriteError as exc:
+            self._failed(exc)
 
     def flush(self) -> None:
         """Close the open chunk (time-based flush)."""
-        if not self.closed:
-            self.writer.flush()
+        if not self.closed and self.writer.failed is None:
+            try:
+                self.writer.flush()
+            except BagWriteError as exc:
+                self._failed(exc)
+                return
             self.flushes += 1
+
+    def _failed(self, exc: BagWriteError) -> None:
+        self.get_logger().error(f'{exc}; the recorder stops')
+
+    def exit_status(self) -> int:
+        """Return 0, or `DISK_FULL_EXIT` with its one stderr line when a write was refused."""
+        if self.writer.failed is None:
+            return 0
+        print(f'recorder: {self.writer.failed}', file=sys.stderr, flush=True)
+        return DISK_FULL_EXIT
 
     def publish_diagnostics(self) -> None:
         if not rclpy.ok():
@@ -276,7 +300,8 @@ class RecorderNode(Node):
 
     def stop(self) -> None:
         """Record on until the data publishers have left (`linger`), then `close`."""
-        linger(self, self.stop_grace_s)
+        if self.writer.failed is None:
+            linger(self, self.stop_grace_s)
         self.close()
 
     def close(self) -> None:
@@ -284,11 +309,16 @@ class RecorderNode(Node):
         if self.closed:
             return
         self.closed = True
-        if self.pending:
-            for topic, data in self.pending:
-                self.writer.write(topic, 0, data)
+        if self.pending and self.writer.failed is None:
+            try:
+                for topic, data in self.pending:
+                    self.writer.write(topic, 0, data)
+            except BagWriteError as exc:
+                self._failed(exc)
             self.pending.clear()
         self.writer.close()
+        if self.writer.failed is not None:
+            return
         counts = ', '.join(f'{t.name}: {t.message_count}' for t in self.writer.topics.values())
         print(f'[{self.get_name()}] recording finished in {self.writer.directory}: '
               f'{self.writer.message_count} messages ({counts or "none"})', file=sys.stderr,
@@ -297,7 +327,9 @@ class RecorderNode(Node):
 
 def main(args: list[str] | None = None) -> int:
     return ros_main.run_node('recorder', RecorderNode, args, errors=(ValueError, BagError),
-                             close=RecorderNode.stop)
+                             close=RecorderNode.stop,
+                             done=lambda node: node.writer.failed is not None,
+                             status=RecorderNode.exit_status)
 
 
 if __name__ == '__main__':

@@ -16,12 +16,19 @@ Until ``close`` the directory holds no metadata.yaml, and what ``flush`` pushed 
 adds the next file of the split layout, ``<name>_<k+1>.mcap``, keeps the recording's
 ``custom_data`` (counting the restart in ``recorder_restarts``) and on ``close`` writes a
 metadata.yaml that covers every file, the earlier ones counted from what they hold.
+
+A write the file system refuses (disk full, quota, file size limit) raises `BagWriteError`
+naming the file and the space left; the writer is then ``failed``: it writes nothing more, and
+what it flushed before stays readable (``recovery``). `DISK_FULL_EXIT` is the exit status of
+the recorder and of ``demo``/``run`` for it.
 """
 
 from dataclasses import dataclass
+import errno
 from pathlib import Path
+import shutil
 import time
-from typing import Iterable
+from typing import Callable, Iterable
 
 from mcap.writer import CompressionType, Writer
 
@@ -31,6 +38,33 @@ from bacal_core.recording.metadata import (BACAL_METADATA_RECORD, bagfile_inform
                                            METADATA_FILE, qos_yaml, ROS_DISTRO, to_yaml,
                                            TopicInfo, write_info)
 from bacal_core.recording.schema import message_definition, split_type, type_description_hash
+
+
+#: Exit status of the recorder, ``demo`` and ``run`` when the recording's disk is full.
+DISK_FULL_EXIT = 6
+#: The errors of a file system that has no room for what is written.
+NO_ROOM = (errno.ENOSPC, errno.EDQUOT, errno.EFBIG)
+
+
+class BagWriteError(BagError):
+    """The file system refused a write; the message names the file and the space left."""
+
+
+def free_bytes(path: Path) -> int | None:
+    """Return the bytes free for ``path``'s file system, None when it cannot be asked."""
+    try:
+        return shutil.disk_usage(path).free
+    except OSError:
+        return None
+
+
+def write_error(path: Path, exc: OSError) -> BagWriteError:
+    """Return the `BagWriteError` of a refused write: what happened, the space left."""
+    free = free_bytes(path.parent)
+    room = 'free space unknown' if free is None else f'{free} bytes free'
+    what = ('no room left' if exc.errno in NO_ROOM else 'write failed')
+    return BagWriteError(path, f'{what} ({exc.strerror or exc}; {room} on its file system); '
+                         'the recording is kept up to its last flushed chunk')
 
 
 @dataclass
@@ -103,6 +137,7 @@ class BagWriter:
         self._first_ns: int | None = None
         self._last_ns: int | None = None
         self._closed = False
+        self.failed: BagWriteError | None = None
         self.last_flush = time.monotonic()
 
     def _continue(self) -> int:
@@ -206,9 +241,9 @@ class BagWriter:
             raise ValueError(f'topic {topic!r} is not registered (add_topic first)')
         if log_time_ns < 0:
             raise ValueError(f'log_time_ns must be >= 0, got {log_time_ns}')
-        self._writer.add_message(entry.channel_id, log_time_ns, bytes(data),
-                                 log_time_ns if publish_time_ns is None else publish_time_ns,
-                                 sequence=entry.count)
+        self._guard(lambda: self._writer.add_message(
+            entry.channel_id, log_time_ns, bytes(data),
+            log_time_ns if publish_time_ns is None else publish_time_ns, sequence=entry.count))
         entry.count += 1
         if self._first_ns is None or log_time_ns < self._first_ns:
             self._first_ns = log_time_ns
@@ -217,8 +252,19 @@ class BagWriter:
 
     def flush(self) -> None:
         """Close the open chunk and hand everything written to the OS."""
-        self._writer.flush()
+        self._guard(self._writer.flush)
         self.last_flush = time.monotonic()
+
+    def _guard(self, operation: Callable[[], object]) -> None:
+        """Run a write; a refused one marks the writer failed and raises `BagWriteError`."""
+        if self.failed is not None:
+            raise self.failed
+        try:
+            operation()
+            self._stream.flush()
+        except OSError as exc:
+            self.failed = write_error(self.directory / self.file_name, exc)
+            raise self.failed from None
 
     def info(self) -> dict:
         """Return the rosbag2_bagfile_information mapping of what is written so far."""
@@ -230,6 +276,12 @@ class BagWriter:
         if self._closed:
             return
         self._closed = True
+        if self.failed is not None:
+            try:  # nothing more fits; the reader recovers the flushed chunks
+                self._stream.close()
+            except OSError:
+                pass
+            return
         info = self.info()
         # As rosbag2's MCAP storage: the inner mapping, for readers of a bare .mcap.
         self._writer.add_metadata('rosbag2', {'serialized_metadata': to_yaml(info),
