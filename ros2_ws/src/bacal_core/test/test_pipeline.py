@@ -13,6 +13,7 @@ from bacal_core.pipeline import calibrate, CalibrationError
 from bacal_core.report import content
 from bacal_core.run.plan import Plan
 from bacal_core.uncertainty.covariance import NoiseModel, Priors
+from bacal_core.uncertainty.design import predict_plan_accuracy, Timing
 from bacal_core.uncertainty.envelope import cap_directions
 from bacal_core.units import G0
 from bacal_core.validation.montecarlo import (draw_truth, estimation_error, MonteCarloSetup,
@@ -49,9 +50,10 @@ def test_total_covariance_adds_the_consider_terms(case):
 
 def test_accuracy_at_the_thesis_design(case):
     _, _, result = case
-    assert result.envelope[10.0].worst_ug == pytest.approx(1.85, abs=0.05)
-    assert result.envelope[45.0].worst_ug == pytest.approx(2.05, abs=0.05)
-    assert result.envelope_noise[10.0].worst_ug == pytest.approx(0.68, abs=0.05)
+    # docs/method.md §6.4 at the nominal block; at this raw block observed 1.846, 2.054, 0.678
+    assert result.envelope[10.0].worst_ug == pytest.approx(1.85, abs=0.02)
+    assert result.envelope[45.0].worst_ug == pytest.approx(2.05, abs=0.02)
+    assert result.envelope_noise[10.0].worst_ug == pytest.approx(0.68, abs=0.02)
     assert set(result.requirements) == set(REQUIREMENTS)
     assert all(r['passed'] for r in result.requirements.values())
     assert result.envelope_passed == {10.0: True, 45.0: True}
@@ -113,7 +115,7 @@ def test_a_bias_jump_tells_the_operator_to_re_estimate_with_chi_fixed(case):
 
 def test_two_step_equals_lm(case):
     _, _, result = case
-    assert result.lm_difference_over_sigma < 1e-3
+    assert result.lm_difference_over_sigma < 1e-8  # observed 2.0e-9 (docs/method.md §4.7)
 
 
 def test_file_round_trip(case):
@@ -176,8 +178,14 @@ def test_drift_extension_is_carried_through():
     run = synthesize_run(truth, Plan.build('time_symmetric'), rng, SETUP)
     result = calibrate(run, EstimatorOptions(drift=True))
     assert result.names[24:] == ['d_x', 'd_y', 'd_z']
-    # docs/method.md §3.2: σ(drift) ≤ 0.23 μg/h with the time-symmetric schedule (σ_a = 1 μg).
-    assert np.all(result.sigma[24:] < 0.3)
+    # docs/method.md §3.2: σ(drift) ≈ 0.1-0.25 μg/h with the time-symmetric schedule
+    # (σ_a = 1 μg); the file carries the design tool's value for this plan and timing.
+    acc = predict_plan_accuracy(Plan.build('time_symmetric'), SETUP.averaging_s,
+                                SETUP.noise, SETUP.sigma_phi_arcsec, drift=True,
+                                timing=Timing(SETUP.settle_s, 0.0))
+    cov = acc.covariance
+    predicted = [cov.sigma_noise[cov.names.index(n)] for n in ('d_x', 'd_y', 'd_z')]
+    np.testing.assert_allclose(result.sigma[24:], predicted, rtol=1e-2)
     assert any('drift is estimated' in n for n in result.diagnostics.notes)
     cal = read_calibration(result.to_yaml())
     assert cal.units['d_z'] == 'ug/h'
