@@ -86,6 +86,10 @@ PARAMETERS = (
                   's', 0.01, 60.0),
     ParameterSpec('reconnect_max_s', 'double', 5.0, 'cap of the doubling reconnect delay, s '
                   '(wall time); at least reconnect_min_s', 's', 0.01, 600.0),
+    ParameterSpec('silence_timeout_s', 'double', 1.0, 'no byte for this long on an open port '
+                  'means the block is silent (hung, or switched off): logged, counted and shown '
+                  'as silent (ERROR) on /diagnostics until bytes come again, s (wall time)',
+                  's', 0.05, 600.0),
     ParameterSpec('diagnostics_period_s', 'double', 1.0, 'period of /diagnostics, s (wall time)',
                   's', 0.05, 60.0),
     ParameterSpec('autostart', 'bool', False, 'configure and activate at start, for running '
@@ -118,6 +122,9 @@ class AccelNode(DriverNode):
         self._internal_errors = 0
         self._raw_published = 0
         self._last_stamp_ns = 0
+        self._last_rx_s = 0.0
+        self._silent_since_s: float | None = None
+        self._silences = 0
         self._reported: dict[str, int] = {}
         self._acc: WindowAccumulator | None = None
         self._last_window: Window | None = None
@@ -153,6 +160,8 @@ class AccelNode(DriverNode):
             self._reported = {}
             self._windows_published = self._raw_published = 0
             self._windows_dropped_clock = self._internal_errors = self._last_stamp_ns = 0
+            self._silences = 0
+            self._silent_since_s = None
         self.get_logger().info(
             f'configured {p["port"]}: {codec.name}, {p["sample_rate_hz"]:g} Hz, window '
             f'{n_samples} frames, covariance {p["covariance_method"]}')
@@ -232,6 +241,8 @@ class AccelNode(DriverNode):
             self._port = port
             self._link.connected()
             again = self._link.reconnects
+            self._last_rx_s = time.monotonic()
+            self._silent_since_s = None
         self.get_logger().info(f'reopened {name} (reconnect {again})' if again
                                else f'opened {name}')
 
@@ -255,6 +266,7 @@ class AccelNode(DriverNode):
                 # TypeError: pyserial's posix read on a port closed under it
                 self._lose_link(exc)
                 continue
+            self._watch_silence(bool(data))
             if data:
                 try:
                     self._handle(data, self.get_clock().now())
@@ -263,6 +275,28 @@ class AccelNode(DriverNode):
                         self._internal_errors += 1
                     self.get_logger().error(f'handling {len(data)} bytes failed: {exc!r}',
                                             throttle_duration_sec=THROTTLE_S)
+
+    def _watch_silence(self, received: bool) -> None:
+        """Report a block that sends nothing on an open port, and its return (reader thread)."""
+        now = time.monotonic()
+        silent_since = self._silent_since_s
+        if received:
+            quiet, self._last_rx_s = now - self._last_rx_s, now
+            if silent_since is not None:
+                with self._lock:
+                    self._silent_since_s = None
+                self.get_logger().info(f'{self.params["port"]}: bytes again after {quiet:.1f} s '
+                                       f'of silence')
+            return
+        quiet = now - self._last_rx_s
+        if silent_since is None and quiet > self.params['silence_timeout_s']:
+            with self._lock:
+                self._silent_since_s = now
+                self._silences += 1
+                count = self._silences
+            self.get_logger().warn(f'{self.params["port"]}: no byte for {quiet:.1f} s with the '
+                                   f'port open: the block is silent (hung or switched off); '
+                                   f'silence {count}')
 
     def _lose_link(self, exc: Exception) -> None:
         self._close_port()
@@ -377,6 +411,7 @@ class AccelNode(DriverNode):
             'connects': self._link.connects if self._link is not None else 0,
             'link_losses': self._link.drops if self._link is not None else 0,
             'open_failures': self._link.open_failures if self._link is not None else 0,
+            'silences': self._silences,
         }
         a = self._acc.stats if self._acc is not None else WindowStats()
         counters['windows_dropped_gap'] = a.windows_dropped_gap
@@ -405,6 +440,7 @@ class AccelNode(DriverNode):
             error = self._link.last_error if self._link is not None else ''
             active = self._active
             window = self._last_window
+            silent_since = self._silent_since_s
         previous = self._diag_previous
         self._diag_previous = counters
         bad = [k for k in ('frames_dropped', 'frames_corrupt', 'frames_malformed', 'seq_jumps',
@@ -415,6 +451,9 @@ class AccelNode(DriverNode):
             level, message = diagnostics.WARN, 'unconfigured: port closed, nothing published'
         elif link != 'connected':
             level, message = diagnostics.ERROR, f'link {link}: {error}'
+        elif silent_since is not None:
+            level, message = diagnostics.ERROR, ('block silent: the port is open but no byte '
+                                                 'came for more than silence_timeout_s')
         elif counters['frames_ok'] == previous.get('frames_ok', 0):
             level, message = diagnostics.WARN, 'no frames received'
         elif bad:
@@ -423,7 +462,8 @@ class AccelNode(DriverNode):
             level = diagnostics.OK
             message = 'streaming' if active else 'streaming (inactive, not publishing)'
         values: dict[str, object] = {
-            'link_state': link, 'protocol': self.params['protocol'], 'active': active,
+            'link_state': link, 'silent': silent_since is not None,
+            'protocol': self.params['protocol'], 'active': active,
             'sample_rate_hz': f'{self.params["sample_rate_hz"]:g}',
             'window_frames': self._acc.n_samples if self._acc else 0, **counters}
         if window is not None:

@@ -183,6 +183,38 @@ def test_driver_reopens_a_closed_port(processes, executable, wait_for, listener,
         pty.close()
 
 
+def test_a_block_that_falls_silent_is_reported_and_its_return_too(
+        processes, executable, wait_for, listener, tmp_path):
+    # the port stays open and error-free; only the bytes stop (a hung block)
+    pty = Pty(tmp_path / 'accel')
+    try:
+        start_driver(processes, executable, pty.link, '-p', 'silence_timeout_s:=0.5')
+        wait_for(lambda: listener.diagnostics().get('active') == 'true', 30,
+                 what='the driver to activate')
+        rng = np.random.default_rng(7)
+        pty.send([encode_frame(f) for f in noisy_frames(rng, 0, 250)], 4 * RATE_HZ)
+        d = wait_for(lambda: listener.diagnostics().get('windows_published') == '2'
+                     and listener.diagnostics(), 10,
+                     what='two windows before the block falls silent')
+        assert d['silent'] == 'false'
+        before = int(d['silences'])  # 1 if the first frame took longer than 0.5 s to come
+        d = wait_for(lambda: listener.diagnostics().get('silent') == 'true'
+                     and listener.diagnostics(), 5, what='the silence on /diagnostics')
+        assert d['link_state'] == 'connected' and d['silences'] == str(before + 1)
+        assert d['link_losses'] == '0'
+        # the block ran on meanwhile: its sequence jumps, the window across it is dropped
+        pty.send([encode_frame(f) for f in noisy_frames(rng, 1000, 220)], 4 * RATE_HZ)
+        d = wait_for(lambda: listener.diagnostics().get('windows_published') == '4'
+                     and listener.diagnostics(), 10, what='two windows after the silence')
+        assert d['silent'] == 'false' and d['silences'] == str(before + 1)
+        assert d['frames_dropped'] == str(1000 - 250) and d['windows_dropped_gap'] == '1'
+        log = processes.log('driver')
+        assert f'the block is silent (hung or switched off); silence {before + 1}' in log, log
+        assert 's of silence' in log, log
+    finally:
+        pty.close()
+
+
 def test_driver_stamps_with_the_simulated_clock_and_waits_for_it(processes, executable,
                                                                  wait_for, listener, tmp_path):
     pty = Pty(tmp_path / 'accel')

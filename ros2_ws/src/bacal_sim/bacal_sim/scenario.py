@@ -22,7 +22,7 @@ FORMAT = 'bacal-scenario/1'
 TABLE_KINDS = ('manual', 'motorised')
 POWER_MODES = ('kept', 'cycled')
 TORSION_SHAPES = ('quad', 'quartic', 'threshold')
-FAULT_KINDS = ('corrupt_bytes', 'drop_frames', 'link_drop', 'bump')
+FAULT_KINDS = ('corrupt_bytes', 'drop_frames', 'link_drop', 'hang', 'bump')
 DEVICES = ('accel', 'turntable')
 
 
@@ -266,11 +266,12 @@ class Fault:
     kind : str
         'corrupt_bytes' (flip one byte in each of ``count`` accel frames or turntable replies),
         'drop_frames' (``count`` accel frames never sent), 'link_drop' (the device's pty closes
-        for ``duration_s`` and reopens at the same path), 'bump' (the table is knocked: a damped
-        oscillation of ``amplitude_arcsec`` decaying over ``duration_s``, leaving
-        ``residual_arcsec``).
+        for ``duration_s`` and reopens at the same path), 'hang' (the device falls silent for
+        ``duration_s``: the port stays open, the block sends no frames, the table controller
+        answers no command), 'bump' (the table is knocked: a damped oscillation of
+        ``amplitude_arcsec`` decaying over ``duration_s``, leaving ``residual_arcsec``).
     at_s : float
-        Simulated time from the start [s].
+        Simulated time [s] from the start, or from the start of averaging phase ``averaging``.
     device : str
         'accel' or 'turntable' ('turntable' for a bump).
     count : int
@@ -279,6 +280,10 @@ class Fault:
         Link-down time or bump decay time [s].
     amplitude_arcsec, residual_arcsec : float
         Bump peak and permanent displacement [arcsec].
+    averaging : int
+        0: ``at_s`` counts from the start; N >= 1: from the moment the virtual stand learns
+        (``/bacal/run/status``) that the N-th averaging phase of the run began, so a fault
+        lands inside a chosen dwell however long the graph took to start.
     """
 
     kind: str
@@ -288,6 +293,7 @@ class Fault:
     duration_s: float = 0.0
     amplitude_arcsec: float = 0.0
     residual_arcsec: float = 0.0
+    averaging: int = 0
 
 
 @dataclass(frozen=True)
@@ -556,22 +562,30 @@ def _parse_fault(data: Any, where: str) -> Fault:
     kind = sec.choice('kind', FAULT_KINDS)
     at_s = sec.number('at_s', low=0.0)
     device = sec.choice('device', DEVICES)
-    fault = Fault(kind=kind, at_s=at_s, device=device)
+    averaging = 0
+    if isinstance(data, dict) and 'averaging' in data:
+        value = sec.number('averaging', 1.0)
+        if value != int(value):
+            raise ScenarioError(f'{where}.averaging: expected an integer >= 1 (the averaging '
+                                f'phase the time counts from), got {value!r}')
+        averaging = int(value)
+    fault = Fault(kind=kind, at_s=at_s, device=device, averaging=averaging)
     if kind in ('corrupt_bytes', 'drop_frames'):
         count = sec.number('count', 1.0)
         if count != int(count):
             raise ScenarioError(f'{where}.count: expected an integer, got {count!r}')
         if kind == 'drop_frames' and device != 'accel':
             raise ScenarioError(f'{where}.device: drop_frames applies to accel, got {device!r}')
-        fault = Fault(kind, at_s, device, count=int(count))
-    elif kind == 'link_drop':
-        fault = Fault(kind, at_s, device, duration_s=sec.number('duration_s', positive=True))
+        fault = Fault(kind, at_s, device, count=int(count), averaging=averaging)
+    elif kind in ('link_drop', 'hang'):
+        fault = Fault(kind, at_s, device, duration_s=sec.number('duration_s', positive=True),
+                      averaging=averaging)
     else:
         if device != 'turntable':
             raise ScenarioError(f'{where}.device: a bump hits the turntable, got {device!r}')
         fault = Fault(kind, at_s, device, duration_s=sec.number('duration_s', positive=True),
                       amplitude_arcsec=sec.number('amplitude_arcsec'),
-                      residual_arcsec=sec.number('residual_arcsec'))
+                      residual_arcsec=sec.number('residual_arcsec'), averaging=averaging)
     sec.done()
     return fault
 

@@ -137,7 +137,7 @@ class VirtualStandNode(Node):
         self.inbox: queue.Queue[tuple[str, float | str]] = queue.Queue()
         self.create_subscription(Float64, topics.NEXT_ANGLE, self._on_next_angle, LATCHED)
         self.create_subscription(UInt8, topics.FACE_REQUEST, self._on_face_request, LATCHED)
-        if self.scenario.operator.display is not None:
+        if self.scenario.operator.display is not None or self.stand.triggered:
             self.create_subscription(String, topics.STATUS, self._on_status, LATCHED)
         self.faces_announced: list[int] = []
         self._lost_reported = 0

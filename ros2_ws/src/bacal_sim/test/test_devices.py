@@ -250,3 +250,64 @@ def test_turntable_link_drop_forgets_a_half_line(short_data, make_quiet, tmp_pat
     finally:
         drv.port.close()
         stand.close()
+
+
+def test_a_hung_block_sends_nothing_with_the_port_open(short_data, make_quiet, tmp_path):
+    data = make_quiet(short_data)
+    data['faults'] = [{'kind': 'hang', 'at_s': 3.0, 'device': 'accel', 'duration_s': 2.0}]
+    stand = _stand(data, tmp_path)
+    port = serial.Serial(str(tmp_path / 'accel'), timeout=0.05)
+    try:
+        before = _read_all(port, stand, 3.0)
+        stand.advance(4.5)
+        assert (tmp_path / 'accel').is_symlink() and stand.ports['accel'].opens == 1
+        assert port.read(100) == b''  # open, no error, nothing
+        after = _read_all(port, stand, 6.0)
+    finally:
+        port.close()
+        stand.close()
+    assert len(FrameDecoder().feed(before)) == 301  # frames 0..300, up to the hang at 3 s
+    decoder = FrameDecoder()
+    frames = decoder.feed(after)
+    assert frames[0].frame.seq == 501  # the block ran on: the frames of the hang are missing
+    assert decoder.stats.frames_corrupt == 0 and len(frames) == 100
+    assert stand.counters()['frames_lost_hang'] == 200
+
+
+def test_a_hung_table_answers_nothing_until_it_comes_back(short_data, make_quiet, tmp_path):
+    data = make_quiet(short_data)
+    data['faults'] = [{'kind': 'hang', 'at_s': 2.0, 'device': 'turntable', 'duration_s': 1.0}]
+    stand = _stand(data, tmp_path)
+    drv = Driver(stand, tmp_path / 'turntable')
+    drv.port.timeout = 0.1
+    try:
+        assert drv.ask(b'STAT?\n', 1.0) == b'0\n'
+        assert drv.ask(b'STAT?\n', 2.5) == b''
+        assert (tmp_path / 'turntable').is_symlink() and stand.ports['turntable'].opens == 1
+        assert drv.ask(b'*IDN?\n', 3.5).startswith(b'BACAL-SIM')
+    finally:
+        drv.port.close()
+        stand.close()
+    assert stand.counters()['turntable_commands_unanswered'] == 1
+    phases = [(e['kind'], e['phase']) for e in stand.fault_log]
+    assert phases == [('hang', 'start'), ('hang', 'end')]
+
+
+def test_faults_armed_by_an_averaging_phase_start_from_it(short_data, make_quiet, tmp_path):
+    data = make_quiet(short_data)
+    data['faults'] = [{'kind': 'drop_frames', 'at_s': 1.5, 'device': 'accel', 'count': 4,
+                       'averaging': 2}]
+    stand = VirtualStand(parse_scenario(data), seed=3)
+    stand.start()
+    for t, state in [(1.0, 'settling'), (2.0, 'averaging'), (3.0, 'averaging'),
+                     (4.0, 'moving'), (6.0, 'averaging')]:
+        stand.on_run_state(t, state)
+        stand.advance(t)
+    assert stand.fault_log == []  # the second averaging phase began at 6 s
+    stand.advance(7.49)
+    assert stand.fault_log == []
+    stand.advance(8.0)
+    assert stand.fault_log == [{'kind': 'drop_frames', 'device': 'accel', 'at_s': 7.5,
+                                'phase': 'start'}]
+    assert stand.counters()['frames_dropped_fault'] == 4
+    assert stand.truth().sections['fault_log'] == stand.fault_log

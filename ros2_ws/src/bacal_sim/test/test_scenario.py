@@ -76,6 +76,12 @@ def _broken(data, path, value):
     (('faults',), [{'kind': 'bump', 'at_s': 1.0, 'device': 'accel', 'duration_s': 1.0,
                     'amplitude_arcsec': 1.0, 'residual_arcsec': 0.0}],
      r'faults\[0\].device: a bump hits the turntable'),
+    (('faults',), [{'kind': 'hang', 'at_s': 1.0, 'device': 'turntable'}],
+     r'faults\[0\].duration_s: missing'),
+    (('faults',), [{'kind': 'hang', 'at_s': 1.0, 'device': 'accel', 'duration_s': 1.0,
+                    'averaging': 0}], r'faults\[0\].averaging: must be >= 1, got 0'),
+    (('faults',), [{'kind': 'hang', 'at_s': 1.0, 'device': 'accel', 'duration_s': 1.0,
+                    'averaging': 1.5}], r'faults\[0\].averaging: expected an integer >= 1'),
     (('operator', 'extra'), 1.0, r"scenario.operator: unknown key\(s\) \['extra'\]"),
 ])
 def test_bad_scenarios_are_refused_by_name(short_data, path, value, match):
@@ -95,6 +101,15 @@ def test_faults_are_sorted_by_time(short_data):
         {'kind': 'drop_frames', 'at_s': 9.0, 'device': 'accel', 'count': 1},
         {'kind': 'link_drop', 'at_s': 2.0, 'device': 'turntable', 'duration_s': 1.0}]
     assert [f.at_s for f in parse_scenario(short_data).faults] == [2.0, 9.0]
+
+
+def test_a_fault_may_count_its_time_from_an_averaging_phase(short_data):
+    short_data['faults'] = [
+        {'kind': 'hang', 'at_s': 4.0, 'device': 'accel', 'duration_s': 30.0, 'averaging': 3},
+        {'kind': 'hang', 'at_s': 2.0, 'device': 'turntable', 'duration_s': 5.0}]
+    late, early = sorted(parse_scenario(short_data).faults, key=lambda f: -f.averaging)
+    assert (late.kind, late.averaging, late.at_s, late.duration_s) == ('hang', 3, 4.0, 30.0)
+    assert (early.device, early.averaging) == ('turntable', 0)
 
 
 def test_unreadable_and_invalid_files_name_the_file(tmp_path):
