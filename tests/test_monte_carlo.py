@@ -53,10 +53,12 @@ def test_estimates_are_unbiased(summary):
 
 
 def test_spread_matches_the_predicted_total_sigma(summary):
+    # a standard deviation of N_RUNS draws has a standard error of 1 / sqrt(2 N_RUNS) = 0.032:
+    # the band is 3.8 of them (observed 0.92-1.06 over the 24 parameters)
     ratio = summary.spread_ratio
     bad = {n: round(float(r), 3) for n, r in zip(PARAMETER_NAMES, ratio)
-           if not 0.85 <= r <= 1.15}
-    assert not bad, f'MC std / predicted sigma out of [0.85, 1.15]: {bad}\n{summary.table()}'
+           if not 0.88 <= r <= 1.12}
+    assert not bad, f'MC std / predicted sigma out of [0.88, 1.12]: {bad}\n{summary.table()}'
 
 
 def test_nees_is_consistent_with_24(summary):
@@ -75,7 +77,7 @@ def test_two_step_equals_lm(trials):
         lm = estimate_lm(trial.run, EstimatorOptions())
         sigma = trial.estimate.sigma
         worst = max(worst, float(np.max(np.abs(lm.value - trial.estimate.value) / sigma)))
-    assert worst < 1e-3
+    assert worst < 1e-7  # observed 1.8e-8 (docs/method.md §4.7)
 
 
 def told_error_shift(seed, **told):
@@ -105,18 +107,23 @@ def told_error_shift(seed, **told):
 
 
 def test_delta_error_moves_m_x_m_y_and_e_z_only():
+    # observed: m_x, m_y within 4e-4 of ∓2.424, e_z within 1.3e-5 of 0.5, the rest ≤ 6.7e-4
     shift = told_error_shift(1, delta_arcsec=1.0)
-    assert shift[INDEX['m_x']] == pytest.approx(-2.424, abs=0.01)
-    assert shift[INDEX['m_y']] == pytest.approx(+2.424, abs=0.01)
-    assert shift[INDEX['e_z']] == pytest.approx(0.5, abs=0.01)
+    assert shift[INDEX['m_x']] == pytest.approx(-2.424, abs=2e-3)
+    assert shift[INDEX['m_y']] == pytest.approx(+2.424, abs=2e-3)
+    assert shift[INDEX['e_z']] == pytest.approx(0.5, abs=2e-4)
     rest = np.delete(np.abs(shift), [INDEX['m_x'], INDEX['m_y'], INDEX['e_z']])
-    assert rest.max() < 0.01
+    assert rest.max() < 3e-3
 
 
 def test_lambda_error_moves_only_mounting_angles():
+    # docs/method.md §3.2: de_x/dλ₁ = −0.707, de_y/dλ₁ = +0.707 (observed within 4e-4); the
+    # intrinsic parameters move by 4.3e-5 at most
     shift = told_error_shift(2, lambda_1_arcsec=1.0)
-    assert np.abs(shift[:18]).max() < 1e-3
-    assert np.hypot(shift[INDEX['e_x']], shift[INDEX['e_y']]) == pytest.approx(1.0, abs=0.01)
+    assert np.abs(shift[:18]).max() < 3e-4
+    assert shift[INDEX['e_x']] == pytest.approx(-0.7071, abs=2e-3)
+    assert shift[INDEX['e_y']] == pytest.approx(+0.7071, abs=2e-3)
+    assert np.hypot(shift[INDEX['e_x']], shift[INDEX['e_y']]) == pytest.approx(1.0, abs=1e-5)
 
 
 def test_priors_of_the_protocol_are_those_of_method_6_5():
@@ -162,24 +169,10 @@ def test_orientation_dependent_truth_leaves_residual_third_harmonic():
     assert 0.02 < np.sqrt(np.mean(est.residuals_ug ** 2)) < 0.5
 
 
-def envelope_rms_error(params_hat, C_hat, output_of_stand_force, cap_deg, g_ratio):
-    """Return the solid-angle RMS per axis of the compensated stand-frame force error, μg."""
-    from bacal_core.compensation import Compensator
-    from bacal_core.uncertainty.envelope import cap_directions
-    from bacal_core.units import G0
-    up, w = cap_directions(cap_deg)
-    f = up * g_ratio
-    y = output_of_stand_force(f) * G0
-    err = (Compensator(params_hat, C_hat).stand_frame(y) / G0 - f) / 1e-6
-    return np.sqrt(w @ err ** 2)
-
-
 def tumble_vs_restricted(enabled):
     """Return the ±10° RMS errors (restricted, tumble) per axis for the torsion truth."""
-    from scipy.optimize import least_squares
-    from bacal_core.geometry import exp_so3
-    from bacal_core.model import block_output, Parameters, specific_force_block
-    from bacal_core.units import UG
+    from bacal_core.model import specific_force_block
+    from bacal_core.validation.baseline import cap_error, fit_tumble, synthesize_tumble
     from bacal_sim.physics import torsion_output
     from bacal_sim.scenario import TorsionConfig
     rng = np.random.default_rng(12)
@@ -192,33 +185,18 @@ def tumble_vs_restricted(enabled):
                             (10.0, -10.0, 10.0), (2.0, -2.0, 2.0))
     C_true = p.C_stand_block
 
-    def truth_of_stand_force(f_stand):
-        return torsion_output(f_stand @ C_true, p, torsion, g)
+    def block(f_O):
+        return torsion_output(f_O, p, torsion, g)
 
     def output(phi, face):
-        f = specific_force_block(phi, face, stand, p.R_n, p.e, p.beta, p.chi)
-        return torsion_output(f, p, torsion, g)
+        return block(specific_force_block(phi, face, stand, p.R_n, p.e, p.beta, p.chi))
 
     run = synthesize_run(truth, Plan.build('thesis'), rng, setup, output=output)
     est = estimate(run, EstimatorOptions(sigma_phi_arcsec=0.0))
-    restricted = envelope_rms_error(est.params, est.C_stand_block, truth_of_stand_force, 10.0, g)
-
-    theta = np.radians(np.arange(0.0, 360.0, 15.0))
-    s, c, z = np.sin(theta), np.cos(theta), np.zeros_like(theta)
-    up = np.concatenate([np.stack([z, s, c], 1), np.stack([-s, z, c], 1), np.stack([c, s, z], 1)])
-    f_fixture = up * g
-    y = truth_of_stand_force(f_fixture)
-
-    def residual(x):
-        q = Parameters.zeros()
-        q.vector[:18] = x[:18] * UG
-        return ((block_output(f_fixture @ exp_so3(x[18:] * UG), q) - y) / UG).ravel()
-
-    fit = least_squares(residual, np.zeros(21), method='lm', xtol=1e-14, ftol=1e-14)
-    classical = Parameters.zeros()
-    classical.vector[:18] = fit.x[:18] * UG
-    tumble = envelope_rms_error(classical, exp_so3(fit.x[18:] * UG), truth_of_stand_force, 10.0,
-                                g)
+    restricted = cap_error(est.params, est.C_stand_block, block, C_true, 10.0, g).rms_ug
+    up, y = synthesize_tumble(block, C_true, g, rng, 0.0, 0.0)
+    tumble_params, C_tumble = fit_tumble(up, y, g)
+    tumble = cap_error(tumble_params, C_tumble, block, C_true, 10.0, g).rms_ug
     return restricted, tumble
 
 
@@ -226,12 +204,14 @@ def test_restricted_method_beats_the_classical_tumble_in_the_working_cap():
     # docs/method.md §7.4: with threshold torsion the classical 360° tumble (block x, y, z
     # in turn along a horizontal axis, 15° steps, error-free stand, 18 parameters + C_k by LM)
     # leaves ≈ 8 μg RMS on the horizontal channels in the ±10° cap; the restricted method
-    # leaves ≈ 0.1 μg. Noise-free, one truth.
+    # leaves ≈ 0.1 μg. Noise-free, one truth (observed 0.12 / 0.12 and 7.67 / 7.73 μg; with
+    # noise and 100 truths: bench/full_sphere.md).
     restricted, tumble = tumble_vs_restricted(True)
-    assert np.all(restricted[:2] < 0.5), restricted
-    assert np.all(tumble[:2] > 5.0), tumble
+    assert np.all(restricted[:2] < 0.25), restricted
+    assert np.all((tumble[:2] > 7.0) & (tumble[:2] < 8.5)), tumble
 
 
 def test_both_methods_are_exact_for_constant_coefficients():
+    # observed 4.8e-7 μg (the 1e-6 μg dwell noise) and 2e-10 μg
     restricted, tumble = tumble_vs_restricted(False)
-    assert np.all(restricted < 1e-3) and np.all(tumble < 1e-3), (restricted, tumble)
+    assert np.all(restricted < 5e-6) and np.all(tumble < 1e-8), (restricted, tumble)
