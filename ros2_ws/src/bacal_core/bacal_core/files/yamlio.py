@@ -33,7 +33,7 @@ class _Brief(reprlib.Repr):
 
     def __init__(self) -> None:
         super().__init__()
-        self.maxlevel = 3
+        self.maxlevel = 2
         self.maxdict = self.maxlist = self.maxtuple = self.maxset = 10
         self.maxstring = self.maxother = 80
         self.maxlong = 40
@@ -149,8 +149,8 @@ def parse_yaml(text: str, name: str) -> Any:
     except RecursionError:
         raise YamlSourceError(f'{name}: not valid YAML: nested too deeply') from None
     except (ValueError, OverflowError) as exc:
-        raise YamlSourceError(f'{name}: not valid YAML: a value cannot be read: '
-                              f'{str(exc).splitlines()[0] if str(exc) else exc!r}') from None
+        why = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise YamlSourceError(f'{name}: not valid YAML: a value cannot be read: {why}') from None
 
 
 def _check_depth(text: str, name: str) -> None:
