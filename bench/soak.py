@@ -229,6 +229,16 @@ def summarise(samples: Iterable[Sample], t0: float, speed: float, fit_from_h: fl
     return out
 
 
+def series(samples: Iterable[Sample], t0: float, speed: float) -> dict[str, list[list[float]]]:
+    """Return per pid [simulated h, RSS MB, fds, CPU s] of every sample, for a later look."""
+    out: dict[str, list[list[float]]] = {}
+    for s in samples:
+        out.setdefault(f'{s.name}#{s.pid}', []).append(
+            [round((s.t - t0) * speed / 3600.0, 4), round(s.rss_kb / 1024.0, 2), s.fds,
+             round(s.cpu_s, 2)])
+    return out
+
+
 def is_flat(proc: dict[str, Any]) -> bool:
     """Return True when a process grew neither memory nor descriptors over the fit interval."""
     rss = proc['rss_slope_mb_per_h']
@@ -403,10 +413,11 @@ def stream_figures(stamps: Sequence[float], logged: Sequence[float],
 
 
 def info_json(path: Path) -> dict[str, int]:
-    """Return the per-topic counts ``bacal_recording info --json`` reports."""
+    """Return the per-topic counts ``bacal_recording info --json`` reports (topics with any)."""
     done = subprocess.run([str(REPO / 'bacal'), 'info', str(path), '--json'],
                           capture_output=True, text=True, timeout=600, check=True)
-    return {name: t['count'] for name, t in json.loads(done.stdout)['topics'].items()}
+    return {name: t['count'] for name, t in json.loads(done.stdout)['topics'].items()
+            if t['count']}
 
 
 def replay(run: Path, target: Path) -> dict[str, Any]:
@@ -674,6 +685,7 @@ def soak(args: argparse.Namespace, out: Path) -> dict[str, Any]:
                                'accel_driver', 'estimator', 'stand_view'],
         'processes': processes,
         'accel_loss_events': drops,
+        'series': series(demo['samples'], t_sim0, args.speed),
         'load_max': max((x for _, x in demo['loads']), default=None),
         'load_mean': (round(sum(x for _, x in demo['loads']) / len(demo['loads']), 2)
                       if demo['loads'] else None),
