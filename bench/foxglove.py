@@ -1,6 +1,6 @@
 """What the live Foxglove view costs a run: the demo with and without ``--foxglove``.
 
-``./bacal env -- python bench/foxglove.py [--runs 2] [--speed 60] [--scenario short]``
+``./bacal bench foxglove [--runs 2] [--speed 60] [--scenario short]``
 
 Each run is ``./bacal demo`` on the scenario; the ``--foxglove`` runs have a viewer connected
 the whole time (``tests/foxglove_client``, Foxglove's own protocol client, subscribed to every
@@ -8,7 +8,7 @@ channel and decoding every message), which is the case that costs something: wit
 the server subscribes to nothing. Reported per run: the demo's plan-start → calibration wall
 time, the whole command's wall time, the accelerometer windows dropped and frames lost (the
 driver's last counters on ``/diagnostics`` in the recording), the dwells accepted and rejected,
-and the messages the viewer decoded. Prints a Markdown table (bench/foxglove.md).
+and the messages the viewer decoded. Writes bench/foxglove.md and .json (``benchlib``).
 """
 
 import argparse
@@ -17,6 +17,7 @@ from pathlib import Path
 import re
 import socket
 import subprocess
+import sys
 import tempfile
 import time
 
@@ -25,6 +26,9 @@ from rclpy.serialization import deserialize_message
 
 from bacal_core.recording.reader import Bag
 from bacal_core.run import topics
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import benchlib  # noqa: E402, I100
 
 REPO = Path(__file__).resolve().parents[1]
 CLIENT = REPO / 'tests' / 'foxglove_client'
@@ -90,16 +94,18 @@ def main() -> None:
             for foxglove in (False, True):  # interleaved, so load drifts hit both alike
                 results.append(run(Path(tmp) / f'run{i}-{int(foxglove)}', args, foxglove))
     load = Path('/proc/loadavg').read_text().split()[0]
-    print(f'scenario {args.scenario}, speed {args.speed:g}, {args.runs} runs each; load average '
-          f'{load} at the end\n')
-    print('| run | --foxglove (viewer subscribed to all) | plan → calibration, wall s | '
-          '`./bacal demo` total, wall s | windows published | windows dropped | frames lost '
-          '| messages the viewer decoded |')
-    print('|---|---|---|---|---|---|---|---|')
-    for i, r in enumerate(results, 1):
-        print(f'| {i} | {"yes" if r["foxglove"] else "no"} | {r["plan_s"]:.0f} | '
+    lines = [f'scenario {args.scenario}, speed {args.speed:g}, {args.runs} runs each; load '
+             f'average {load} at the end', '',
+             '| run | --foxglove (viewer subscribed to all) | plan → calibration, wall s | '
+             '`./bacal demo` total, wall s | windows published | windows dropped | frames lost '
+             '| messages the viewer decoded |', '|---|---|---|---|---|---|---|---|']
+    lines += [f'| {i} | {"yes" if r["foxglove"] else "no"} | {r["plan_s"]:.0f} | '
               f'{r["total_s"]:.1f} | {r["windows"]} | {r["windows_dropped"]} | '
-              f'{r["frames_lost"]} | {"—" if r["decoded"] is None else r["decoded"]} |')
+              f'{r["frames_lost"]} | {"—" if r["decoded"] is None else r["decoded"]} |'
+              for i, r in enumerate(results, 1)]
+    benchlib.write_results('foxglove', {'scenario': args.scenario, 'speed': args.speed,
+                                        'runs': results}, '\n'.join(lines),
+                           title='What the live Foxglove view costs a run')
 
 
 if __name__ == '__main__':

@@ -1,6 +1,6 @@
 """An in-process listener on the accelerometer driver's topics, spun in a background thread.
 
-Shared by the driver tests and ``bench/accel/run_bench.py``, which import it by path
+Shared by the driver tests and ``bench/accel.py``, which import it by path
 (``sys.path``): pytest's importlib mode puts no test directory on the path by itself.
 """
 

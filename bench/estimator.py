@@ -2,20 +2,17 @@
 
 Run inside the bacal environment (workspace sourced):
 
-    ./bacal env -- python bench/estimator/run_bench.py --repeat 20 --monte-carlo 500 \
-        --output bench/estimator/RESULTS.md
+    ./bacal bench estimator [--repeat 20] [--monte-carlo 500]
 
 Seeded synthetic runs of the thesis plan (28 averaged positions, the production dwell noise
 σ_a = 0.87 μg, table 0.2″) are made directly from the model, estimated with the production
 options `EstimatorOptions()` (polar initializer, information form) unless a row says
 otherwise. Reported: wall time per call (median and max over the repeats) and iterations of each
-stage of the pipeline.
+stage of the pipeline. Writes bench/estimator.md and bench/estimator.json (``benchlib``).
 """
 
 import argparse
-import os
 from pathlib import Path
-import platform
 import statistics
 import sys
 import time
@@ -31,6 +28,9 @@ from bacal_core.uncertainty.covariance import consider_covariance, Priors
 from bacal_core.uncertainty.design import predict_plan_accuracy
 from bacal_core.validation.montecarlo import (draw_truth, MonteCarloSetup, run_trial, summarize,
                                               synthesize_run)
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import benchlib  # noqa: E402, I100
 
 
 def timed(fn, repeat):
@@ -56,7 +56,6 @@ def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument('--repeat', type=int, default=20)
     p.add_argument('--monte-carlo', type=int, default=500)
-    p.add_argument('--output', type=Path, default=None)
     args = p.parse_args(argv)
 
     data = runs(args.repeat)
@@ -109,15 +108,8 @@ def main(argv=None):
     print(f'Monte Carlo {args.monte_carlo} runs in {mc_s:.1f} s; NEES {s.nees.mean():.2f}',
           flush=True)
 
-    lines = ['# Estimator benchmark', '',
-             'Produced by:', '',
-             '```',
-             f'./bacal env -- python bench/estimator/run_bench.py --repeat {args.repeat} '
-             f'--monte-carlo {args.monte_carlo} --output bench/estimator/RESULTS.md',
-             '```', '',
-             f'Machine: {platform.machine()}, {os.cpu_count()} CPUs, Python '
-             f'{platform.python_version()}, numpy {np.__version__}; other jobs may have been '
-             'running (shared 2-core machine), so times are upper bounds.', '',
+    lines = ['Other jobs may have been running (shared 2-core machine), so times are upper '
+             f'bounds; numpy {np.__version__}.', '',
              f'Thesis plan (28 averaged positions, 84 outputs), σ_a = '
              f'{MonteCarloSetup().sigma_a_ug:.2f} μg (production dwell noise), table 0.2″, '
              f'production options unless stated, {args.repeat} seeded runs per row. '
@@ -134,11 +126,14 @@ def main(argv=None):
               f'- max |mean| / σ: {np.max(np.abs(s.mean_over_sigma)):.3f}; MC std / predicted σ '
               f'in [{s.spread_ratio.min():.3f}, {s.spread_ratio.max():.3f}]', '',
               s.table(), '']
-    text = '\n'.join(lines)
-    if args.output:
-        args.output.write_text(text)
-    else:
-        sys.stdout.write(text)
+    figures = {'repeat': args.repeat, 'monte_carlo': args.monte_carlo, 'monte_carlo_s': mc_s,
+               'stages': [{'stage': label, 'median_ms': med, 'max_ms': worst, 'iterations': its}
+                          for label, med, worst, its in rows],
+               'nees_mean': float(s.nees.mean()),
+               'nees_noise_only_mean': float(s.nees_noise_only.mean()),
+               'max_abs_mean_over_sigma': float(np.max(np.abs(s.mean_over_sigma))),
+               'spread_ratio_range': [float(s.spread_ratio.min()), float(s.spread_ratio.max())]}
+    benchlib.write_results('estimator', figures, '\n'.join(lines), title='Estimator benchmark')
 
 
 if __name__ == '__main__':

@@ -1,6 +1,6 @@
 """Benchmark of accel_driver: a 1 kHz frame stream for 60 s, then a burst, over a pty.
 
-Run with ``./bacal env -- python bench/accel/run_bench.py [--write]``. The script starts the
+Run with ``./bacal bench accel``. The script starts the
 installed driver as a process (as ``ros2 run`` would), writes frames into a pseudo-terminal at
 the given rate, subscribes to ``/bacal/accel/specific_force`` and ``/diagnostics`` in this
 process and reports:
@@ -11,14 +11,12 @@ process and reports:
 - publish latency: from the window's stamp (node clock at its last frame) to receipt by the
   subscriber, and end to end from the write of the window's last frame into the pty.
 
-``--write`` stores the table in bench/accel/RESULTS.md.
+Writes bench/accel.md and bench/accel.json (``benchlib``).
 """
 
 import argparse
-import datetime
 import os
 from pathlib import Path
-import platform
 import signal
 import subprocess
 import sys
@@ -33,11 +31,12 @@ from bacal_accel.averaging import WindowAccumulator
 from bacal_accel.codec import Frame
 from bacal_accel.frame1 import encode_frame, FrameDecoder
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[2] / 'ros2_ws' / 'src' / 'bacal_accel'
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / 'ros2_ws' / 'src' / 'bacal_accel'
                        / 'test'))
 from accel_listener import Listener  # noqa: E402, I100
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import benchlib  # noqa: E402, I100
 
-HERE = Path(__file__).resolve().parent
 SCALE = 1e-7
 TRUTH_LSB = np.array([1.2e6, -3.4e6, 98066500.0])
 NOISE_LSB = 2e4
@@ -82,7 +81,7 @@ def wait(predicate, timeout: float, what: str):
         if value:
             return value
         time.sleep(0.05)
-    raise SystemExit(f'run_bench: timed out after {timeout:g} s waiting for {what}')
+    raise SystemExit(f'accel bench: timed out after {timeout:g} s waiting for {what}')
 
 
 def run_phase(listener: Listener, pid: int, master: int, rate_hz: float, duration_s: float,
@@ -134,7 +133,7 @@ def data_path_throughput(n: int = 100_000, chunk: int = 4096) -> float:
             acc.add(received)
     dt = time.perf_counter() - t0
     if decoder.stats.frames_ok != n:
-        raise SystemExit(f'run_bench: decoded {decoder.stats.frames_ok} of {n} frames')
+        raise SystemExit(f'accel bench: decoded {decoder.stats.frames_ok} of {n} frames')
     return n / dt
 
 
@@ -178,7 +177,6 @@ def main() -> int:
     parser.add_argument('--domain-id', type=int,
                         default=int(os.environ.get('ROS_DOMAIN_ID') or 200),
                         help='ROS_DOMAIN_ID, outside the tests (1..100) and runs (101..199)')
-    parser.add_argument('--write', action='store_true', help='store bench/accel/RESULTS.md')
     args = parser.parse_args()
 
     exe = Path(get_package_prefix('bacal_accel')) / 'lib' / 'bacal_accel' / 'accel_driver'
@@ -218,25 +216,20 @@ def main() -> int:
     text = (table(results) + '\n\nPure data path (FrameDecoder.feed in 4 KiB chunks + '
             f'WindowAccumulator.add, one core): {throughput:,.0f} frames/s '
             f'({1e6 / throughput:.1f} us per frame).')
-    print(text)
-    if args.write:
-        load = os.getloadavg()
-        header = (
-            '# accel_driver benchmark\n\n'
-            'Command: `./bacal env -- python bench/accel/run_bench.py --write`\n\n'
-            f'Measured {datetime.datetime.now(datetime.timezone.utc):%Y-%m-%d %H:%M} UTC on '
-            f'{platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}, '
-            f'load average after the run {load[0]:.2f} (other jobs shared the machine). '
-            'Window 1 s = '
-            f'{window} frames (sample_rate_hz {args.rate:g}, covariance batch_means), frames '
-            'written into a pty in 1 ms batches, subscriber in the benchmark process.\n\n'
-            'Phase 1 is the stand rate (1 kHz); phase 2 a burst as on the accelerated virtual '
-            'stand (the windows there are still 1000 frames, so they come 10x as often). '
-            'Without a simulated clock the driver back-dates a window by 1 ms (one '
-            'sample_rate_hz period) per frame read after it in the same chunk, which is 10x '
-            'too much at the burst rate, so in phase 2 only the end-to-end latency is '
-            'meaningful; on the virtual stand the node clock runs as fast as the frames.\n\n')
-        (HERE / 'RESULTS.md').write_text(header + text + '\n')
+    load = os.getloadavg()
+    header = (
+        f'Load average after the run {load[0]:.2f} (other jobs shared the machine). Window 1 s = '
+        f'{window} frames (sample_rate_hz {args.rate:g}, covariance batch_means), frames '
+        'written into a pty in 1 ms batches, subscriber in the benchmark process.\n\n'
+        'Phase 1 is the stand rate (1 kHz); phase 2 a burst as on the accelerated virtual '
+        'stand (the windows there are still 1000 frames, so they come 10x as often). '
+        'Without a simulated clock the driver back-dates a window by 1 ms (one '
+        'sample_rate_hz period) per frame read after it in the same chunk, which is 10x '
+        'too much at the burst rate, so in phase 2 only the end-to-end latency is '
+        'meaningful; on the virtual stand the node clock runs as fast as the frames.\n\n')
+    benchlib.write_results('accel', {'phases': results, 'data_path_frames_per_s': throughput,
+                                     'load_average': load[0]}, header + text,
+                           title='accel_driver benchmark')
     ok = all(r['frames_dropped'] == 0 and r['frames_corrupt'] == 0 for r in results)
     return 0 if ok else 1
 
