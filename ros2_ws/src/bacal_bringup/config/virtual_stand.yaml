@@ -25,7 +25,7 @@ bacal_estimator:
     min_windows: 10                 # fewest accelerometer windows per dwell
     min_coverage: 0.9               # fraction of dwell_s the averaged windows must span
     variance_alpha: 0.0001          # false-rejection probability of the window-variance test per channel
-    noise_floor_ug: 0.5             # flicker floor B of the block's Allan deviation, added as B^2 to each dwell's variance, ug
+    # noise_floor_ug: 0.5           # flicker floor B of the block's Allan deviation, added as B^2 to each dwell's variance, ug; unset: estimated from the run
     reorder_horizon_s: 1.0          # both streams must be this far past a message before it is used, s
     second_reading_tolerance_arcsec: 0.0  # display-only table (driver protocol bacal-display/1): reject a dwell whose end reading differs from its first by more, arcsec (e.g. 2.0); 0: the table has a data link
     # --- plan ---

@@ -23,7 +23,9 @@ def text(params, key='bacal_estimator'):
 
 def test_the_shipped_stand_file_gives_every_parameter_with_a_comment():
     values = load_parameter_file(STAND_YAML)
-    assert sorted(values) == sorted(p.name for p in PARAMETERS)
+    # noise_floor_ug is shown commented out: set, it overrides the floor estimated from the run.
+    assert sorted(values) == sorted(p.name for p in PARAMETERS if p.name != 'noise_floor_ug')
+    assert '    # noise_floor_ug: ' in STAND_YAML.read_text()
     for line in STAND_YAML.read_text().splitlines():
         if ':' in line and line.startswith('    ') and not line.strip().startswith('#'):
             assert '  # ' in line, f'no comment on {line!r}'
@@ -49,10 +51,10 @@ def test_values_build_the_stand_options_and_priors():
     assert attested.priors_kwargs()['chi_sigma_arcsec'] == 0.5
 
 
-def test_the_noise_floor_reaches_the_run_logic_default_method_value():
-    assert StandConfig.from_values(REQUIRED).run_settings().noise_floor_ug == 0.5
+def test_the_noise_floor_is_estimated_unless_the_stand_file_sets_it():
+    assert StandConfig.from_values(REQUIRED)['noise_floor_ug'] is None
     config = StandConfig.from_values({**REQUIRED, 'noise_floor_ug': 0.0})
-    assert config.run_settings().noise_floor_ug == 0.0
+    assert config['noise_floor_ug'] == 0.0
 
 
 def test_the_node_section_overrides_the_wildcard_and_other_nodes_keys_are_ignored():

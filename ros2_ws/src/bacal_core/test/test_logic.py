@@ -62,13 +62,17 @@ def test_a_dwell_has_the_mean_angle_and_output_of_the_windows_inside_its_interva
     assert dwell.face == 1 and dwell.n_samples == rec.n_windows
 
 
-def test_dwell_covariance_is_the_reported_mean_over_n_inflated_by_the_scatter():
+def test_dwell_covariance_is_the_scatter_of_the_windows_with_the_reported_correlation():
     s = one_dwell_run(seed=3)
     rec = closed(feed(RunLogic(SETTINGS, SMALL_PLAN), s.events()))[0]
+    t0, t1 = round(rec.t_start * NS), round(rec.t_end * NS)
+    ys = np.array([y for t, y, _ in s.accel if t0 < t <= t1])
+    assert len(ys) == rec.n_windows
+    npt.assert_allclose(np.diag(rec.cov), ys.var(axis=0, ddof=1) / rec.n_windows, rtol=1e-12)
     reported = s.sigma_y ** 2 / rec.n_windows
-    ratio = np.array(rec.variance_ratio)
-    npt.assert_allclose(np.diag(rec.cov), reported * np.maximum(1.0, ratio), rtol=1e-12)
-    assert np.all(np.abs(ratio - 1.0) < 0.8)
+    npt.assert_allclose(np.diag(rec.cov), reported * np.array(rec.variance_ratio), rtol=1e-12)
+    # The streams report no correlation between the channels: none is made up.
+    npt.assert_array_equal(rec.cov - np.diag(np.diag(rec.cov)), np.zeros((3, 3)))
 
 
 def test_dwell_errors_follow_their_covariance_over_many_seeds():
@@ -78,8 +82,9 @@ def test_dwell_errors_follow_their_covariance_over_many_seeds():
         rec = closed(feed(RunLogic(SETTINGS, SMALL_PLAN), s.events()))[0]
         err = rec.y - s.y_of(math.radians(45.0))
         chi2_values.append(float(err @ np.linalg.solve(rec.cov, err)))
-    # chi2(3) mean is 3; inflating by max(1, r) makes it a little smaller, never larger.
-    assert 2.0 < np.mean(chi2_values) < 3.6
+    # chi2(3) has mean 3 (a scatter of ~40 windows makes it slightly heavier-tailed, mean
+    # 3 (n - 1) / (n - 3) = 3.2); the 40-seed mean has a standard error of about 0.4.
+    assert 2.2 < np.mean(chi2_values) < 4.4
 
 
 def test_a_table_moving_during_averaging_rejects_the_dwell_with_the_reason():
@@ -344,43 +349,30 @@ def test_a_later_repeat_of_the_same_angle_waits_for_the_table_to_move_first():
     assert logic.status().next_angle_deg == pytest.approx(0.0)
 
 
-def floored(seed: int, floor_ug: float, offset: float):
+def offset_dwell(seed: int, offset: float):
     """Return the one-dwell record of a run whose dwell mean is off by ``offset`` (m/s^2)."""
     base = Streams().y_of
     s2 = one_dwell_run(seed=seed, truth_y=lambda phi: base(phi) + offset)
-    settings = RunSettings(**{**SETTINGS.__dict__, 'noise_floor_ug': floor_ug})
-    return s2, closed(feed(RunLogic(settings, SMALL_PLAN), s2.events()))[0], base
+    return closed(feed(RunLogic(SETTINGS, SMALL_PLAN), s2.events()))[0], base
 
 
-def test_the_noise_floor_adds_b_squared_to_every_channel_of_the_dwell_covariance():
-    _, plain, _ = floored(3, 0.0, 0.0)
-    _, with_floor, _ = floored(3, 0.5, 0.0)
-    b = 0.5e-6 * 9.80665
-    npt.assert_allclose(with_floor.cov - plain.cov, b ** 2 * np.eye(3), rtol=1e-12, atol=0.0)
-    npt.assert_array_equal(with_floor.y, plain.y)
-    assert with_floor.variance_ratio == plain.variance_ratio
-
-
-def test_with_a_flicker_floor_dwell_errors_follow_their_covariance_only_with_the_floor():
-    # Each seed's dwell mean is off by a draw of the floor B = 0.5 ug: invisible to the window
-    # scatter (about 1e-11 (m/s^2)^2 per channel here, B^2 is 2.4e-11).
+def test_a_flicker_floor_is_invisible_to_the_window_scatter_of_one_dwell():
+    # Each seed's dwell mean is off by a draw of a floor B = 0.5 ug (B^2 = 2.4e-11 (m/s^2)^2,
+    # the white variance of the mean is about 1e-11): the dwell covariance, from the scatter
+    # within the dwell, does not see it (method.noise estimates B from the whole run).
     b = 0.5e-6 * 9.80665
     rng = np.random.default_rng(7)
-    chi2_with, chi2_without = [], []
+    chi2_white, chi2_with_floor, white = [], [], []
     for seed in range(40):
         offset = rng.normal(0.0, b, 3)
-        for floor_ug, out in ((0.5, chi2_with), (0.0, chi2_without)):
-            _, rec, truth = floored(seed, floor_ug, offset)
-            err = rec.y - truth(math.radians(45.0))
-            out.append(float(err @ np.linalg.solve(rec.cov, err)))
-    assert 2.0 < np.mean(chi2_with) < 4.0
-    assert np.mean(chi2_without) > 6.0
-
-
-def test_a_negative_noise_floor_is_refused_by_name():
-    with pytest.raises(RunSettingsError, match=r'noise_floor_ug must be a finite number >= 0, '
-                       r'got -0.1'):
-        RunSettings(noise_floor_ug=-0.1)
+        rec, truth = offset_dwell(seed, offset)
+        err = rec.y - truth(math.radians(45.0))
+        chi2_white.append(float(err @ np.linalg.solve(rec.cov, err)))
+        chi2_with_floor.append(float(err @ np.linalg.solve(rec.cov + b ** 2 * np.eye(3), err)))
+        white.append(np.diag(rec.cov).mean())
+    assert 2.0 < np.mean(chi2_with_floor) < 4.2
+    assert np.mean(chi2_white) > 6.0
+    assert np.mean(white) < 0.6 * b ** 2
 
 
 def gap_run(gap_s: float):

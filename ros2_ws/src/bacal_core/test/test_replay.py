@@ -7,6 +7,7 @@ import pytest
 import yaml
 
 from bacal_core.files.calfile import NotAcceptedError, read_calibration
+from bacal_core.method.noise import weigh
 from bacal_core.pipeline import calibrate
 from bacal_core.run.config import load_parameter_file, StandConfig
 from bacal_core.run.logic import RunLogic
@@ -43,12 +44,14 @@ def test_replay_re_estimates_a_recording_with_the_run_logic_and_method(tmp_path,
     for name in ('b_y', 'm_x', 'eta_yz', 'beta_x', 'chi'):
         p = doc['parameters'][name]
         assert abs(p['value'] - TRUTH.report()[name]) < 6 * p['sigma'] + 1e-6, name
-    # the same events straight into the run logic and the method give the same numbers
+    # the same events straight into the run logic, the noise model and the method give the
+    # same numbers
     config = StandConfig.from_values(load_parameter_file(params(tmp_path)))
     logic = RunLogic(config.run_settings(), config.plan())
     feed(logic, streams.events())
-    direct = calibrate(logic.run_data(config.stand(), {}), config.options(), config.priors(),
-                       {})
+    weighted, _ = weigh(logic.run_data(config.stand(), {}), config['sigma_phi_arcsec'],
+                        config['drift'], config['noise_floor_ug'])
+    direct = calibrate(weighted, config.options(), config.priors(), {})
     for name, value in zip(direct.estimate.names, direct.estimate.value):
         assert doc['parameters'][name]['value'] == pytest.approx(value, rel=1e-12, abs=1e-12)
 
@@ -63,7 +66,7 @@ def test_model_flags_and_recorded_parameters_take_their_precedence(tmp_path, cap
                         '--chi-arcsec', '8.0'], capsys)
     # drift and the face-2 jumps on 6 dwells a face miss the bias requirements: written, but
     # not accepted
-    assert code == NOT_ACCEPTED_EXIT and 'b_y σ: σ 3.47 ug above the requirement 2 ug' in err
+    assert code == NOT_ACCEPTED_EXIT and 'b_y σ: σ 2.58 ug above the requirement 2 ug' in err
     text = (tmp_path / 'a.yaml').read_text()
     doc = yaml.safe_load(text)
     assert 'd_x' in doc['parameters']

@@ -76,9 +76,10 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
           'must span', low=0.01, high=1.0, group='run'),
     _spec('variance_alpha', 'double', 1e-4, 'two-sided false-rejection probability of the '
           'window-variance test per channel', low=1e-12, high=0.5, group='run'),
-    _spec('noise_floor_ug', 'double', 0.5, 'flicker floor B of the Allan deviation of the '
+    _spec('noise_floor_ug', 'double', None, 'flicker floor B of the Allan deviation of the '
           'block (METHOD 6.1: sigma^2(T) = N^2/T + B^2), added as B^2 to each channel variance '
-          'of a dwell mean, ug', unit='ug', low=0.0, high=1000.0, group='run'),
+          'of a dwell mean, ug; unset: estimated from the dwell-to-dwell scatter of the run',
+          unit='ug', low=0.0, high=1000.0, required=False, group='run'),
     _spec('reorder_horizon_s', 'double', 1.0, 'how far both data streams must be past a '
           'message before it is processed, s', unit='s', low=0.0, high=60.0, group='run'),
     _spec('second_reading_tolerance_arcsec', 'double', 0.0, 'table read by the operator '

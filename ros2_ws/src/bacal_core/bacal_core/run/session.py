@@ -3,7 +3,9 @@
 `calibrate_run` takes the dwell records the run logic made, the ones chosen for the estimate
 and the parameters in effect, and returns the calibration with its ``bacal-calibration/1``
 text, the provenance written the same way for a live run and a replay: where the run came
-from (given by the caller), then the dwell counts, λ (and its history), plan and noise floor.
+from (given by the caller), then the dwell counts, λ (and its history), plan and the dwell noise
+model (`method.noise.weigh`: the white noise pooled over the dwells and the flicker floor, from
+the stand file or estimated from the run), which weighs the dwells.
 The plan is checked here (each planned position needs an accepted dwell among those used), so
 the live run and the replay judge completeness alike; `NOT_ACCEPTED_EXIT` is the exit status
 every command ends with when the calibration it wrote was not accepted.
@@ -14,6 +16,7 @@ import math
 from typing import Any, Mapping, Sequence
 
 from bacal_core.files.calfile import CalibrationFileError, read_calibration
+from bacal_core.method.noise import weigh
 from bacal_core.pipeline import calibrate, CalibrationResult
 from bacal_core.run.config import StandConfig
 from bacal_core.run.dwell import RunData
@@ -102,10 +105,11 @@ def calibrate_run(config: StandConfig, records: Sequence[DwellRecord],
         'level_arcsec': list(config['level_arcsec'])}
     if level_history is not None:
         provenance['level_history'] = [dict(entry) for entry in level_history]
-    provenance.update({'plan': config['plan'], 'noise_floor_ug': config['noise_floor_ug'],
-                       **(extra or {})})
     run = RunData(dwells=[r.to_dwell() for r in selected], stand=config.stand(),
                   metadata={'plan': config['plan']})
+    run, noise = weigh(run, config['sigma_phi_arcsec'], config['drift'],
+                       config['noise_floor_ug'])
+    provenance.update({'plan': config['plan'], **noise, **(extra or {})})
     result = calibrate(run, config.options(), config.priors(), provenance,
                        plan_missing=plan_missing(config, selected))
     return CalibratedRun(result, result.to_yaml())

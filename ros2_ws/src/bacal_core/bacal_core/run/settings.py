@@ -37,9 +37,6 @@ class RunSettings:
         How far both data streams must be past an event before it is processed [s].
     plan_tolerance_deg : float
         Largest distance of a dwell's angle from a planned angle to count for it [deg].
-    noise_floor_ug : float
-        Flicker floor B of the block's Allan deviation, added as B² to every channel's variance
-        of a dwell mean [μg]; 0 adds nothing.
     second_reading_tolerance_arcsec : float
         Table read by the operator (``bacal-display/1``): a dwell waits after its averaging for
         the operator's second reading and is rejected when it differs from the first by more
@@ -56,7 +53,6 @@ class RunSettings:
     variance_alpha: float = 1e-4
     reorder_horizon_s: float = 1.0
     plan_tolerance_deg: float = 1.0
-    noise_floor_ug: float = 0.0
     second_reading_tolerance_arcsec: float = 0.0
 
     def __post_init__(self) -> None:
@@ -66,8 +62,7 @@ class RunSettings:
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise RunSettingsError(f'{name} must be a finite number > 0, got {value!r}')
-        for name in ('settle_s', 'reorder_horizon_s', 'noise_floor_ug',
-                     'second_reading_tolerance_arcsec'):
+        for name in ('settle_s', 'reorder_horizon_s', 'second_reading_tolerance_arcsec'):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
                 raise RunSettingsError(f'{name} must be a finite number >= 0, got {value!r}')
