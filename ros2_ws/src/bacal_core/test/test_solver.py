@@ -404,6 +404,15 @@ def test_error_singular_design_gamma_zero(method_vectors):
         estimate(run, EstimatorOptions(initializer='nominal'))
 
 
+def test_error_singular_design_gamma_ninety(method_vectors):
+    # cos(90°) is 6e-17, not 0: the columns of what Y never sees are round-off, not information.
+    stand = Stand(gamma=math.pi / 2, delta=0.0, g_ratio=method_vectors['G_local_over_g0'])
+    run = simulate(vector_truth(method_vectors), stand, 42)
+    with pytest.raises(EstimationError, match=r'singular design: rank 16 of 24 unknowns; the '
+                       r'data carry no information on m_y, k_y, k_xy, k_yx, k_yz, k_zy'):
+        estimate(run, EstimatorOptions(initializer='nominal'))
+
+
 def test_error_singular_design_names_the_combination(method_vectors):
     """Bias jumps with chi estimated (section 3.1): rank 26 of 27, the b_y/chi/jump mix."""
     stand = vector_stand(method_vectors, chi_arcsec=8.0)

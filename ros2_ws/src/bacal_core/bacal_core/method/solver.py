@@ -48,6 +48,8 @@ MIN_DISTINCT_ANGLES = 2 * DEGREE + 1
 DISTINCT_ANGLE_TOL = 1e-6
 #: Relative eigenvalue below which the normal matrix of step (b) is singular.
 SINGULAR_RTOL = 1e-10
+#: Column norm, relative to the largest, below which a column of the information is zero.
+ZERO_COLUMN_RTOL = 1e-12
 #: Largest |value| of a physical block per family, reporting units (ppm, μg/g²): ten times the
 #: raw-block sizes the method is built for (docs/method.md §2.3: 10⁻³ scale errors, k of tens to
 #: hundreds of μg/g²). A gain 1 + m ≤ 0 (m ≤ −10⁶ ppm) is the mirror solution: the same fit with
@@ -387,7 +389,9 @@ def apply_step(params: Parameters, ext: Array, step_report: Array, model: RunMod
 def _solve_normal(A: Array, g: Array, names: list[str]) -> tuple[Array, Array]:
     """Solve A x = g for the symmetric information A; raise EstimationError if singular."""
     d = np.sqrt(np.abs(np.diag(A)))
-    zero = d <= 1e-150
+    # Columns at round-off of the largest (cos 90° = 6e-17) carry no information; equilibrated
+    # they would look like unit columns.
+    zero = d <= max(1e-150, ZERO_COLUMN_RTOL * float(np.max(d, initial=0.0)))
     d = np.where(zero, 1.0, d)
     S = A / np.outer(d, d)
     if not np.any(zero):
