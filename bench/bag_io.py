@@ -1,18 +1,18 @@
 """Benchmark of bacal_core.recording: can a replay read a long run quickly enough.
 
-    ./bacal env -- python bench/bag_io.py [--hours 1]
+    ./bacal bench bag_io [--hours 1]
 
 Writes a synthetic recording the size of a run (table readings at 10 Hz, accelerometer windows
 at 1 Hz, diagnostics at 1 Hz, the recorder's 1 s flush), then times: writing, reading raw
 messages, reading decoded messages, reading the same file cut in the middle, no summary (the
 recovery path of a killed recorder) and the rosbags reader on the same directory for
-comparison. Prints a markdown table (committed as bench/bag_io.md).
+comparison. Writes bench/bag_io.md and bench/bag_io.json (``benchlib``).
 """
 
 import argparse
 import math
 from pathlib import Path
-import platform
+import sys
 import tempfile
 import time
 
@@ -26,11 +26,19 @@ from bacal_core.recording.metadata import INFINITE_DURATION
 from bacal_core.recording.reader import Bag
 from bacal_core.recording.writer import BagWriter
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import benchlib  # noqa: E402, I100
+
 VOLATILE = {'history': 'keep_last', 'depth': 10, 'reliability': 'reliable',
             'durability': 'volatile', 'deadline': INFINITE_DURATION,
             'lifespan': INFINITE_DURATION, 'liveliness': 'automatic',
             'liveliness_lease_duration': INFINITE_DURATION,
             'avoid_ros_namespace_conventions': False}
+
+
+NOTE = ('Goal: a replay reads a whole run in seconds. `Bag.messages` decodes with rosbags; raw '
+        'reads (what `play` uses) skip the decoding. Timings vary by about 2x between runs on '
+        'this shared 2-core machine.')
 
 
 def write(directory: Path, seconds: int) -> int:
@@ -93,13 +101,15 @@ def main() -> None:
                 return sum(1 for c, _, raw in reader.messages()
                            if typestore.deserialize_cdr(raw, c.msgtype) is not None)
         rows.append(('rosbags Reader + deserialize_cdr (reference)', *timed(rosbags_read)))
-    print(f'Recording of {args.hours:g} h: {n} messages, file {size / 1e6:.1f} MB; '
-          f'{platform.processor() or platform.machine()}, Python {platform.python_version()}')
-    print()
-    print('| step | messages | seconds | messages/s |')
-    print('|---|---:|---:|---:|')
-    for name, dt, count in rows:
-        print(f'| {name} | {count} | {dt:.2f} | {count / dt:,.0f} |')
+    lines = [f'Recording of {args.hours:g} h: {n} messages, file {size / 1e6:.1f} MB.', '',
+             '| step | messages | seconds | messages/s |', '|---|---:|---:|---:|']
+    lines += [f'| {name} | {count} | {dt:.2f} | {count / dt:,.0f} |' for name, dt, count in rows]
+    lines += ['', NOTE]
+    figures = {'hours': args.hours, 'messages': n, 'file_mb': round(size / 1e6, 2),
+               'steps': [{'step': name, 'messages': count, 'seconds': dt}
+                         for name, dt, count in rows]}
+    benchlib.write_results('bag_io', figures, '\n'.join(lines),
+                           title='bag_io: recording write/read throughput')
 
 
 if __name__ == '__main__':

@@ -1,19 +1,19 @@
 """Benchmark of the run logic and the replay path: does a live node keep up, is replay quick.
 
-    ./bacal env -- python bench/run_logic.py [--recording DIR]
+    ./bacal bench run_logic [--recording DIR]
 
 Feeds a synthetic thesis-plan run (28 positions, settle 60 s, dwell 200 s, table readings at
 10 Hz, accelerometer windows at 1 Hz, about 2.2 h of data) through ``RunLogic`` message by
 message, as the node does, and reports messages per second and the cost per message. With
 ``--recording`` (e.g. a ``./bacal demo`` output's ``recording``) it also times the stages of a
-replay of that recording: reading and decoding, the run logic, and ``calibrate``. Prints a
-markdown table (committed as bench/run_logic.md).
+replay of that recording: reading and decoding, the run logic, and ``calibrate``. Writes
+bench/run_logic.md and bench/run_logic.json (``benchlib``).
 """
 
 import argparse
 import math
 from pathlib import Path
-import platform
+import sys
 import time
 
 import numpy as np
@@ -25,7 +25,15 @@ from bacal_core.run.plan import Plan
 from bacal_core.run.settings import RunSettings
 from bacal_core.tools.replay import data_messages, effective_config, read_recording, run_logic_on
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import benchlib  # noqa: E402, I100
+
 NS = 1_000_000_000
+NOTE = ('Goal: the node keeps up with the stand’s data (11 messages per second of stand time at '
+        '10 Hz readings and 1 Hz windows; 330 per wall second at 30x) with a wide margin, and a '
+        'replay of a run takes seconds (bench/replay_speed.md times a whole 8 h replay). The '
+        'replay itself is pass 1 + pass 2 + calibrate (the separate decode row only splits pass '
+        '2’s cost). Timings vary by about 2x on this shared 2-core VM.')
 
 
 def synthetic_events(seed: int = 1) -> list[tuple]:
@@ -75,7 +83,7 @@ def bench_replay(path: Path) -> list[tuple[str, float, str]]:
     rows.append(('read face and run-input topics (pass 1)', time.perf_counter() - t0, ''))
     config = effective_config(rec, None, {})
     t0 = time.perf_counter()
-    n = sum(1 for _ in data_messages(path))
+    n = sum(1 for _ in data_messages(rec))
     rows.append(('read + decode the data topics', time.perf_counter() - t0, f'{n} messages'))
     t0 = time.perf_counter()
     run = run_logic_on(rec, config)
@@ -94,19 +102,21 @@ def main() -> None:
     parser.add_argument('--recording', type=Path, help='a recording to time replay on')
     args = parser.parse_args()
     n, seconds, dwells = bench_logic()
-    print('# run_logic: run-logic throughput and replay stages\n')
-    print(f'Command: `./bacal env -- python bench/run_logic.py'
-          f'{" --recording " + str(args.recording) if args.recording else ""}`; '
-          f'{platform.machine()}, Python {platform.python_version()}.\n')
-    print('| step | messages | seconds | messages/s | per message |')
-    print('|---|---:|---:|---:|---:|')
-    print(f'| RunLogic, synthetic thesis run ({dwells} dwells) | {n} | {seconds:.2f} | '
-          f'{n / seconds:,.0f} | {1e6 * seconds / n:.1f} us |')
+    lines = ['| step | messages | seconds | messages/s | per message |',
+             '|---|---:|---:|---:|---:|',
+             f'| RunLogic, synthetic thesis run ({dwells} dwells) | {n} | {seconds:.2f} | '
+             f'{n / seconds:,.0f} | {1e6 * seconds / n:.1f} us |']
+    figures: dict = {'logic': {'messages': n, 'seconds': seconds, 'dwells': dwells}}
     if args.recording:
-        print('\n| replay stage | seconds | note |')
-        print('|---|---:|---|')
-        for name, sec, note in bench_replay(args.recording):
-            print(f'| {name} | {sec:.2f} | {note} |')
+        stages = bench_replay(args.recording)
+        figures['replay'] = [{'stage': name, 'seconds': sec, 'note': note}
+                             for name, sec, note in stages]
+        lines += ['', f'Replay stages of `{args.recording}`:', '',
+                  '| replay stage | seconds | note |', '|---|---:|---|']
+        lines += [f'| {name} | {sec:.2f} | {note} |' for name, sec, note in stages]
+    lines += ['', NOTE]
+    benchlib.write_results('run_logic', figures, '\n'.join(lines),
+                           title='run_logic: run-logic throughput and replay stages')
 
 
 if __name__ == '__main__':

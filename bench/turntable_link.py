@@ -1,16 +1,17 @@
 """Benchmark the turntable link: codec cost and MEAS? round trips over a pty.
 
-Run: ``./bacal env -- python bench/turntable_link.py [--seconds S]``; it prints a markdown
-table (committed as bench/turntable_link.md). The round trip is the driver's TableClient over
+Run: ``./bacal bench turntable_link [--seconds S]``; it writes bench/turntable_link.md and
+.json (``benchlib``). The round trip is the driver's TableClient over
 pyserial against a responder thread that answers MEAS? with the codec's device side, so it
 bounds the poll rate the driver can hold on this machine (the node adds its executor on top).
 """
 
 import argparse
 import os
-import platform
+from pathlib import Path
 import select
 import statistics
+import sys
 import threading
 import time
 import tty
@@ -19,6 +20,15 @@ import serial
 
 from bacal_turntable import scpi
 from bacal_turntable.codec import get_dialect, Measurement, Status, TableClient
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import benchlib  # noqa: E402, I100
+
+
+NOTE = ('A pty has no line rate. On a real 115200 Bd 8N1 line a MEAS? transaction moves 6 + 28 '
+        'bytes = 340 bit times = 2.95 ms, so the wire, not the codec, limits polling to about '
+        '300 Hz; the default `poll_rate_hz` of 20 uses 6 % of that line. The poll rate the '
+        'driver node holds: bench/turntable_node_rate.md.')
 
 
 def codec_rate(seconds: float) -> tuple[float, float]:
@@ -85,16 +95,19 @@ def main() -> None:
     times = sorted(round_trips(args.seconds))
     median = statistics.median(times) * 1e3
     p99 = times[int(0.99 * (len(times) - 1))] * 1e3
-    print(f'Machine: {platform.machine()}, {os.cpu_count()} cores, Python '
-          f'{platform.python_version()}; {args.seconds:g} s per measurement.\n')
-    print('| measurement | result |')
-    print('|---|---|')
-    print(f'| MEAS? reply format + parse (codec only) | {reply_us:.1f} µs |')
-    print(f'| MOVE command parse (device side) | {command_us:.1f} µs |')
-    print(f'| MEAS? round trip over a pty, median | {median:.3f} ms |')
-    print(f'| MEAS? round trip over a pty, 99th percentile | {p99:.3f} ms |')
-    print(f'| MEAS? round trips per second (one client, back to back) | '
-          f'{len(times) / sum(times):.0f} /s |')
+    rate = len(times) / sum(times)
+    lines = [f'{args.seconds:g} s per measurement.', '', '| measurement | result |', '|---|---|',
+             f'| MEAS? reply format + parse (codec only) | {reply_us:.1f} µs |',
+             f'| MOVE command parse (device side) | {command_us:.1f} µs |',
+             f'| MEAS? round trip over a pty, median | {median:.3f} ms |',
+             f'| MEAS? round trip over a pty, 99th percentile | {p99:.3f} ms |',
+             f'| MEAS? round trips per second (one client, back to back) | {rate:.0f} /s |',
+             '', NOTE]
+    figures = {'seconds': args.seconds, 'reply_us': reply_us, 'command_us': command_us,
+               'round_trip_median_ms': median, 'round_trip_p99_ms': p99,
+               'round_trips_per_s': rate}
+    benchlib.write_results('turntable_link', figures, '\n'.join(lines),
+                           title='Turntable link benchmark')
 
 
 if __name__ == '__main__':

@@ -1,16 +1,18 @@
 """Benchmark the poll rate the installed turntable_driver holds, against a pty responder.
 
-Run: ``./bacal env -- python bench/turntable_node_rate.py [--seconds S]``; it prints a markdown
-table (committed in bench/turntable_link.md). Under ``use_sim_time`` the driver polls at
+Run: ``./bacal bench turntable_node_rate [--seconds S]``; it writes
+bench/turntable_node_rate.md and .json (``benchlib``). Under ``use_sim_time`` the driver polls at
 ``poll_rate_hz`` per simulated second, i.e. ``speed × poll_rate_hz`` per wall second, so this
 table says how far the virtual stand's speed can go before readings come slower than asked.
 """
 
 import argparse
 import os
+from pathlib import Path
 import select
 import signal
 import subprocess
+import sys
 import threading
 import time
 import tty
@@ -23,6 +25,15 @@ from sensor_msgs.msg import JointState
 from bacal_turntable import scpi
 from bacal_turntable.codec import Identity, Measurement, Status
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import benchlib  # noqa: E402, I100
+
+NOTE = ('Under `use_sim_time` the driver polls `poll_rate_hz` per simulated second, so the wall '
+        'rate is `speed × poll_rate_hz`: at the demo\N{RIGHT SINGLE QUOTATION MARK}s speed 40 '
+        'the default 20 Hz asks for 800 polls per wall second, more than one Python executor '
+        'holds here (the timer then fires as fast as it can; no reading is wrong, only fewer). '
+        'A `poll_rate_hz` of 5 (200 /s wall at speed 40) keeps up and still gives 1000 readings '
+        'per 200 s dwell. The upper rows are noisy by ±30 % between runs on this shared machine.')
 IDENTITY = Identity('BENCH', 'responder', '0', '0')
 
 
@@ -91,10 +102,16 @@ def main() -> None:
     from ament_index_python.packages import get_package_prefix
     exe = os.path.join(get_package_prefix('bacal_turntable'), 'lib', 'bacal_turntable',
                        'turntable_driver')
-    print('| poll_rate_hz asked (wall) | readings received per s |')
-    print('|---|---|')
-    for rate in (20.0, 100.0, 400.0, 800.0, 1000.0):
-        print(f'| {rate:g} | {achieved_rate(exe, rate, args.seconds, args.domain):.0f} |')
+    rates = {rate: achieved_rate(exe, rate, args.seconds, args.domain)
+             for rate in (20.0, 100.0, 400.0, 800.0, 1000.0)}
+    lines = [f'Wall clock, no sim time, {args.seconds:g} s per rate; responder on a pty in the '
+             'bench process.', '', '| poll_rate_hz asked (wall) | readings received per s |',
+             '|---|---|']
+    lines += [f'| {rate:g} | {got:.0f} |' for rate, got in rates.items()]
+    lines += ['', NOTE]
+    benchlib.write_results('turntable_node_rate', {'seconds': args.seconds, 'received_per_s': {
+        f'{rate:g}': got for rate, got in rates.items()}}, '\n'.join(lines),
+        title='Poll rate the turntable driver node holds')
 
 
 if __name__ == '__main__':

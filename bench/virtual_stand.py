@@ -1,6 +1,6 @@
 """Measure whether the virtual stand's emulators keep up at the demo's speed factors.
 
-    ./bacal env -- python bench/virtual_stand.py [--seconds 5]
+    ./bacal bench virtual_stand [--seconds 5]
 
 1. Simulation cost: simulated seconds per process CPU second of ``VirtualStand.advance``
    (physics, noise, frame encoding, pty writes) with a reader draining the accel pty, 0.3 s
@@ -8,12 +8,11 @@
 2. Paced run at speeds 30 and 100 (the node's loop shape: advance every 10 ms of wall time),
    with a reader thread decoding the accel pty with ``bacal_accel.frame1.FrameDecoder``:
    frames per wall second delivered and every decoder error counter.
-Prints a markdown table (committed as bench/virtual_stand.md).
+Writes bench/virtual_stand.md and bench/virtual_stand.json (``benchlib``).
 """
 
 import argparse
 from pathlib import Path
-import platform
 import sys
 import tempfile
 import threading
@@ -25,8 +24,17 @@ from bacal_accel.frame1 import FrameDecoder
 from bacal_sim.scenario import load_scenario
 from bacal_sim.stand import VirtualStand
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import benchlib  # noqa: E402, I100
+
 SCENARIO = Path(__file__).resolve().parents[1] / 'ros2_ws' / 'src' / 'bacal_sim' / 'scenarios' \
     / 'short.yaml'
+
+NOTE = ('The node paces the same loop with 10 ms wall ticks (`--clock-rate 100`) and publishes '
+        '`/clock` besides; the demo runs at speed 40 (4000 frames/s on the accel pty). Frames are '
+        'written in one batch per tick without blocking: a reader that is gone or too slow costs '
+        'dropped bytes, counted in `accel_bytes_dropped` on `/diagnostics`, never a stalled '
+        'simulation. CPU figures are upper bounds on this shared 2-core machine.')
 
 
 class Reader(threading.Thread):
@@ -102,20 +110,22 @@ def main() -> int:
     args = parser.parse_args()
     rate = simulation_cost(args.seconds)
     rows = [paced(speed, args.seconds) for speed in (30.0, 100.0)]
-    print(f'Machine: {platform.machine()}, Python {platform.python_version()}; '
-          f'{args.seconds:g} s per measurement.\n')
-    print('| measurement | result |\n|---|---|')
-    print(f'| simulation cost (100 Hz block, 0.3 s steps) | {rate:.0f} simulated s '
-          f'per process CPU s (stand + decoding reader) |')
+    lines = [f'{args.seconds:g} s per measurement.', '', '| measurement | result |',
+             '|---|---|', f'| simulation cost (100 Hz block, 0.3 s steps) | {rate:.0f} simulated '
+             's per process CPU s (stand + decoding reader) |']
     for r in rows:
-        print(f'| speed {r["speed"]:g}: frames delivered | {r["frames_per_s"]:.0f} /s '
-              f'(expected {r["expected_per_s"]:.0f} /s) |')
-        print(f'| speed {r["speed"]:g}: CPU, stand + decoding reader thread | '
-              f'{100 * r["cpu_share"]:.1f} % of a core |')
-        print(f'| speed {r["speed"]:g}: decoder errors (corrupt / dropped / bytes discarded) | '
-              f'{r["corrupt"]} / {r["dropped"]} / {r["discarded"]} |')
-        print(f'| speed {r["speed"]:g}: bytes dropped on a full pty | '
-              f'{r["pty_bytes_dropped"]} |')
+        lines += [f'| speed {r["speed"]:g}: frames delivered | {r["frames_per_s"]:.0f} /s '
+                  f'(expected {r["expected_per_s"]:.0f} /s) |',
+                  f'| speed {r["speed"]:g}: CPU, stand + decoding reader thread | '
+                  f'{100 * r["cpu_share"]:.1f} % of a core |',
+                  f'| speed {r["speed"]:g}: decoder errors (corrupt / dropped / bytes discarded) '
+                  f'| {r["corrupt"]} / {r["dropped"]} / {r["discarded"]} |',
+                  f'| speed {r["speed"]:g}: bytes dropped on a full pty | '
+                  f'{r["pty_bytes_dropped"]} |']
+    lines += ['', NOTE]
+    benchlib.write_results('virtual_stand', {'seconds': args.seconds,
+                                             'simulated_s_per_cpu_s': rate, 'paced': rows},
+                           '\n'.join(lines), title='Virtual stand benchmark')
     return 0
 
 
