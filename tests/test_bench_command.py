@@ -1,4 +1,4 @@
-"""``./bacal bench``: every benchmark is listed, has its committed results, and writes both files."""
+"""``./bacal bench``: every benchmark listed, with its committed results; a run writes both."""
 
 import json
 import os
