@@ -171,7 +171,7 @@ def limited_output(tmp_path: Path, size_kib: int) -> tuple[Path, list[str]]:
 
 def test_a_full_disk_stops_the_run_with_status_6_and_the_recording_stays_readable(tmp_path,
                                                                                   ros_env):
-    folder, prefix = limited_output(tmp_path, 1536)
+    folder, prefix = limited_output(tmp_path, 256)
     out = folder / 'run'
     env = dict(ros_env)
     env.pop('ROS_DOMAIN_ID')
