@@ -104,4 +104,4 @@ plan:                               # suggested plan, written into --params-out 
   settle_s: 60.0                    # stillness before averaging, s
   dwell_s: 200.0                    # averaging interval, s
 
-faults: []                          # injected faults: corrupt_bytes, drop_frames, link_drop, bump
+faults: []                          # injected faults: corrupt_bytes, drop_frames, link_drop, hang, bump

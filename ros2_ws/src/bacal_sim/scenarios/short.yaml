@@ -102,4 +102,4 @@ plan:                               # suggested plan, written into --params-out 
   settle_s: 20.0                    # stillness before averaging, s
   dwell_s: 40.0                     # averaging interval, s
 
-faults: []                          # injected faults: corrupt_bytes, drop_frames, link_drop, bump
+faults: []                          # injected faults: corrupt_bytes, drop_frames, link_drop, hang, bump
