@@ -140,12 +140,13 @@ def test_delta_sensitivity_is_method_3_2(thesis):
 
 
 def test_lambda_moves_only_mounting_angles(thesis):
+    # λ₁ tilts set-up 1 (e, and β against it); λ₂ tilts set-up 2 (β only), each by 1/√2.
     cov = thesis.covariance
-    for name, moved, sign in (('lambda_1', ('e_x', 'e_y'), (-1, +1)),
-                              ('lambda_2', ('beta_x', 'beta_y'), (-1, -1))):
+    h = math.sqrt(0.5)
+    for name, expected in (('lambda_1', {'e_x': -h, 'e_y': h, 'beta_x': h, 'beta_y': -h}),
+                           ('lambda_2', {'e_x': 0.0, 'e_y': 0.0, 'beta_x': -h, 'beta_y': -h})):
         s = dict(zip(cov.names, cov.sensitivity[:, cov.consider_names.index(name)]))
-        for n, sg in zip(moved, sign):
-            assert abs(s[n]) == pytest.approx(0.7071, abs=2e-3)
+        assert {n: s[n] for n in expected} == pytest.approx(expected, abs=1e-4), name
         intrinsic = [abs(s[n]) for n in PARAMETER_NAMES[:18]]
         assert max(intrinsic) < 1e-6
 
@@ -233,9 +234,9 @@ def test_reproduces_method_1_5_gamma_table(gamma_deg):
                                rtol=0.03, atol=0.06)
 
 
-@pytest.mark.parametrize('gamma_deg', [0.0, 90.0])
-def test_gamma_0_and_90_are_unobservable(gamma_deg):
+@pytest.mark.parametrize('gamma_deg, rank', [(0.0, 15), (90.0, 16)])
+def test_gamma_0_and_90_are_unobservable(gamma_deg, rank):
     # docs/method.md §1.5: X or Y never sees gravity. At the nominal point the rank is 15 / 16
     # (the source quotes 16 / 17, presumably away from nominal, where second-order terms add one).
-    with pytest.raises(CovarianceError, match=r'not observable.*rank 1[5-7] of 24'):
+    with pytest.raises(CovarianceError, match=rf'not observable.*rank {rank} of 24'):
         predict_plan_accuracy(Plan.build('thesis'), stand=Stand(gamma=math.radians(gamma_deg)))
