@@ -24,8 +24,10 @@ bit.
 Each closed dwell and each ``level_arcsec`` set is also written to the run journal,
 ``<output_dir>/run_journal.yaml`` (`bacal_core.run.journal`, atomic). Started with ``resume:
 true`` (the supervisor restarts a dead estimator so), the node takes the journal's dwell records
-and level history back, publishes a ``resume`` run input naming them and goes on with the next
-position: no accepted dwell is lost, only the one in progress when it died. A journal written
+and level history back, publishes them again on ``/bacal/estimator/dwells`` (a transient-local
+history, like the run inputs, so a recorder that restarts later still receives every record),
+publishes a ``resume`` run input naming them and goes on with the next position: no accepted
+dwell is lost, only the one in progress when it died. A journal written
 under other run settings or another plan is refused and the node exits with status 2.
 """
 
@@ -62,7 +64,7 @@ from bacal_core.spec import ParameterSpec
 from bacal_ros import diagnostics
 from bacal_ros.main import run_node
 from bacal_ros.params import declare, ros_value
-from bacal_ros.qos import COMMAND, DATA, DIAGNOSTICS, EVENTS, HISTORY, LATCHED
+from bacal_ros.qos import COMMAND, DATA, DIAGNOSTICS, HISTORY, LATCHED
 
 
 #: The node's own parameter beside the stand parameters (`bacal_core.run.config.PARAMETERS`).
@@ -182,7 +184,7 @@ class EstimatorNode(Node):
         self.status_pub = self.create_publisher(String, topics.STATUS, LATCHED)
         self.next_pub = self.create_publisher(Float64, topics.NEXT_ANGLE, LATCHED)
         self.face_req_pub = self.create_publisher(UInt8, topics.FACE_REQUEST, LATCHED)
-        self.dwells_pub = self.create_publisher(String, topics.DWELLS, EVENTS)
+        self.dwells_pub = self.create_publisher(String, topics.DWELLS, HISTORY)
         self.result_pub = self.create_publisher(String, topics.RESULT, LATCHED)
         self.inputs_pub = self.create_publisher(String, topics.RUN_INPUTS, HISTORY)
         self.target_pub = self.create_publisher(Float64, topics.TARGET, COMMAND)
@@ -232,6 +234,8 @@ class EstimatorNode(Node):
             raise JournalError(f'resume: {exc}') from None
         self.logic.restore(journal.records)
         self.level_history = list(journal.level_history)
+        for record in journal.records:
+            self.dwells_pub.publish(String(data=record.to_yaml()))
         self._publish_inputs(RunInput('resume', self._now_ns(),
                                       dwells=tuple(r.index for r in journal.records)))
         done = sum(self.logic.progress.done)

@@ -16,5 +16,7 @@
   {history: keep_last, depth: 1, reliability: reliable, durability: transient_local}
 /bacal/estimator/result:            # the calibration file text of the last estimate
   {history: keep_last, depth: 1, reliability: reliable, durability: transient_local}
+/bacal/estimator/dwells:           # every dwell record, accepted or rejected: its whole history
+  {history: keep_last, depth: 1000, reliability: reliable, durability: transient_local}
 /bacal/estimator/run_inputs:        # every decision input of the live estimator: its whole history
   {history: keep_last, depth: 1000, reliability: reliable, durability: transient_local}

@@ -5,13 +5,14 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 #: Latched state (face, status, result, next angle, face request): late joiners get the last.
 LATCHED = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL,
                      reliability=ReliabilityPolicy.RELIABLE)
-#: Latched history (run inputs): a late joiner or a restarted node gets every message.
+#: Latched history (run inputs, dwell records): a late joiner or a restarted node (the
+#: recorder) gets every message.
 HISTORY = QoSProfile(depth=1000, durability=DurabilityPolicy.TRANSIENT_LOCAL,
                      reliability=ReliabilityPolicy.RELIABLE)
 #: Data (angle readings; the subscriptions of both data topics): reliable and deep, because a
 #: message the estimator lost but the recorder kept would make a replay decide on other data.
 DATA = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
-#: Event streams (specific-force windows, dwell records): reliable, a hundred deep.
+#: Event streams (specific-force windows): reliable, a hundred deep.
 EVENTS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
 #: Commands (table target): reliable, only the newest matters.
 COMMAND = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE)

@@ -37,7 +37,7 @@ KNOWN_TOPICS = {
     topics.NEXT_ANGLE: ('std_msgs/msg/Float64', 'latched'),
     topics.STATUS: ('std_msgs/msg/String', 'latched'),
     topics.RESULT: ('std_msgs/msg/String', 'latched'),
-    topics.DWELLS: ('std_msgs/msg/String', 'events'),
+    topics.DWELLS: ('std_msgs/msg/String', 'history'),
     topics.RUN_INPUTS: ('std_msgs/msg/String', 'history'),
     topics.DIAGNOSTICS: ('diagnostic_msgs/msg/DiagnosticArray', 'diagnostics'),
     ROSOUT: ('rcl_interfaces/msg/Log', 'rosout'),
