@@ -3,9 +3,12 @@
 The emulator holds the master side (non-blocking) and keeps one slave descriptor open itself, so
 the link survives a driver that closes and reopens the port, and bytes written while nobody reads
 stay in the tty buffer until it is full; after that writes are cut short and the rest is counted
-as dropped, as a UART without flow control loses them. Closing the port (a fault, or the end of
-the run) hangs the link up for the driver and removes the symlink; :meth:`PtyPort.create` makes a
-new pty and points the same symlink at it.
+as dropped, as a UART without flow control loses them. A stand simulated at N times real speed
+fills that buffer N times faster, so the port may hold a backlog of its own in front of it
+(``backlog_bytes``): with ``(N - 1)`` tty buffers of backlog a driver may stall as long (in device
+time) as it could at real speed before bytes are lost. Closing the port (a fault, or the end of
+the run) hangs the link up for the driver, loses the backlog and removes the symlink;
+:meth:`PtyPort.create` makes a new pty and points the same symlink at it.
 """
 
 import errno
@@ -21,10 +24,16 @@ class PtyPort:
     ----------
     link : pathlib.Path or None
         Where to put a symlink to the slave device (the path drivers open), or None.
+    backlog_bytes : int
+        Bytes held in front of a full tty buffer before writes are dropped (0: none).
     """
 
-    def __init__(self, link: Path | None = None) -> None:
+    def __init__(self, link: Path | None = None, backlog_bytes: int = 0) -> None:
+        if backlog_bytes < 0:
+            raise ValueError(f'backlog_bytes must be >= 0, got {backlog_bytes!r}')
         self.link = link
+        self.backlog_bytes = int(backlog_bytes)
+        self._backlog = bytearray()
         self.master: int | None = None
         self._slave: int | None = None
         self.slave_name = ''
@@ -72,25 +81,39 @@ class PtyPort:
             if fd is not None:
                 os.close(fd)
         self.master = self._slave = None
+        self.bytes_dropped += len(self._backlog)
+        self._backlog.clear()
 
     def write(self, data: bytes) -> int:
-        """Write what the pty takes without blocking; count the rest as dropped.
+        """Write what the pty takes without blocking, keep up to the backlog, drop the rest.
 
         Returns
         -------
         int
-            Bytes written (the others are lost, like bytes into a full UART).
+            Bytes of ``data`` kept (written or held in the backlog; the others are lost, like
+            bytes into a full UART).
         """
-        if not data:
-            return 0
         if self.master is None:
             self.bytes_dropped += len(data)
             return 0
+        if self._backlog:
+            self._backlog = self._backlog[self._write_now(self._backlog):]
+        rest = memoryview(data)
+        if not self._backlog:
+            rest = rest[self._write_now(rest):]
+        keep = min(len(rest), self.backlog_bytes - len(self._backlog))
+        self._backlog += rest[:keep]
+        self.bytes_dropped += len(rest) - keep
+        return len(data) - (len(rest) - keep)
+
+    def _write_now(self, data: bytes | bytearray | memoryview) -> int:
+        """Write to the pty until it is full; return the bytes written."""
+        master = self.fileno()
         done = 0
         view = memoryview(data)
-        while done < len(data):
+        while done < len(view):
             try:
-                n = os.write(self.master, view[done:])
+                n = os.write(master, view[done:])
             except BlockingIOError:
                 break
             except OSError as exc:
@@ -101,7 +124,6 @@ class PtyPort:
                 break
             done += n
         self.bytes_written += done
-        self.bytes_dropped += len(data) - done
         return done
 
     def read(self, size: int = 65536) -> bytes:

@@ -63,6 +63,10 @@ class SimClock:
         return self.wall_start + t_sim / self.speed
 
 
+#: What a Linux pty holds before writes are cut short, measured [bytes].
+TTY_BUFFER_BYTES = 20480
+
+
 class VirtualStand:
     """The complete virtual stand.
 
@@ -75,9 +79,13 @@ class VirtualStand:
     tty_dir : pathlib.Path or None
         Directory for the device symlinks ``turntable`` and ``accel``; None: no ptys (the
         caller moves bytes with :meth:`accel_bytes` / :meth:`turntable_io`).
+    speed : float
+        Simulated seconds per wall second: each port holds ``speed - 1`` tty buffers of backlog
+        (`ptylink.PtyPort`), so a driver may stall as long in device time as at real speed.
     """
 
-    def __init__(self, scenario: Scenario, seed: int, tty_dir: Path | None = None) -> None:
+    def __init__(self, scenario: Scenario, seed: int, tty_dir: Path | None = None,
+                 speed: float = 1.0) -> None:
         self.scenario = scenario
         self.seed = int(seed)
         streams = np.random.SeedSequence(self.seed).spawn(6)
@@ -93,8 +101,9 @@ class VirtualStand:
         self.tty_dir = tty_dir
         self.ports: dict[str, PtyPort] = {}
         if tty_dir is not None:
-            self.ports = {'turntable': PtyPort(tty_dir / 'turntable'),
-                          'accel': PtyPort(tty_dir / 'accel')}
+            backlog = int(TTY_BUFFER_BYTES * max(0.0, speed - 1.0))
+            self.ports = {'turntable': PtyPort(tty_dir / 'turntable', backlog),
+                          'accel': PtyPort(tty_dir / 'accel', backlog)}
         self.t = 0.0
         self.face = 0
         self.setups: list[dict[str, Any]] = []

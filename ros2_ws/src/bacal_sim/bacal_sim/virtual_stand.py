@@ -125,7 +125,7 @@ class VirtualStandNode(Node):
         self.clock_rate: float = values['clock_rate']
         self.epoch: float = values['epoch']
         self.scenario = load_scenario(scenario_path(values['scenario']))
-        self.stand = VirtualStand(self.scenario, self.seed, self.tty_dir)
+        self.stand = VirtualStand(self.scenario, self.seed, self.tty_dir, self.speed)
         self.clock_pub = self.create_publisher(Clock, topics.CLOCK, 10)
         self.face_client = self.create_client(SetParameters,
                                               f'{topics.FACE_OWNER}/set_parameters')
