@@ -49,3 +49,4 @@ bacal_estimator:
     drive_table: false              # publish /bacal/turntable/target for a motorised table
     estimate_on_complete: true      # estimate as soon as both faces are complete
     status_period_s: 1.0            # status and diagnostics period, s
+    clock_stall_s: 3.0              # on sim time: wall s without a /clock advance reported as a stall

@@ -127,6 +127,9 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
           read_only=False, group='node'),
     _spec('status_period_s', 'double', 1.0, 'period of the status and diagnostics messages, s '
           '(node clock)', unit='s', low=0.01, high=60.0, group='node'),
+    _spec('clock_stall_s', 'double', 3.0, 'on sim time (use_sim_time): wall seconds without an '
+          'advance of /clock after which it is reported as stalled (log, /diagnostics, run '
+          'status), s', unit='s', low=0.1, high=3600.0, read_only=False, group='node'),
 )
 
 SPECS: dict[str, ParameterSpec] = {p.name: p for p in PARAMETERS}

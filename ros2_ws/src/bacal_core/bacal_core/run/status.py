@@ -1,11 +1,11 @@
 """The ``/bacal/run/status`` message: run state and plan progress, made and parsed here.
 
 The run logic makes a `RunStatus` (`RunLogic.status`), the estimator node adds its own fields
-(``estimates``, ``level_arcsec``, ``error``) and publishes `RunStatus.to_yaml`; the operator's
-views (``bacal_bringup.progress``, the run and demo sessions) read it back with
-`RunStatus.parse`. Keys of the YAML, in order: ``state``, ``time`` [s], ``face``,
-``face_request``, ``plan``, ``positions_done`` and ``positions_total`` (face → count),
-``current_angle_deg``, ``next_angle_deg``, ``dwell_countdown_s``, ``eta_s`` [s],
+(``estimates``, ``level_arcsec``, ``error``, ``clock_stalled_s``) and publishes
+`RunStatus.to_yaml`; the operator's views (``bacal_bringup.progress``, the run and demo
+sessions) read it back with `RunStatus.parse`. Keys of the YAML, in order: ``state``, ``time``
+[s], ``face``, ``face_request``, ``plan``, ``positions_done`` and ``positions_total`` (face →
+count), ``current_angle_deg``, ``next_angle_deg``, ``dwell_countdown_s``, ``eta_s`` [s],
 ``dwells_accepted``, ``dwells_rejected``, ``last_dwell`` ({index, face, accepted, reason}),
 ``warnings`` (counter name → count), then the node's fields when set. A reader keeps keys it
 does not know in ``extra``.
@@ -61,6 +61,9 @@ class RunStatus:
         (node) Level readings in effect [arcsec].
     error : str or None
         (node) The last estimate's failure.
+    clock_stalled_s : float or None
+        (node, on sim time) Wall seconds ``/clock`` has not advanced, while that is longer
+        than the node's ``clock_stall_s``; None while it runs.
     extra : dict
         Keys a reader did not know.
     """
@@ -83,6 +86,7 @@ class RunStatus:
     estimates: int | None = None
     level_arcsec: list[float] | None = None
     error: str | None = None
+    clock_stalled_s: float | None = None
     extra: dict[str, Any] = field(default_factory=dict)
 
     @property
@@ -105,7 +109,7 @@ class RunStatus:
             'dwell_countdown_s': self.dwell_countdown_s, 'eta_s': self.eta_s,
             'dwells_accepted': self.accepted, 'dwells_rejected': self.rejected,
             'last_dwell': self.last_dwell, 'warnings': dict(self.warnings)}
-        for key in ('estimates', 'level_arcsec', 'error'):
+        for key in ('estimates', 'level_arcsec', 'error', 'clock_stalled_s'):
             if getattr(self, key) is not None:
                 out[key] = getattr(self, key)
         out.update(self.extra)
@@ -169,12 +173,14 @@ class RunStatus:
             estimates=None if estimates is None else int(estimates),
             level_arcsec=None if level is None else [float(v) for v in level],
             error=_optional_string(raw, 'error'),
+            clock_stalled_s=_optional_number(raw, 'clock_stalled_s'),
             extra={k: v for k, v in raw.items() if k not in _KEYS})
 
 
 _KEYS = {'state', 'time', 'face', 'face_request', 'plan', 'positions_done', 'positions_total',
          'current_angle_deg', 'next_angle_deg', 'dwell_countdown_s', 'eta_s', 'dwells_accepted',
-         'dwells_rejected', 'last_dwell', 'warnings', 'estimates', 'level_arcsec', 'error'}
+         'dwells_rejected', 'last_dwell', 'warnings', 'estimates', 'level_arcsec', 'error',
+         'clock_stalled_s'}
 
 
 def _count_map(value: Any, key: str) -> dict[int, int]:
