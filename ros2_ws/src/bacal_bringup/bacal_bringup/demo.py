@@ -26,13 +26,14 @@ from bacal_bringup.graph import (DATA_LISTENERS, demo_graph, DRIVER_NODES, live_
 from bacal_bringup.progress import ProgressView
 from bacal_bringup.session import RunSession, SessionError, shipped_driver_configs, STOP
 from bacal_core.run.session import NOT_ACCEPTED_EXIT, not_accepted_line, not_accepted_reasons
+from bacal_core.tools.cli import ArgumentParser
 from bacal_recording import foxglove_server
 
 DEFAULT_SPEED = 40.0
 
 
 def parse_args(argv: list[str]) -> argparse.Namespace:
-    parser = argparse.ArgumentParser(prog='demo', description=__doc__.splitlines()[0])
+    parser = ArgumentParser(prog='demo', description=__doc__.splitlines()[0])
     parser.add_argument('--output', type=Path, default=None, metavar='DIR',
                         help='run directory, must not hold a recording (default '
                              './demo-output/<UTC date-time>)')

@@ -47,6 +47,7 @@ from bacal_bringup.session import RunSession, SessionError, shipped_driver_confi
 from bacal_core.run import topics
 from bacal_core.run.session import NOT_ACCEPTED_EXIT, not_accepted_line, not_accepted_reasons
 from bacal_core.run.status import RunStatus
+from bacal_core.tools.cli import ArgumentParser
 from bacal_recording import foxglove_server
 
 ESTIMATOR_NODE = '/bacal_estimator'
@@ -74,7 +75,7 @@ def ask_level(face: int, ask: Callable[[str], str] = input) -> float:
 
 
 def parse_args(argv: list[str]) -> argparse.Namespace:
-    parser = argparse.ArgumentParser(prog='run', description=__doc__.splitlines()[0])
+    parser = ArgumentParser(prog='run', description=__doc__.splitlines()[0])
     parser.add_argument('--config', type=Path, required=True, metavar='STAND.yaml',
                         help='stand parameter file (docs/interface.md §2), read by every node')
     parser.add_argument('--output', type=Path, default=None, metavar='DIR',

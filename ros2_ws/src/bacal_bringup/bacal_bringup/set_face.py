@@ -17,6 +17,7 @@ from rclpy.task import Future
 
 from bacal_bringup.face_node import face_request, SERVICE
 from bacal_core.run import topics
+from bacal_core.tools.cli import ArgumentParser
 from bacal_ros.main import run_node
 
 #: Exit status when a signal ends the wait before the face was set.
@@ -24,7 +25,7 @@ EXIT_INTERRUPTED = 130
 
 
 def parse_args(argv: list[str]) -> argparse.Namespace:
-    parser = argparse.ArgumentParser(prog='set_face', description=__doc__.splitlines()[0])
+    parser = ArgumentParser(prog='set_face', description=__doc__.splitlines()[0])
     parser.add_argument('face', type=int, choices=(0, 1, 2),
                         help='1 or 2: mounted on that face and ready; 0: not mounted')
     parser.add_argument('--wait', type=float, default=10.0, metavar='S',

@@ -31,6 +31,7 @@ from bacal_core.recording.errors import BagError
 from bacal_core.recording.metadata import TopicInfo
 from bacal_core.recording.reader import Bag
 from bacal_core.run.topics import CLOCK
+from bacal_core.tools.cli import ArgumentParser
 from bacal_recording import foxglove_server
 from bacal_ros.main import init, StopRequest
 from bacal_ros.msgtypes import message_class
@@ -52,7 +53,7 @@ def playback_qos(info: TopicInfo) -> QoSProfile:
 
 
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
-    parser = argparse.ArgumentParser(prog='play', description=__doc__.split('\n')[0])
+    parser = ArgumentParser(prog='play', description=__doc__.split('\n')[0])
     parser.add_argument('bag', help='rosbag2 recording: directory (MCAP or sqlite3, split or '
                         'not), or a .mcap or .db3 file')
     parser.add_argument('--speed', type=float, default=1.0,

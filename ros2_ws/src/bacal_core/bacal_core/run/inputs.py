@@ -32,8 +32,23 @@ def add_joint_state(logic: RunLogic, msg: Any, joint: str = TABLE_JOINT) -> list
     return logic.add_angle(stamp_to_ns(msg.header.stamp), float(msg.position[i]), velocity)
 
 
-def add_imu(logic: RunLogic, msg: Any) -> list[Event]:
-    """Add a ``sensor_msgs/Imu`` window: mean y [m/s²] and its row-major covariance."""
+def add_imu(logic: RunLogic, msg: Any, frame_id: str | None = None) -> list[Event]:
+    """
+    Add a ``sensor_msgs/Imu`` window: mean y [m/s²] and its row-major covariance.
+
+    Parameters
+    ----------
+    logic : RunLogic
+        Where the window goes.
+    msg : sensor_msgs/Imu
+        The window (duck-typed).
+    frame_id : str, optional
+        The block frame id the data must carry (``header.frame_id``, the accelerometer driver's
+        ``frame_id``); a window in another frame is rejected, naming both. None: not checked.
+    """
+    if frame_id is not None and msg.header.frame_id != frame_id:
+        return logic.reject_input('accel', f'Imu header.frame_id {msg.header.frame_id!r} is not '
+                                  f'the block frame {frame_id!r}')
     a = msg.linear_acceleration
     return logic.add_accel(stamp_to_ns(msg.header.stamp), [a.x, a.y, a.z],
                            list(msg.linear_acceleration_covariance))

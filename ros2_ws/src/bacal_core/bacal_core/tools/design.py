@@ -15,6 +15,7 @@ from bacal_core.method.solver import EstimatorOptions
 from bacal_core.model import Stand
 from bacal_core.parameters import REPORT_UNITS, REQUIREMENTS
 from bacal_core.run.plan import Plan, PLAN_NAMES, PlanError
+from bacal_core.tools.cli import ArgumentParser, finite_float
 from bacal_core.uncertainty.covariance import CONSIDER_UNITS, CovarianceError, NoiseModel, Priors
 from bacal_core.uncertainty.design import PlanAccuracy, predict_plan_accuracy, Systematics, Timing
 from bacal_core.uncertainty.envelope import DEFAULT_CAPS_DEG
@@ -22,49 +23,50 @@ from bacal_core.uncertainty.envelope import DEFAULT_CAPS_DEG
 
 def parser() -> argparse.ArgumentParser:
     """Return the argument parser of the design tool."""
-    p = argparse.ArgumentParser(
+    p = ArgumentParser(
         prog='design', description='Predict the calibration accuracy of a two-face plan '
         '(docs/method.md §6): max and RMS 1σ specific-force error over tilt caps, per axis.')
-    p.add_argument('--step-deg', type=float, default=15.0, help='step between positions, deg')
-    p.add_argument('--half-range-deg', type=float, default=45.0,
+    p.add_argument('--step-deg', type=finite_float, default=15.0,
+                   help='step between positions, deg')
+    p.add_argument('--half-range-deg', type=finite_float, default=45.0,
                    help='half width of the ranges about 0° and 180°, deg (whole steps)')
     p.add_argument('--schedule', choices=PLAN_NAMES, default='thesis',
                    help='thesis: each angle once; time_symmetric: each angle twice')
-    p.add_argument('--averaging-s', type=float, default=200.0,
+    p.add_argument('--averaging-s', type=finite_float, default=200.0,
                    help='averaging time per position, s')
-    p.add_argument('--noise-density', type=float, default=NoiseModel.density_ug_rt_s,
+    p.add_argument('--noise-density', type=finite_float, default=NoiseModel.density_ug_rt_s,
                    help='white-noise density N of one output, ug*sqrt(s)')
-    p.add_argument('--noise-floor', type=float, default=NoiseModel.floor_ug,
+    p.add_argument('--noise-floor', type=finite_float, default=NoiseModel.floor_ug,
                    help='flicker floor B, ug (sigma^2 = N^2/T + B^2)')
-    p.add_argument('--sigma-a-ug', type=float, default=None,
+    p.add_argument('--sigma-a-ug', type=finite_float, default=None,
                    help='sigma of one averaged output, ug (overrides N and B; 1 in METHOD 6.4)')
-    p.add_argument('--table-noise-arcsec', type=float,
+    p.add_argument('--table-noise-arcsec', type=finite_float,
                    default=EstimatorOptions.sigma_phi_arcsec,
                    help='table-angle noise 1 sigma, arcsec')
-    p.add_argument('--lambda-sigma-arcsec', type=float, default=Priors.lambda_sigma_arcsec,
+    p.add_argument('--lambda-sigma-arcsec', type=finite_float, default=Priors.lambda_sigma_arcsec,
                    help='level readings lambda_1, lambda_2: 1 sigma each, arcsec')
-    p.add_argument('--delta-sigma-arcsec', type=float, default=Priors.delta_sigma_arcsec,
+    p.add_argument('--delta-sigma-arcsec', type=finite_float, default=Priors.delta_sigma_arcsec,
                    help='attested inter-face angle Delta: 1 sigma, arcsec')
-    p.add_argument('--g-sigma-ppm', type=float, default=Priors.g_sigma_ppm,
+    p.add_argument('--g-sigma-ppm', type=finite_float, default=Priors.g_sigma_ppm,
                    help='local gravity: 1 sigma, ppm')
-    p.add_argument('--chi-fixed-sigma-arcsec', type=float, default=None,
+    p.add_argument('--chi-fixed-sigma-arcsec', type=finite_float, default=None,
                    help='hold chi at its attested value with this 1 sigma instead of '
                    'estimating it')
     p.add_argument('--drift', action='store_true',
                    help='estimate a per-channel linear drift (use with --schedule time_symmetric)')
-    p.add_argument('--settle-s', type=float, default=Timing.settle_s,
+    p.add_argument('--settle-s', type=finite_float, default=Timing.settle_s,
                    help='still time before each average, s (places dwells in time for drift)')
-    p.add_argument('--remount-s', type=float, default=Timing.remount_s,
+    p.add_argument('--remount-s', type=finite_float, default=Timing.remount_s,
                    help='time between the faces, s (places dwells in time for drift)')
-    p.add_argument('--unmodelled-drift', type=float, default=0.0,
+    p.add_argument('--unmodelled-drift', type=finite_float, default=0.0,
                    help='systematic: linear drift on every channel not modelled, ug/h')
-    p.add_argument('--encoder-1phi-arcsec', type=float, default=0.0,
+    p.add_argument('--encoder-1phi-arcsec', type=finite_float, default=0.0,
                    help='systematic: table-encoder error at 1 phi, amplitude, arcsec')
-    p.add_argument('--encoder-2phi-arcsec', type=float, default=0.0,
+    p.add_argument('--encoder-2phi-arcsec', type=finite_float, default=0.0,
                    help='systematic: table-encoder error at 2 phi, amplitude, arcsec')
-    p.add_argument('--gamma-deg', type=float, default=45.0,
+    p.add_argument('--gamma-deg', type=finite_float, default=45.0,
                    help='angle between each face trace and the table axis, deg')
-    p.add_argument('--caps-deg', type=float, nargs='+', default=list(DEFAULT_CAPS_DEG),
+    p.add_argument('--caps-deg', type=finite_float, nargs='+', default=list(DEFAULT_CAPS_DEG),
                    help='tilt caps of the working envelope, deg')
     return p
 

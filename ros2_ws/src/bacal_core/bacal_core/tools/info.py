@@ -30,6 +30,7 @@ from bacal_core.recording.errors import BagError
 from bacal_core.recording.reader import Bag
 from bacal_core.recording.storage import (is_service_event, SERVICE_EVENT_TOPIC,
                                           SERVICE_EVENT_TYPE)
+from bacal_core.tools.cli import ArgumentParser
 
 #: Width of the field names in the text form (``ros2 bag info``'s column).
 COLUMN = 19
@@ -118,7 +119,7 @@ def format_text(desc: dict[str, Any]) -> str:
 
 
 def parse_args(argv: list[str]) -> argparse.Namespace:
-    parser = argparse.ArgumentParser(
+    parser = ArgumentParser(
         prog='info', description='Describe a rosbag2 recording (MCAP or sqlite3, split or not) '
         "as 'ros2 bag info' does: topics, types and message counts from the data, duration, "
         'storage.')

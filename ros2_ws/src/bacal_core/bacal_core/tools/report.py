@@ -10,10 +10,11 @@ import sys
 
 from bacal_core.report.content import ReportError
 from bacal_core.report.render import write_report
+from bacal_core.tools.cli import ArgumentParser
 
 
 def parse_args(argv: list[str]) -> argparse.Namespace:
-    parser = argparse.ArgumentParser(prog='report', description=__doc__.splitlines()[0])
+    parser = ArgumentParser(prog='report', description=__doc__.splitlines()[0])
     parser.add_argument('calibration', type=Path, help='calibration file (bacal-calibration/1)')
     parser.add_argument('--truth', type=Path, default=None,
                         help='simulated truth YAML of the virtual stand (optional)')
