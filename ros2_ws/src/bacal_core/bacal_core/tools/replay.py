@@ -26,10 +26,13 @@ Pure module: no rclpy.
 """
 
 import argparse
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 import sys
-from typing import Any, Iterable, Iterator, Optional
+from typing import Any, Iterable, Iterator, Optional, Sequence
+
+import numpy as np
+import yaml
 
 from bacal_core.recording.errors import BagError
 from bacal_core.recording.reader import Bag
@@ -41,7 +44,6 @@ from bacal_core.run.plan import FACES
 from bacal_core.run.records import DwellRecord, format_dwell_records, RecordError, RunInput
 from bacal_core.run.session import (calibrate_run, CalibratedRun, NOT_ACCEPTED_EXIT,
                                     not_accepted_line)
-from bacal_core.tools.cli import ArgumentParser, finite_float
 
 
 class ReplayError(Exception):
@@ -61,6 +63,12 @@ class Recording:
     run_inputs: list[RunInput] = field(default_factory=list)
     stored_parameters: dict[str, Any] = field(default_factory=dict)
     warnings: list[str] = field(default_factory=list)
+    #: The live estimator's dwell records by index (a restarted recorder hears them again).
+    live_records: dict[int, DwellRecord] = field(default_factory=dict)
+    #: Indices recorded with two different records (a reset or an estimator started afresh).
+    live_conflicts: set[int] = field(default_factory=set)
+    #: ``custom_data.recorder_restarts`` of the recording (0 when absent).
+    recorder_restarts: int = 0
 
 
 def read_recording(path: Path) -> Recording:
@@ -82,9 +90,14 @@ def read_recording(path: Path) -> Recording:
                 except StandConfigError as exc:
                     rec.warnings.append(f'stand parameters stored in the recording ignored: '
                                         f'{exc}')
-            for topic, log_time, msg in bag.messages((topics.FACE, topics.RUN_INPUTS)):
+            restarts = bag.metadata.get('recorder_restarts', '0') or '0'
+            rec.recorder_restarts = int(restarts) if restarts.isdigit() else 0
+            for topic, log_time, msg in bag.messages((topics.FACE, topics.RUN_INPUTS,
+                                                      topics.DWELLS)):
                 if topic == topics.FACE:
                     rec.face_messages.append((log_time, int(msg.data)))
+                elif topic == topics.DWELLS:
+                    _add_live_record(rec, log_time, msg.data)
                 else:
                     rec.run_inputs.append(_run_input(path, log_time, msg.data))
             rec.warnings += list(bag.warnings)
@@ -101,6 +114,19 @@ def data_messages(rec: Recording) -> Iterator[tuple[str, int, Any]]:
             rec.warnings += [w for w in bag.warnings if w not in rec.warnings]
     except BagError as exc:
         raise ReplayError(str(exc), 3) from None
+
+
+def _add_live_record(rec: Recording, log_time: int, text: str) -> None:
+    """Keep a recorded live dwell record; a repeat of the same record is harmless."""
+    try:
+        record = DwellRecord.from_dict(yaml.safe_load(text))
+    except (RecordError, yaml.YAMLError, TypeError, ValueError) as exc:
+        raise ReplayError(f'{rec.path}: {topics.DWELLS} message at log time {log_time} ns is '
+                          f'not a dwell record: {exc}', 3) from None
+    known = rec.live_records.get(record.index)
+    if known is not None and known.to_dict() != record.to_dict():
+        rec.live_conflicts.add(record.index)
+    rec.live_records[record.index] = record
 
 
 def _run_input(path: Path, log_time: int, text: str) -> RunInput:
@@ -126,10 +152,11 @@ def effective_config(rec: Recording, params_file: Optional[Path],
     return StandConfig.from_values(values)
 
 
-def face_events(rec: Recording) -> list[tuple[int, int]]:
+def face_events(rec: Recording,
+                entries: Optional[Sequence[RunInput]] = None) -> list[tuple[int, int]]:
     """Return (time ns, face) of the face changes: as the live node applied them, else logged."""
-    live = [(e.stamp_ns, e.face) for e in rec.run_inputs
-            if e.kind == 'face' and e.face is not None]
+    entries = rec.run_inputs if entries is None else entries
+    live = [(e.stamp_ns, e.face) for e in entries if e.kind == 'face' and e.face is not None]
     return live if live else list(rec.face_messages)
 
 
@@ -152,70 +179,230 @@ def live_dwell_selection(rec: Recording, config: StandConfig) -> Optional[list[i
 
 @dataclass
 class ReplayRun:
-    """The run logic's outcome on a recording."""
+    """The run logic's outcome on a recording.
+
+    ``notes`` are the stderr lines of the dwells taken from their live record (a recorder gap)
+    and ``live_records_used`` their provenance entries.
+    """
 
     records: list[DwellRecord]
     selected: list[DwellRecord]
     selection: str
     rejected_inputs: int
+    notes: list[str] = field(default_factory=list)
+    live_records_used: list[dict[str, Any]] = field(default_factory=list)
 
 
-def first_stamps(rec: Recording) -> dict[str, int]:
+def first_stamps(rec: Recording,
+                 entries: Optional[Sequence[RunInput]] = None) -> dict[str, int]:
     """Return, per data topic, the stamp of the first message the live node received."""
     streams = {'angle': topics.ANGLE, 'accel': topics.SPECIFIC_FORCE}
     out: dict[str, int] = {}
-    for e in rec.run_inputs:
+    for e in rec.run_inputs if entries is None else entries:
         if e.kind == 'first_data' and e.stream in streams:
             topic = streams[e.stream]
             out[topic] = min(out.get(topic, e.stamp_ns), e.stamp_ns)
     return out
 
 
-def run_logic_on(rec: Recording, config: StandConfig, all_dwells: bool = False) -> ReplayRun:
-    """Feed the recording through the run logic and choose the dwells to estimate from."""
+def estimator_processes(rec: Recording) -> list[list[RunInput]]:
+    """Split the run inputs at each ``resume``: one list per process of the live estimator."""
+    out: list[list[RunInput]] = [[]]
+    for e in rec.run_inputs:
+        if e.kind == 'resume':
+            out.append([])
+        out[-1].append(e)
+    return out
+
+
+@dataclass
+class _Pass:
+    """One pass of the run logic over the recorded data."""
+
+    logic: RunLogic
+    at_complete: Optional[list[DwellRecord]]
+    rejected: int
+    stamps: dict[str, list[int]]
+
+
+def _run_pass(rec: Recording, config: StandConfig, faces: list[tuple[int, int]],
+              first: dict[str, int], restored: Sequence[DwellRecord] = ()) -> _Pass:
+    """Feed the recorded data (from the ``first`` stamps on) to a new run logic."""
     logic = RunLogic(config.run_settings(), config.plan())
-    first = {} if all_dwells else first_stamps(rec)
-    for stamp, face in face_events(rec):
+    if restored:
+        logic.restore(list(restored))
+    for stamp, face in faces:
         logic.add_face(stamp, face)
-    at_complete: Optional[list[DwellRecord]] = None
-    rejected = 0
+    out = _Pass(logic, None, 0, {topics.ANGLE: [], topics.SPECIFIC_FORCE: []})
 
     def consume(events: Iterable[Any]) -> None:
-        nonlocal at_complete, rejected
         for event in events:
-            if isinstance(event, PlanComplete) and at_complete is None:
-                at_complete = list(logic.accepted)
+            if isinstance(event, PlanComplete) and out.at_complete is None:
+                out.at_complete = list(logic.accepted)
             elif isinstance(event, InputRejected):
-                rejected += 1
+                out.rejected += 1
 
-    count = 0
     for topic, _, msg in data_messages(rec):
-        count += 1
-        if topic in first and stamp_to_ns(msg.header.stamp) < first[topic]:
+        stamp = stamp_to_ns(msg.header.stamp)
+        out.stamps[topic].append(stamp)
+        if topic in first and stamp < first[topic]:
             continue
         consume(add_joint_state(logic, msg) if topic == topics.ANGLE else add_imu(logic, msg))
-    if count == 0:
+    if not any(out.stamps.values()):
         lost = ''.join(f'; {w}' for w in rec.warnings)
         raise ReplayError(f'{rec.path}: no {topics.ANGLE} or {topics.SPECIFIC_FORCE} messages in '
                           f'the recording{lost}', 4)
     consume(logic.flush())
-    records = list(logic.records)
-    if all_dwells:
-        return ReplayRun(records, logic.accepted, 'all accepted dwells (--all-dwells)', rejected)
-    chosen = live_dwell_selection(rec, config)
-    if chosen is not None:
-        by_index = {r.index: r for r in records}
-        for i in chosen:
-            if i not in by_index or not by_index[i].accepted:
-                why = 'not found' if i not in by_index else f'rejected: {by_index[i].reason}'
-                raise ReplayError(f'replay differs from the live run: dwell {i} used live is '
-                                  f'{why}; rerun with --all-dwells', 4)
-        return ReplayRun(records, [by_index[i] for i in chosen],
-                         'the dwells of the last live estimate', rejected)
-    if at_complete is not None:
-        return ReplayRun(records, at_complete, 'the dwells at plan completion', rejected)
-    return ReplayRun(records, logic.accepted, 'all accepted dwells (plan not complete)',
-                     rejected)
+    return out
+
+
+def stream_gaps(stamps: dict[str, list[int]]) -> list[tuple[int, int]]:
+    """Return the (last stamp before, first after) [ns] of each gap in the recorded streams.
+
+    A gap is a step between consecutive stamps of a stream longer than twice its median step.
+    """
+    gaps: list[tuple[int, int]] = []
+    for values in stamps.values():
+        if len(values) < 3:
+            continue
+        ordered = np.sort(np.asarray(values, dtype=np.int64))
+        steps = np.diff(ordered)
+        typical = float(np.median(steps))
+        for i in np.flatnonzero(steps > 2.0 * typical):
+            gaps.append((int(ordered[i]), int(ordered[i + 1])))
+    return sorted(gaps)
+
+
+def _differs(remade: DwellRecord, live: DwellRecord) -> str:
+    """Return how a re-made dwell differs from its live record ('' when it agrees)."""
+    if remade.n_windows != live.n_windows or remade.n_angles != live.n_angles:
+        return (f'{remade.n_windows} windows and {remade.n_angles} table readings, live '
+                f'{live.n_windows} and {live.n_angles}')
+    assert remade.y is not None and live.y is not None
+    assert remade.cov is not None and live.cov is not None
+    if not (np.allclose(remade.y, live.y, rtol=1e-12, atol=0.0)
+            and np.allclose(remade.cov, live.cov, rtol=1e-12, atol=0.0)
+            and abs(remade.phi - live.phi) <= 1e-12):
+        return 'its mean output, covariance or angle differs'
+    return ''
+
+
+def _not_remade(index: int, why: str) -> ReplayError:
+    return ReplayError(f'replay differs from the live run: dwell {index} used live is {why}; '
+                       'rerun with --all-dwells', 4)
+
+
+def reconcile(rec: Recording, config: StandConfig, chosen: Sequence[int],
+              remade: Sequence[DwellRecord], final: Sequence[DwellRecord],
+              gaps: Sequence[tuple[int, int]]) -> ReplayRun:
+    """
+    Choose the live estimate's dwells: re-made from the data, or live where a gap cut them.
+
+    A dwell with a live record is found among the ``remade`` ones by face and averaged span
+    and must agree with its record. One the recording cannot re-make is taken from its live
+    record only when a gap of the recorded streams lies in its settling and averaging span,
+    with a note; otherwise the replay differs from the live run (exit 4). Without a live record
+    the dwell is the replay's own of that index (``final``).
+    """
+    by_span: dict[tuple[int, float, float], DwellRecord] = {}
+    for r in remade:
+        key = (r.face, r.t_start, r.t_end)
+        if key not in by_span or (r.accepted and not by_span[key].accepted):
+            by_span[key] = r
+    by_index = {r.index: r for r in final}
+    out = ReplayRun(list(final), [], 'the dwells of the last live estimate', 0)
+    for i in chosen:
+        live = rec.live_records.get(i)
+        if live is None or not live.accepted:
+            mine = by_index.get(i)
+            if mine is None or not mine.accepted:
+                raise _not_remade(i, 'not found' if mine is None
+                                  else f'rejected: {mine.reason}')
+            out.selected.append(mine)
+            continue
+        mine = by_span.get((live.face, live.t_start, live.t_end))
+        if mine is not None and mine.accepted:
+            diff = _differs(mine, live)
+            if diff:
+                raise _not_remade(i, f're-made from the recording with {diff}')
+            out.selected.append(replace(mine, index=live.index, plan_index=live.plan_index))
+            continue
+        lo = int(round((live.t_start - config['settle_s']) * 1e9))
+        hi = int(round(live.t_end * 1e9))
+        cut = [g for g in gaps if g[0] < hi and g[1] > lo]
+        if not cut:
+            raise _not_remade(i, 'not found' if mine is None else f'rejected: {mine.reason}')
+        t1, t2 = cut[0][0] / 1e9, cut[-1][1] / 1e9
+        restarted = (f' (recorder restarted {rec.recorder_restarts}×)'
+                     if rec.recorder_restarts else '')
+        out.notes.append(f'dwell {i}: the recording has a gap{restarted} from {t1:.3f} to '
+                         f'{t2:.3f} s; the live dwell record is used')
+        out.live_records_used.append({'dwell': i, 'gap_s': [t1, t2],
+                                      'recorder_restarts': rec.recorder_restarts})
+        out.selected.append(live)
+    if out.notes:
+        used = {r.index: r for r in out.selected}
+        out.records = [used.get(i, rec.live_records[i]) for i in sorted(rec.live_records)]
+    return out
+
+
+def run_logic_on(rec: Recording, config: StandConfig, all_dwells: bool = False) -> ReplayRun:
+    """
+    Feed the recording through the run logic and choose the dwells to estimate from.
+
+    For the live selection each process of the live estimator is replayed as it ran: a
+    restarted one (a ``resume`` run input) starts a new run logic, given back the dwell records
+    it took from its journal (their live records, else the replay's), with its own face times
+    and first data stamps.
+    """
+    chosen = None if all_dwells else live_dwell_selection(rec, config)
+    if chosen is None:
+        one = _run_pass(rec, config, face_events(rec), {} if all_dwells else first_stamps(rec))
+        records, accepted = list(one.logic.records), one.logic.accepted
+        if all_dwells:
+            return ReplayRun(records, accepted, 'all accepted dwells (--all-dwells)',
+                             one.rejected)
+        if one.at_complete is not None:
+            return ReplayRun(records, one.at_complete, 'the dwells at plan completion',
+                             one.rejected)
+        return ReplayRun(records, accepted, 'all accepted dwells (plan not complete)',
+                         one.rejected)
+    live_ok = bool(rec.live_records) and not rec.live_conflicts
+    restored: list[DwellRecord] = []
+    remade: list[DwellRecord] = []
+    final: list[DwellRecord] = []
+    rejected = 0
+    stamps: dict[str, list[int]] = {}
+    for n, entries in enumerate(estimator_processes(rec)):
+        if n:
+            restored = _restored(rec, entries[0], final, live_ok)
+        done = _run_pass(rec, config, face_events(rec, entries), first_stamps(rec, entries),
+                         restored)
+        final = list(done.logic.records)
+        remade += final[len(restored):]
+        rejected += done.rejected
+        stamps = done.stamps
+    if not live_ok:
+        rec_run = reconcile(Recording(rec.path), config, chosen, [], final, [])
+    else:
+        rec_run = reconcile(rec, config, chosen, remade, final, stream_gaps(stamps))
+    rec_run.rejected_inputs = rejected
+    return rec_run
+
+
+def _restored(rec: Recording, resume: RunInput, earlier: Sequence[DwellRecord],
+              live_ok: bool) -> list[DwellRecord]:
+    """Return the records a resumed estimator took back: live records, else the replay's."""
+    mine = {r.index: r for r in earlier}
+    out = []
+    for i in resume.dwells or ():
+        record = rec.live_records.get(i) if live_ok else None
+        record = record or mine.get(i)
+        if record is None:
+            raise ReplayError(f'{rec.path}: the live estimator resumed with dwell {i}, which '
+                              'neither the recorded dwell records nor the replay hold', 4)
+        out.append(record)
+    return out
 
 
 def check_faces(path: Path, run: ReplayRun, rec: Recording) -> None:
@@ -234,7 +421,7 @@ def check_faces(path: Path, run: ReplayRun, rec: Recording) -> None:
 
 
 def parse_args(argv: list[str]) -> argparse.Namespace:
-    parser = ArgumentParser(
+    parser = argparse.ArgumentParser(
         prog='replay', description='Re-estimate a recorded calibration run (rosbag2 directory, '
         "MCAP or sqlite3, or a .mcap/.db3 file) with the live estimator's run logic and method.")
     parser.add_argument('bag', type=Path, help='rosbag2 directory, or a .mcap or .db3 file')
@@ -246,7 +433,7 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
                         help='estimate (or not) a per-channel linear drift')
     parser.add_argument('--chi', choices=('estimate', 'fixed'), default=None,
                         help="axis elevation chi: 'estimate' or 'fixed' at chi_arcsec")
-    parser.add_argument('--chi-arcsec', type=finite_float, default=None, metavar='ARCSEC',
+    parser.add_argument('--chi-arcsec', type=float, default=None, metavar='ARCSEC',
                         help='attested chi for --chi fixed, arcsec')
     parser.add_argument('--initializer', choices=('polar', 'nominal'), default=None,
                         help='starting point of the iteration')
@@ -286,9 +473,13 @@ def replay(args: argparse.Namespace) -> tuple[CalibratedRun, str]:
     source = {'source': 'replay', 'recording': str(args.bag),
               'params_file': None if args.params_file is None else str(args.params_file),
               'dwell_selection': run.selection}
+    extra: dict[str, Any] = {'recording_warnings': rec.warnings}
+    if run.live_records_used:
+        extra['live_dwell_records_used'] = run.live_records_used
+    for note in run.notes:
+        print(f'replay: {note}', file=sys.stderr)
     try:
-        calibrated = calibrate_run(config, run.records, run.selected, source,
-                                   extra={'recording_warnings': rec.warnings})
+        calibrated = calibrate_run(config, run.records, run.selected, source, extra=extra)
     except ValueError as exc:
         raise ReplayError(f'{args.bag}: cannot estimate from the recording: {exc}', 4) from None
     per_face = ', '.join(f'face {f}: {sum(1 for r in run.selected if r.face == f)}'
