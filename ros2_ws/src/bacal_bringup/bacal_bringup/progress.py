@@ -88,6 +88,8 @@ def render_lines(status: RunStatus, width: int = 80, speed: float | None = None)
         line4 = 'warnings: ' + ', '.join(f'{k}: {v}' for k, v in sorted(status.warnings.items()))
     else:
         line4 = 'warnings: none'
+    if status.clock_stalled_s is not None:
+        line4 = f'/clock STALLED {status.clock_stalled_s:.0f} s (wall)   {line4}'
     return [line[:width] for line in (head, line2, line3, line4)]
 
 
@@ -113,6 +115,10 @@ def event_lines(previous: RunStatus | None, status: RunStatus,
     if previous is not None and status.positions_done != previous.positions_done:
         lines.append(f'{stamp}position done: {status.positions_done}/{status.positions_total}, '
                      f'ETA {clock(status.eta_s)}')
+    stalled = status.clock_stalled_s
+    if (stalled is None) != (previous is None or previous.clock_stalled_s is None):
+        lines.append(f'{stamp}/clock running again' if stalled is None else
+                     f'{stamp}/clock stalled: not advanced for {stalled:.1f} s (wall)')
     old = {} if previous is None else previous.warnings
     for name, count in sorted(status.warnings.items()):
         if count > old.get(name, 0):

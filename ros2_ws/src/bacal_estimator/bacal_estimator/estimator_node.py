@@ -29,6 +29,11 @@ history, like the run inputs, so a recorder that restarts later still receives e
 publishes a ``resume`` run input naming them and goes on with the next position: no accepted
 dwell is lost, only the one in progress when it died. A journal written
 under other run settings or another plan is refused and the node exits with status 2.
+
+On sim time (``use_sim_time: true``) a timer on the steady clock watches ``/clock``
+(`bacal_core.run.clockwatch`): when it has not advanced for ``clock_stall_s`` wall seconds the
+node logs a warning (again every 5 s), publishes a WARN ``bacal_estimator: clock`` status on
+``/diagnostics`` and ``clock_stalled_s`` in the run status, and clears both when it resumes.
 """
 
 from dataclasses import dataclass, replace
@@ -41,6 +46,7 @@ from typing import Any, Callable
 
 from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import SetParametersResult
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.time import Time
@@ -51,6 +57,7 @@ from std_srvs.srv import Trigger
 from bacal_core.files.yamlio import write_atomically
 from bacal_core.pipeline import CalibrationResult
 from bacal_core.run import monitoring, topics
+from bacal_core.run.clockwatch import ClockWatch
 from bacal_core.run.config import (group_names, PARAMETERS, SPECS, StandConfig,
                                    StandConfigError)
 from bacal_core.run.inputs import add_imu, add_joint_state, stamp_to_ns
@@ -203,6 +210,12 @@ class EstimatorNode(Node):
         self.create_service(Trigger, '~/estimate', self._srv_estimate)
         self.create_service(Trigger, '~/reset', self._srv_reset)
         self.create_timer(self.config['status_period_s'], self._on_timer)
+        # On sim time this node's timers stop with /clock: a stall is judged on a steady one.
+        self.clock_watch: ClockWatch | None = None
+        if self.get_parameter('use_sim_time').value:
+            self.clock_watch = ClockWatch(self.config['clock_stall_s'])
+            self.create_timer(min(1.0, self.config['clock_stall_s'] / 4.0), self._on_clock_watch,
+                              clock=Clock(clock_type=ClockType.STEADY_TIME))
 
         self._publish_inputs(RunInput('parameters', self._now_ns(),
                                       parameters=dict(self.config.values)))
@@ -300,6 +313,8 @@ class EstimatorNode(Node):
         except StandConfigError as exc:
             return SetParametersResult(successful=False, reason=str(exc))
         self.config = config
+        if self.clock_watch is not None:
+            self.clock_watch.threshold_s = config['clock_stall_s']
         stamp = self._now_ns()
         if 'level_arcsec' in overrides:
             entry = {'stamp_ns': stamp, 'level_arcsec': list(config['level_arcsec'])}
@@ -448,16 +463,19 @@ class EstimatorNode(Node):
         self.progress_pub.publish(joint_state(monitoring.progress(status, self._now_ns())))
 
     def _status(self) -> RunStatus:
+        watch, wall = self.clock_watch, time.monotonic()
+        stalled = watch.stalled_s(wall) if watch and watch.state == 'stalled' else None
         return replace(self.logic.status(), estimates=self.estimates,
                        level_arcsec=list(self.config['level_arcsec']),
-                       error=self.last_error or None)
+                       error=self.last_error or None, clock_stalled_s=stalled)
 
     def _publish_progress(self, force: bool = False) -> None:
         status = self._status()
         nxt = self.logic.next_angle()
         request = int(status.face_request or 0)
         key = {'state': status.state, 'done': status.done, 'face': status.face,
-               'error': self.last_error, 'estimates': self.estimates}
+               'error': self.last_error, 'estimates': self.estimates,
+               'clock_stalled': status.clock_stalled_s is not None}
         if force or key != self._last_published.get('status'):
             self._publish_status(status)
             self._last_published['status'] = key
@@ -472,6 +490,44 @@ class EstimatorNode(Node):
         if force or request != self._last_published.get('request'):
             self.face_req_pub.publish(UInt8(data=request))
             self._last_published['request'] = request
+
+    def _on_clock_watch(self) -> None:
+        """Judge /clock on the steady clock: log, report and clear a stall (sim time only)."""
+        watch, wall = self.clock_watch, time.monotonic()
+        assert watch is not None
+        log = self.get_logger()
+        for event in watch.update(self._now_ns(), wall):
+            if event.state == 'stalled':
+                log.warning(f'/clock has not advanced for {event.wall_s:.1f} wall s (stuck at '
+                            f'{event.clock_s:.3f} s): the run is paused until it does')
+            else:
+                log.warning(f'/clock advancing again after {event.wall_s:.1f} wall s (at '
+                            f'{event.clock_s:.3f} s); the run goes on')
+                self._publish_clock_diagnostics(diagnostics.OK, f'running again after '
+                                                f'{event.wall_s:.1f} wall s stalled', wall)
+            self._publish_progress(force=True)
+        if watch.state == 'stalled':
+            stalled = watch.stalled_s(wall)
+            log.warning(f'/clock stalled: not advanced for {stalled:.1f} wall s',
+                        throttle_duration_sec=5.0)
+            self._publish_status(self._status())
+            self._publish_clock_diagnostics(
+                diagnostics.WARN, f'/clock has not advanced for {stalled:.1f} wall s', wall)
+        elif watch.waiting_s(wall) >= watch.threshold_s:
+            waited = watch.waiting_s(wall)
+            log.warning(f'no /clock received in {waited:.1f} wall s (use_sim_time is true)',
+                        throttle_duration_sec=5.0)
+            self._publish_clock_diagnostics(
+                diagnostics.WARN, f'no /clock received in {waited:.1f} wall s', wall)
+
+    def _publish_clock_diagnostics(self, level: bytes, message: str, wall: float) -> None:
+        watch = self.clock_watch
+        assert watch is not None
+        values = {'state': watch.state, 'stalled_wall_s': f'{watch.stalled_s(wall):.3f}',
+                  'threshold_wall_s': watch.threshold_s, 'stalls': watch.stalls,
+                  'clock_s': 'none' if watch.clock_ns is None else f'{watch.clock_ns / 1e9:.3f}'}
+        self.diag_pub.publish(diagnostics.array(self, diagnostics.status(
+            'bacal_estimator: clock', level, message, values, hardware_id='bacal_estimator')))
 
     def close(self) -> None:
         """Stop the interim-estimate thread (after the estimate in progress)."""

@@ -22,7 +22,7 @@ FORMAT = 'bacal-scenario/1'
 TABLE_KINDS = ('manual', 'motorised')
 POWER_MODES = ('kept', 'cycled')
 TORSION_SHAPES = ('quad', 'quartic', 'threshold')
-FAULT_KINDS = ('corrupt_bytes', 'drop_frames', 'link_drop', 'hang', 'bump')
+FAULT_KINDS = ('corrupt_bytes', 'drop_frames', 'link_drop', 'hang', 'bump', 'clock_stall')
 DEVICES = ('accel', 'turntable')
 
 
@@ -269,11 +269,13 @@ class Fault:
         for ``duration_s`` and reopens at the same path), 'hang' (the device falls silent for
         ``duration_s``: the port stays open, the block sends no frames, the table controller
         answers no command), 'bump' (the table is knocked: a damped oscillation of
-        ``amplitude_arcsec`` decaying over ``duration_s``, leaving ``residual_arcsec``).
+        ``amplitude_arcsec`` decaying over ``duration_s``, leaving ``residual_arcsec``),
+        'clock_stall' (the whole stand pauses for ``duration_s`` *wall* seconds: no ``/clock``,
+        no frames, no replies; then it goes on from the same simulated time; no ``device``).
     at_s : float
         Simulated time [s] from the start, or from the start of averaging phase ``averaging``.
     device : str
-        'accel' or 'turntable' ('turntable' for a bump).
+        'accel' or 'turntable' ('turntable' for a bump, '' for a clock_stall).
     count : int
         Frames or replies affected (corrupt_bytes, drop_frames).
     duration_s : float
@@ -561,7 +563,13 @@ def _parse_fault(data: Any, where: str) -> Fault:
     sec = _Section(data, where)
     kind = sec.choice('kind', FAULT_KINDS)
     at_s = sec.number('at_s', low=0.0)
-    device = sec.choice('device', DEVICES)
+    if kind == 'clock_stall':
+        if isinstance(data, dict) and 'device' in data:
+            raise ScenarioError(f'{where}.device: a clock_stall pauses the whole stand, give no '
+                                f'device (got {data["device"]!r})')
+        device = ''
+    else:
+        device = sec.choice('device', DEVICES)
     averaging = 0
     if isinstance(data, dict) and 'averaging' in data:
         value = sec.number('averaging', 1.0)
@@ -577,7 +585,7 @@ def _parse_fault(data: Any, where: str) -> Fault:
         if kind == 'drop_frames' and device != 'accel':
             raise ScenarioError(f'{where}.device: drop_frames applies to accel, got {device!r}')
         fault = Fault(kind, at_s, device, count=int(count), averaging=averaging)
-    elif kind in ('link_drop', 'hang'):
+    elif kind in ('link_drop', 'hang', 'clock_stall'):
         fault = Fault(kind, at_s, device, duration_s=sec.number('duration_s', positive=True),
                       averaging=averaging)
     else:

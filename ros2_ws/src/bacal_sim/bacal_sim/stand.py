@@ -122,6 +122,7 @@ class VirtualStand:
         self.commands_unanswered = 0
         self.links_down: set[str] = set()
         self.hung: set[str] = set()
+        self.clock_stalls: list[float] = []  # clock_stall faults due: wall s, for the node
         self.started = False
 
     # --- lifecycle ------------------------------------------------------------------------
@@ -266,6 +267,8 @@ class VirtualStand:
                 if fault.device == 'turntable':
                     self.turntable.splitter.clear()  # a half line from before is gone
                 self.links_down.discard(fault.device)
+        elif fault.kind == 'clock_stall':
+            self.clock_stalls.append(fault.duration_s)
         elif fault.kind == 'bump':
             self.table.bump(t, fault.amplitude_arcsec, fault.residual_arcsec, fault.duration_s)
         elif fault.kind == 'drop_frames':

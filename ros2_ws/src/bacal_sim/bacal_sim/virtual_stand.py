@@ -259,12 +259,20 @@ class VirtualStandNode(Node):
                         else:
                             self.stand.on_face_request(t, int(value))
                     faces = self.stand.advance(t)
+                    stalls, self.stand.clock_stalls = self.stand.clock_stalls, []
                 for face in faces:
                     self.face_outbox.put(face)
                     self.faces_announced.append(face)
                     self.get_logger().info(f'operator: face {face}'
                                            + (' (re-mounting)' if face == 0 else ' mounted'))
                 self.clock_pub.publish(Clock(clock=self._stamp(self.epoch + t)))
+                for wall_s in stalls:
+                    self.get_logger().warn(f'clock_stall fault: the stand and /clock pause for '
+                                           f'{wall_s:g} wall s at {t:.3f} s')
+                    paused = time.monotonic()
+                    self.stop_event.wait(wall_s)
+                    self.sim_clock.wall_start += time.monotonic() - paused
+                    next_tick = time.monotonic()
                 if len(self.stand.setups) != setups:
                     setups = len(self.stand.setups)
                     self._write_truth()
