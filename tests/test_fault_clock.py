@@ -95,6 +95,13 @@ def run(tmp_path_factory):
             'truth': yaml.safe_load((out / 'truth.yaml').read_text())}
 
 
+def _seconds(pattern, text):
+    """Return the number the one group of ``pattern`` finds in ``text``."""
+    found = re.search(pattern, text)
+    assert found, (pattern, text)
+    return float(found[1])
+
+
 def _log(run, name):
     """Return (level, wall time [s], message) of each console line of a process's log."""
     text = (run['out'] / 'logs' / f'{name}.log').read_text()
@@ -127,7 +134,7 @@ def test_the_stall_is_logged_within_seconds_of_wall_time_and_cleared(run):
           f'began; cleared {resumed[0][0] - paused:.2f} s after: {resumed[0][1]}')
     assert THRESHOLD_S <= detected + 0.05 and detected < DETECT_WITHIN_S, (paused, stalled)
     assert STALL_WALL_S - 0.5 < resumed[0][0] - paused < STALL_WALL_S + DETECT_WITHIN_S
-    stalled_for = float(re.search(r'after ([0-9.]+) wall s', resumed[0][1])[1])
+    stalled_for = _seconds(r'after ([0-9.]+) wall s', resumed[0][1])
     assert STALL_WALL_S - 1.0 < stalled_for < STALL_WALL_S + 1.0
     throttled = [t for level, t, text in estimator if text.startswith('/clock stalled: not')]
     assert throttled and all(paused < t < resumed[0][0] for t in throttled)
@@ -139,7 +146,7 @@ def test_diagnostics_and_the_run_status_report_the_stall_and_clear_it(run):
     levels = [(level, message) for level, message, _ in run['clock_diags']]
     warn = [m for level, m in levels if level == 1]
     assert warn and all(m.startswith('/clock has not advanced for') for m in warn), levels
-    seconds = [float(re.search(r'for ([0-9.]+) wall s', m)[1]) for m in warn]
+    seconds = [_seconds(r'for ([0-9.]+) wall s', m) for m in warn]
     assert seconds == sorted(seconds) and THRESHOLD_S <= seconds[0] < DETECT_WITHIN_S
     assert max(seconds) > STALL_WALL_S - 2.0, seconds
     assert levels[-1][0] == 0 and levels[-1][1].startswith('running again after'), levels[-3:]
