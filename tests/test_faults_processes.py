@@ -3,8 +3,9 @@
 The recorder and the estimator are killed with SIGKILL in the middle of one short demo: the
 supervisor restarts both, the recorder continues the recording with a new file, the estimator
 takes its accepted dwells back from its journal, and the run completes. The figures the test
-measures (restart times, messages lost in the recorder's gap, replay against live) are printed
-on the test's output for docs/reliability.md.
+measures (restart times, messages lost in the recorder's gap, dwells the replay took from
+their live records) are printed on the test's output for docs/reliability.md; the replay of the
+recording ends like the live run with the same parameter values and σ.
 """
 
 import os
@@ -132,23 +133,34 @@ def test_recorder_and_estimator_killed_mid_run_are_restarted_and_nothing_accepte
     # both restarts happened with the table data flowing: the gap is bounded by the restart
     assert figures['angle_gap_s'] < 3 * SPEED * figures['recorder_restart_s'] + 5
 
-    # The data published while no recorder ran are not in the recording, so a dwell they fall
-    # in cannot be re-made: the replay says which one instead of estimating from other data.
+    # The data published while no recorder ran are not in the recording; the dwell records are
+    # a transient-local history, so the restarted recorder heard every one again (duplicates).
+    with Bag(out / 'recording') as bag:
+        records = [yaml.safe_load(m.data) for _, _, m in bag.messages([topics.DWELLS])]
+    indices = {r['index'] for r in records}
+    assert indices == set(range(max(indices) + 1)), sorted(indices)
+    figures['dwell_records_repeated'] = len(records) - len(indices)
+    # The replay re-makes every dwell it has the data of and takes a dwell the gap cut from its
+    # live record, saying so: it ends like the live run with the same numbers.
     replayed = tmp_path / 'replayed.yaml'
     replay = subprocess.run([str(REPO / 'bacal'), 'replay', str(out / 'recording'), '--output',
                              str(replayed)], env=ros_env, capture_output=True, text=True,
-                            timeout=180)
-    print(f'replay: status {replay.returncode}: {replay.stderr.strip()[-600:]}')
+                            timeout=300)
+    print(f'replay: status {replay.returncode}: {replay.stderr.strip()[-900:]}')
+    gap_lines = re.findall(r'^replay: dwell (\d+): the recording has a gap \(recorder '
+                           r'restarted 1×\) from [\d.]+ to [\d.]+ s; the live dwell record is '
+                           r'used$', replay.stderr, re.MULTILINE)
+    figures['dwells_from_live_records'] = len(gap_lines)
     print('figures:', {k: round(v, 3) for k, v in figures.items()})
-    if replay.returncode == 4:
-        assert re.search(r'replay differs from the live run: dwell \d+ used live is (not found|'
-                         r'rejected: .+); rerun with --all-dwells', replay.stderr), replay.stderr
-        return
-    assert replay.returncode in (0, 5), replay.stderr
+    assert replay.returncode == proc.returncode, replay.stderr
     other = read_calibration(replayed)
-    worst = max(live.names[:24], key=lambda n: abs(other.values[n] - live.values[n])
-                / live.sigmas[n])
-    assert abs(other.values[worst] - live.values[worst]) < 0.5 * live.sigmas[worst], worst
+    used = other.sections['provenance'].get('live_dwell_records_used', [])
+    assert [str(u['dwell']) for u in used] == gap_lines
+    assert set(other.names) == set(live.names)
+    for name in live.names:
+        for mine, theirs in ((other.values, live.values), (other.sigmas, live.sigmas)):
+            assert mine[name] == pytest.approx(theirs[name], rel=1e-12, abs=1e-15,
+                                               nan_ok=True), name
 
 
 def limited_output(tmp_path: Path, size_kib: int) -> tuple[Path, list[str]]:

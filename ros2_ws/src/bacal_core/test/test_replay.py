@@ -1,17 +1,22 @@
 """Replay CLI: re-estimation of a recording, parameter precedence, live decisions, failures."""
 
+from dataclasses import replace
 from pathlib import Path
 import sys
 
 import pytest
+from rclpy.serialization import serialize_message
+from std_msgs.msg import String
 import yaml
 
 from bacal_core.files.calfile import NotAcceptedError, read_calibration
 from bacal_core.method.noise import weigh
 from bacal_core.pipeline import calibrate
+from bacal_core.recording.writer import BagWriter
+from bacal_core.run import topics
 from bacal_core.run.config import load_parameter_file, StandConfig
 from bacal_core.run.logic import RunLogic
-from bacal_core.run.session import NOT_ACCEPTED_EXIT
+from bacal_core.run.session import calibrate_run, NOT_ACCEPTED_EXIT
 from bacal_core.tools.replay import main
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -273,3 +278,65 @@ def test_without_an_attested_chi_a_bias_jump_says_none_was_made(tmp_path, capsys
     assert code == NOT_ACCEPTED_EXIT, err
     assert 'the stand attests no χ' in err.splitlines()[-1]
     assert 'alternative' not in read_calibration(out).sections
+
+
+def gap_recording(tmp_path: Path, gap: bool = True, altered: bool = False):
+    """Return a recording whose windows miss 2 s inside dwell 3 and the live run's records.
+
+    ``altered``: the live record of dwell 3 says another mean output.
+    """
+    streams = synthetic_run()
+    config = StandConfig.from_values(load_parameter_file(params(tmp_path)))
+    logic = RunLogic(config.run_settings(), config.plan())
+    feed(logic, streams.events())
+    cut = logic.records[3]
+    assert cut.accepted
+    lo, hi = int((cut.t_start + 1.0) * NS), int((cut.t_start + 3.0) * NS)
+    events = [e for e in streams.events()
+              if not (gap and e[0] == 'accel' and lo < e[1] < hi)]
+    inputs = [(0, {'kind': 'parameters', 'stamp_ns': 0, 'parameters': dict(STAND)}),
+              (streams.face[-1][0], {'kind': 'estimate', 'stamp_ns': streams.face[-1][0],
+                                     'dwells': [r.index for r in logic.accepted]})]
+    writer = BagWriter(tmp_path / 'rec', custom_data={'recorder_restarts': '1'})
+    for name, kind in {**RUN_TOPICS, topics.DWELLS: 'std_msgs/msg/String'}.items():
+        writer.add_topic(name, kind)
+    records = list(logic.records)
+    if altered:
+        records[3] = replace(cut, y=cut.y + 1e-6)
+    # each record once as made, and the first four again when the recorder came back
+    items = run_items(events, inputs)
+    items += [(int(r.t_end * NS) + 2_000_000, topics.DWELLS, String(data=r.to_yaml()))
+              for r in records]
+    items += [(hi, topics.DWELLS, String(data=r.to_yaml())) for r in records[:4]]
+    for t, topic, msg in sorted(items, key=lambda item: item[0]):
+        writer.write(topic, t, serialize_message(msg))
+    writer.close()
+    return tmp_path / 'rec', config, logic, cut
+
+
+def test_a_dwell_a_recorder_gap_cut_is_taken_from_its_live_record_and_said(tmp_path, capsys):
+    bag, config, logic, cut = gap_recording(tmp_path)
+    code, _, err = run([bag, '--output', tmp_path / 'cal.yaml'], capsys)
+    assert code == 0, err
+    lines = [line for line in err.splitlines() if 'the live dwell record is used' in line]
+    assert len(lines) == 1 and lines[0].startswith(
+        'replay: dwell 3: the recording has a gap (recorder restarted 1×) from '), err
+    doc = yaml.safe_load((tmp_path / 'cal.yaml').read_text())
+    assert [u['dwell'] for u in doc['provenance']['live_dwell_records_used']] == [3]
+    # the live node's path: every dwell as the run logic made it, to the calibration file
+    live = read_calibration(calibrate_run(config, logic.records, logic.accepted,
+                                          {'source': 'live'}).text)
+    replayed = read_calibration(tmp_path / 'cal.yaml')
+    assert replayed.names == live.names
+    for name in live.names:
+        for mine, theirs in ((replayed.values, live.values), (replayed.sigmas, live.sigmas)):
+            assert mine[name] == pytest.approx(theirs[name], rel=1e-12, abs=1e-15), name
+
+
+def test_a_complete_dwell_is_re_made_and_must_agree_with_its_live_record(tmp_path, capsys):
+    bag, *_ = gap_recording(tmp_path, gap=False, altered=True)
+    code, _, err = run([bag, '--output', tmp_path / 'cal.yaml'], capsys)
+    assert code == 4
+    assert err == ('replay: replay differs from the live run: dwell 3 used live is re-made '
+                   'from the recording with its mean output, covariance or angle differs; '
+                   'rerun with --all-dwells\n')

@@ -299,9 +299,10 @@ def reconcile(rec: Recording, config: StandConfig, chosen: Sequence[int],
     Choose the live estimate's dwells: re-made from the data, or live where a gap cut them.
 
     A dwell with a live record is found among the ``remade`` ones by face and averaged span
-    and must agree with its record. One the recording cannot re-make is taken from its live
-    record only when a gap of the recorded streams lies in its settling and averaging span,
-    with a note; otherwise the replay differs from the live run (exit 4). Without a live record
+    and must agree with its record. One the recording cannot re-make (or re-makes from fewer
+    data) is taken from its live record only when a gap of the recorded streams lies in its
+    settling and averaging span, with a note; otherwise the replay differs from the live run
+    (exit 4). Without a live record
     the dwell is the replay's own of that index (``final``).
     """
     by_span: dict[tuple[int, float, float], DwellRecord] = {}
@@ -321,17 +322,16 @@ def reconcile(rec: Recording, config: StandConfig, chosen: Sequence[int],
             out.selected.append(mine)
             continue
         mine = by_span.get((live.face, live.t_start, live.t_end))
-        if mine is not None and mine.accepted:
-            diff = _differs(mine, live)
-            if diff:
-                raise _not_remade(i, f're-made from the recording with {diff}')
+        diff = _differs(mine, live) if mine is not None and mine.accepted else ''
+        if mine is not None and mine.accepted and not diff:
             out.selected.append(replace(mine, index=live.index, plan_index=live.plan_index))
             continue
         lo = int(round((live.t_start - config['settle_s']) * 1e9))
         hi = int(round(live.t_end * 1e9))
         cut = [g for g in gaps if g[0] < hi and g[1] > lo]
         if not cut:
-            raise _not_remade(i, 'not found' if mine is None else f'rejected: {mine.reason}')
+            raise _not_remade(i, f're-made from the recording with {diff}' if diff else
+                              'not found' if mine is None else f'rejected: {mine.reason}')
         t1, t2 = cut[0][0] / 1e9, cut[-1][1] / 1e9
         restarted = (f' (recorder restarted {rec.recorder_restarts}×)'
                      if rec.recorder_restarts else '')
