@@ -44,6 +44,7 @@ from bacal_core.run.plan import FACES
 from bacal_core.run.records import DwellRecord, format_dwell_records, RecordError, RunInput
 from bacal_core.run.session import (calibrate_run, CalibratedRun, NOT_ACCEPTED_EXIT,
                                     not_accepted_line)
+from bacal_core.tools.cli import ArgumentParser, finite_float
 
 
 class ReplayError(Exception):
@@ -421,7 +422,7 @@ def check_faces(path: Path, run: ReplayRun, rec: Recording) -> None:
 
 
 def parse_args(argv: list[str]) -> argparse.Namespace:
-    parser = argparse.ArgumentParser(
+    parser = ArgumentParser(
         prog='replay', description='Re-estimate a recorded calibration run (rosbag2 directory, '
         "MCAP or sqlite3, or a .mcap/.db3 file) with the live estimator's run logic and method.")
     parser.add_argument('bag', type=Path, help='rosbag2 directory, or a .mcap or .db3 file')
@@ -433,7 +434,7 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
                         help='estimate (or not) a per-channel linear drift')
     parser.add_argument('--chi', choices=('estimate', 'fixed'), default=None,
                         help="axis elevation chi: 'estimate' or 'fixed' at chi_arcsec")
-    parser.add_argument('--chi-arcsec', type=float, default=None, metavar='ARCSEC',
+    parser.add_argument('--chi-arcsec', type=finite_float, default=None, metavar='ARCSEC',
                         help='attested chi for --chi fixed, arcsec')
     parser.add_argument('--initializer', choices=('polar', 'nominal'), default=None,
                         help='starting point of the iteration')
