@@ -67,8 +67,11 @@ def test_stream_accounting_is_checked():
      'line 66 is indented beyond column 128'),
     (''.join('  ' * i + '-\n' for i in range(300)) + '  ' * 300 + 'v\n',
      'line 66 is indented beyond column 128'),
-    ('a: ' + '9' * 5000 + '\n', 'a value cannot be read: .*4300 digits'),
-    ('a: 2001-13-45\n', 'a value cannot be read: month must be in 1..12'),
+    ('a: ' + '9' * 5000 + '\n', r"line 1: cannot read '999.*' as int \(Exceeds the limit "
+     r'\(4300 digits\)'),
+    ('a: 2001-13-45\n', r"line 1: cannot read '2001-13-45' as timestamp \(month must be in "),
+    ('a: 1\nb: [!!timestamp 0.1]\n',
+     r"line 2: cannot read '0.1' as timestamp \(not of the form the tag needs\)"),
 ])
 def test_yaml_that_hung_or_crashed_the_loader_is_refused_by_name(text, message):
     with pytest.raises(YamlSourceError, match='^stand text: not valid YAML: ' + message):

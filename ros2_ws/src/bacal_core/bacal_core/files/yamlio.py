@@ -57,6 +57,29 @@ def brief(value: Any) -> str:
     return _BRIEF.repr(value)
 
 
+class _SafeLoader(yaml.SafeLoader):
+    """The safe loader; a scalar its constructor cannot turn into a value is a YAML error.
+
+    PyYAML's constructors raise plain Python errors for some values that match a tag but not
+    its form (``!!timestamp 0.1`` an AttributeError, ``!!int`` of 5000 digits a ValueError);
+    here they become a `yaml.constructor.ConstructorError` naming the line, tag and value.
+    """
+
+    def construct_object(self, node: yaml.Node, deep: bool = False) -> Any:
+        try:
+            return super().construct_object(node, deep)
+        except yaml.YAMLError:
+            raise
+        except (ValueError, OverflowError, AttributeError, TypeError, IndexError,
+                KeyError) as exc:
+            value = brief(node.value) if isinstance(node, yaml.ScalarNode) else 'a collection'
+            why = (str(exc).splitlines()[0] if isinstance(exc, (ValueError, OverflowError))
+                   and str(exc) else 'not of the form the tag needs')
+            raise yaml.constructor.ConstructorError(
+                None, None, f'line {node.start_mark.line + 1}: cannot read {value} as '
+                f'{node.tag.rsplit(":", 1)[-1]} ({why})', node.start_mark) from None
+
+
 def plain(value: Any) -> Any:
     """
     Return ``value`` as YAML-safe types.
@@ -142,7 +165,7 @@ def parse_yaml(text: str, name: str) -> Any:
     """
     _check_depth(text, name)
     try:
-        return yaml.safe_load(text)
+        return yaml.load(text, Loader=_SafeLoader)  # noqa: S506: a SafeLoader subclass
     except yaml.YAMLError as exc:
         why = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         raise YamlSourceError(f'{name}: not valid YAML: {why}') from None
