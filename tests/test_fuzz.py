@@ -16,7 +16,7 @@ from bacal_core.files.yamlio import brief, parse_yaml, read_source, YamlSourceEr
 from bacal_core.run.config import (load_parameter_file, parameters_from_document, StandConfig,
                                    StandConfigError)
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / 'bench'))
+sys.path.append(str(Path(__file__).resolve().parents[1] / 'bench'))
 import fuzz  # noqa: E402, I100
 
 #: Inputs per target: a few thousand, fewer where PyYAML's pure-Python parser runs per input.

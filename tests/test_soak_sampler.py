@@ -14,7 +14,7 @@ import textwrap
 
 import pytest
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / 'bench'))
+sys.path.append(str(Path(__file__).resolve().parents[1] / 'bench'))
 import soak  # noqa: E402, I100
 
 STEP_MB = 24
