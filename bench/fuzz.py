@@ -55,7 +55,7 @@ from bacal_turntable.scpi import (format_ack, format_error, format_identity, for
                                   format_status, MAX_LINE, parse_angle, parse_command,
                                   parse_system_error, ScpiCodec)
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
+sys.path.append(str(Path(__file__).resolve().parent))  # benchlib, when imported by a test
 import benchlib  # noqa: E402, I100
 
 #: An input taking longer than this, s, is a hang.

@@ -40,7 +40,7 @@ from typing import Any, Iterable, Sequence
 
 BENCH = Path(__file__).resolve().parent
 REPO = BENCH.parent
-sys.path.insert(0, str(BENCH))
+sys.path.append(str(BENCH))  # benchlib, when imported by a test
 from benchlib import write_results  # noqa: E402
 
 DEFAULT_SCENARIO = BENCH / 'soak_scenario.yaml'
