@@ -57,7 +57,7 @@ def test_a_dwell_gives_its_mean_and_the_sigma_of_that_mean(run):
     s = monitoring.dwell_stats(first)
     assert s is not None and s.names == ('x', 'y', 'z') and s.frame_id == 'block'
     np.testing.assert_array_equal(s.values, first.y)
-    np.testing.assert_array_equal(np.square(s.sigmas), np.diag(first.cov))
+    np.testing.assert_array_equal(s.sigmas, np.sqrt(np.diag(first.cov)))
     assert s.stamp_ns == round(first.t_end * 1e9)
     rejected = DwellRecord(**{**first.__dict__, 'accepted': False, 'y': None, 'cov': None})
     assert monitoring.dwell_stats(rejected) is None

@@ -33,6 +33,7 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
+from bacal_core.method.noise import weigh
 from bacal_core.method.solver import DISTINCT_ANGLE_TOL, MIN_DISTINCT_ANGLES
 from bacal_core.pipeline import calibrate, CalibrationResult
 from bacal_core.run.config import StandConfig
@@ -237,4 +238,5 @@ def interim_estimate(config: StandConfig, selected: Sequence[DwellRecord]) -> Ca
     """
     run = RunData(dwells=[r.to_dwell() for r in selected], stand=config.stand(),
                   metadata={'plan': config['plan']})
+    run, _ = weigh(run, config['sigma_phi_arcsec'], config['drift'], config['noise_floor_ug'])
     return calibrate(run, config.options(), config.priors(), {'source': 'interim'})
