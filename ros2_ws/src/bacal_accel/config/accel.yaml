@@ -15,5 +15,6 @@ accel_driver:
     publish_raw: false             # also publish every frame on /bacal/accel/raw
     reconnect_min_s: 0.2           # first delay before reopening the port, s (wall time), doubling
     reconnect_max_s: 5.0           # cap of that doubling delay, s (wall time, >= reconnect_min_s)
+    silence_timeout_s: 1.0         # no byte this long on an open port: the block is silent (ERROR), s (wall)
     diagnostics_period_s: 1.0      # period of /diagnostics, s (wall time)
     autostart: false               # true: configure and activate at start, no lifecycle manager
