@@ -174,7 +174,9 @@ def test_full_run_publishes_progress_dwells_and_the_calibration(processes, execu
         value, sigma = doc['parameters'][name]['value'], doc['parameters'][name]['sigma']
         assert abs(value - truth) < 6 * sigma + 1e-6, (name, value, truth, sigma)
     assert (tmp_path / 'run' / 'calibration.yaml').read_text() == result
-    assert [p.name for p in (tmp_path / 'run').iterdir()] == ['calibration.yaml']
+    # the calibration and the run journal a restarted estimator resumes from; no temporary file
+    written = sorted(p.name for p in (tmp_path / 'run').iterdir())
+    assert written == ['calibration.yaml', 'run_journal.yaml']
     dwells = feeder.received['dwells']
     assert len(dwells) == 12 and all(d['accepted'] for d in dwells)
     assert [round(d['phi_deg']) for d in dwells[:6]] == [-45, 0, 45, 135, 180, 225]
