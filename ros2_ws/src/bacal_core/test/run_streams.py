@@ -148,3 +148,18 @@ def synthetic_run(faces=(1, 2), jump_ug=(0.0, 0.0, 0.0)) -> Streams:
         s.hold(1.0)
     s.hold(2.0)
     return s
+
+
+def held_run(seed: int, plan: Plan, hold_s: float) -> Streams:
+    """Return a run of ``plan`` on both faces, each position held ``hold_s`` (60 °/s turns)."""
+    s = Streams(seed=seed)
+    for face in (1, 2):
+        s.set_face(face)
+        for p in plan.positions:
+            if p.face == face:
+                s.move_to(p.phi_deg, rate_dps=60.0)
+                s.hold(hold_s)
+        s.set_face(0)
+        s.hold(2.0)
+    s.hold(3.0)
+    return s

@@ -10,7 +10,7 @@ from bacal_core.run.journal import (Journal, journal_settings, JournalError, rea
 from bacal_core.run.logic import DwellClosed, PlanComplete, RunLogic
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from run_streams import feed, NS, Streams  # noqa: E402, I100
+from run_streams import feed, held_run, NS, Streams  # noqa: E402, I100
 from test_logic import full_small_run, SETTINGS, SMALL_PLAN  # noqa: E402, I100
 
 RUN = {'plan': 'thesis', 'dwell_s': 20.0, 'settle_s': 5.0}
@@ -18,17 +18,7 @@ RUN = {'plan': 'thesis', 'dwell_s': 20.0, 'settle_s': 5.0}
 
 def slow_run(seed: int) -> Streams:
     """Each position held 32 s: a dwell (5 + 20 s) still fits after a restart 2 s late."""
-    s = Streams(seed=seed)
-    for face in (1, 2):
-        s.set_face(face)
-        for p in SMALL_PLAN.positions:
-            if p.face == face:
-                s.move_to(p.phi_deg, rate_dps=60.0)
-                s.hold(32.0)
-        s.set_face(0)
-        s.hold(2.0)
-    s.hold(3.0)
-    return s
+    return held_run(seed, SMALL_PLAN, 32.0)
 
 
 @pytest.mark.parametrize('killed_after', [2, 7])

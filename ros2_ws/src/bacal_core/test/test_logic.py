@@ -14,7 +14,7 @@ from bacal_core.run.plan import angle_difference, Plan, PlanError, PlanProgress
 from bacal_core.run.settings import RunSettings, RunSettingsError
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from run_streams import ARCSEC, feed, NS, Streams  # noqa: E402, I100
+from run_streams import ARCSEC, feed, held_run, NS, Streams  # noqa: E402, I100
 
 SETTINGS = RunSettings(settle_s=5.0, dwell_s=20.0, min_windows=10, reorder_horizon_s=1.0,
                        still_tolerance_arcsec=5.0, still_velocity_arcsec_s=10.0,
@@ -259,17 +259,7 @@ def test_progress_what_next_and_face_request():
 
 
 def full_small_run(seed=8, plan=SMALL_PLAN):
-    s = Streams(seed=seed)
-    for face in (1, 2):
-        s.set_face(face)
-        for p in plan.positions:
-            if p.face == face:
-                s.move_to(p.phi_deg, rate_dps=60.0)
-                s.hold(26.0)
-        s.set_face(0)
-        s.hold(2.0)
-    s.hold(3.0)
-    return s
+    return held_run(seed, plan, 26.0)
 
 
 def test_status_and_trigger_when_both_faces_are_complete():
