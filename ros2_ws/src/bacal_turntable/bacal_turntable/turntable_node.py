@@ -219,7 +219,8 @@ class TurntableNode(DriverNode):
                 self._status = self._client.status()
         except (ProtocolError, serial.SerialException, OSError, ValueError) as exc:
             self.close_port()
-            delay = self._link.open_failed(f'{p["port"]}: {exc}', time.monotonic())
+            delay = self._link.open_failed(f'{_failure_kind(exc)}: {p["port"]}: {exc}',
+                                           time.monotonic())
             self.get_logger().warning(
                 f'cannot connect to the table on {p["port"]}: {exc}; retrying in {delay:g} s '
                 f'(attempt {self._link.open_failures})', throttle_duration_sec=THROTTLE_S)
@@ -238,16 +239,7 @@ class TurntableNode(DriverNode):
 
     def _failure(self, exc: Exception) -> None:
         assert self._link is not None
-        if isinstance(exc, ReplyTimeout):
-            kind = 'timeout'
-        elif isinstance(exc, DeviceError):
-            kind = 'device'
-        elif isinstance(exc, FramingError):
-            kind = 'framing'
-        elif isinstance(exc, ProtocolError):
-            kind = 'reply'
-        else:
-            kind = PORT
+        kind = _failure_kind(exc)
         dropped = self._link.failed(kind, str(exc), time.monotonic())
         if dropped:
             self.close_port()
@@ -412,6 +404,19 @@ class TurntableNode(DriverNode):
         self._diag_pub.publish(diagnostics.array(self, diagnostics.status(
             f'{self.get_name()}: turntable link', level, message, values,
             hardware_id=self._identity.serial if self._identity else '')))
+
+
+def _failure_kind(exc: Exception) -> str:
+    """Return the failure kind (one of ``FAILURE_KINDS``) an exception of a transaction is."""
+    if isinstance(exc, ReplyTimeout):
+        return 'timeout'
+    if isinstance(exc, DeviceError):
+        return 'device'
+    if isinstance(exc, FramingError):
+        return 'framing'
+    if isinstance(exc, ProtocolError):
+        return 'reply'
+    return PORT
 
 
 def _start(node: TurntableNode) -> bool:
