@@ -22,6 +22,7 @@ import time
 
 import pytest
 
+from bacal_bringup.foxglove_node import MAX_READVERTISE
 from bacal_core.recording.schema import message_definition
 from bacal_core.run import monitoring, topics
 from bacal_core.run.status import RunStatus
@@ -190,3 +191,83 @@ def test_the_server_listens_on_loopback_unless_a_host_is_written_out(ros_env):
                           capture_output=True, text=True, timeout=120)
     assert demo.returncode == 2
     assert 'refusing to listen beyond loopback without an explicit host' in demo.stderr
+
+
+REFUSAL_PROBE = """
+import json, logging, sys, time
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from std_msgs.msg import String
+from bacal_bringup.foxglove_node import MAX_READVERTISE, FoxgloveNode
+from bacal_ros import qos
+TOPIC = '/bacal/run/status'
+rclpy.init(args=['--ros-args', '-p', "address:='127.0.0.1:%s'" % sys.argv[1]])
+fox = FoxgloveNode()
+talker = rclpy.create_node('talker')
+pub = talker.create_publisher(String, TOPIC, qos.EVENTS)
+talker.create_timer(0.05, lambda: pub.publish(String(data='x')))
+executor = SingleThreadedExecutor()
+executor.add_node(fox)
+executor.add_node(talker)
+def spin(seconds, until=lambda: False):
+    end = time.monotonic() + seconds
+    while time.monotonic() < end and not until():
+        executor.spin_once(timeout_sec=0.05)
+spin(60.0, lambda: TOPIC in fox.subscriptions_by_topic)
+spin(1.0)
+sdk = logging.getLogger('foxglove.websocket.connected_client')
+refuse = 'Client 127.0.0.1:40000 attempted to subscribe to unknown channel: %d'
+ids = [fox.channels[TOPIC].id()]
+sdk.error(refuse, 999999)  # not a served channel: nothing to do
+sdk.error('some other SDK complaint')
+for _ in range(3):
+    sdk.error(refuse, fox.channels[TOPIC].id())
+    spin(1.0)
+    ids.append(fox.channels[TOPIC].id())
+spin(1.0)
+repaired = fox.readvertised[TOPIC]
+fox.readvertised[TOPIC] = MAX_READVERTISE
+capped = fox.channels[TOPIC].id()
+sdk.error(refuse, capped)
+spin(1.0)
+print(json.dumps({'ids': ids, 'repaired': repaired, 'capped': capped,
+                  'after': fox.channels[TOPIC].id()}), flush=True)
+fox.close()
+"""
+
+
+def test_a_subscription_the_server_refused_is_advertised_anew(tmp_path, ros_env, client_script):
+    # foxglove-sdk advertises a new channel before it registers it for the client: a client
+    # quick enough is refused ('Unknown channel ID'), which the node must repair
+    port = free_port()
+    probe = subprocess.Popen([sys.executable, '-c', REFUSAL_PROBE, str(port)], env=ros_env,
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                             start_new_session=True)
+    client = subprocess.Popen(['node', str(client_script), f'ws://127.0.0.1:{port}',
+                               '--duration', '120', '--connect-timeout', '60'],
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                              start_new_session=True)
+    try:
+        out, err = probe.communicate(timeout=120)
+        seen, client_err = client.communicate(timeout=60)
+    finally:
+        stop(probe)
+        stop(client)
+    assert probe.returncode == 0, err
+    result = json.loads(out)
+    ids = result['ids']
+    # each refusal advertised the topic anew under a new id; a real refusal (the client quicker
+    # than the server's registration: it happens here) may add some between the injected ones
+    assert len(set(ids)) == 4 and ids == sorted(ids), ids
+    assert 3 <= result['repaired'] <= MAX_READVERTISE, result
+    assert 'some other SDK complaint' in err
+    assert err.count(f'{topics.STATUS}: 127.0.0.1:') == result['repaired'], err
+    # past the limit the refusal is only reported
+    assert result['after'] == result['capped'], result
+    assert f'{topics.STATUS}: the server refused the subscription of 127.0.0.1:40000 to ' \
+           f'channel {result["capped"]} again; advertised {MAX_READVERTISE} times already' in err
+    status = json.loads(seen)['topics'][topics.STATUS]
+    assert client.returncode == 0, client_err
+    # the client followed every advertisement and receives under the last one
+    assert set(ids) <= set(status['ids']) and status['ids'][-1] == ids[-1], (status, ids)
+    assert status['counts'][-1] > 0, status

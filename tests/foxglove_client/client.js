@@ -6,8 +6,10 @@
 // every advertised channel (also those advertised later), decodes each message from its CDR
 // bytes with the channel's advertised ros2msg schema (@foxglove/rosmsg +
 // @foxglove/rosmsg2-serialization), and when the server closes the connection or after S
-// seconds prints one JSON object on stdout: serverInfo, the channels as advertised, and per
-// topic the message count, decode errors and the first and last decoded message.
+// seconds prints one JSON object on stdout: serverInfo, the channels as last advertised, and per
+// topic the message count, decode errors, the first and last decoded message, and the channel
+// ids it was advertised under with the messages received on each (a topic advertised anew is
+// subscribed again; its counts go on).
 'use strict';
 
 const { FoxgloveClient } = require('@foxglove/ws-protocol');
@@ -70,21 +72,26 @@ function connect() {
   client.on('advertise', (channels) => {
     for (const channel of channels) {
       report.channels[channel.topic] = channel;
-      const topic = { count: 0, errors: 0, error: null, first: null, last: null };
+      const topic = report.topics[channel.topic] ??
+        { count: 0, errors: 0, error: null, first: null, last: null, ids: [], counts: [] };
       report.topics[channel.topic] = topic;
+      topic.ids.push(channel.id);
+      topic.counts.push(0);
+      const advertisement = topic.counts.length - 1;
       let reader = null;
       try {
         reader = new MessageReader(parse(channel.schema, { ros2: true }));
       } catch (err) {
         topic.error = `schema: ${err.message}`;
       }
-      bySubscription.set(client.subscribe(channel.id), { topic, reader });
+      bySubscription.set(client.subscribe(channel.id), { topic, reader, advertisement });
     }
   });
   client.on('message', ({ subscriptionId, data }) => {
     const entry = bySubscription.get(subscriptionId);
     if (entry === undefined) return;
     entry.topic.count += 1;
+    entry.topic.counts[entry.advertisement] += 1;
     if (entry.reader === null) return;
     try {
       const bytes = new Uint8Array(data.buffer, data.byteOffset, data.byteLength);

@@ -11,6 +11,12 @@ clock (simulated time under ``use_sim_time``; the server also broadcasts that ti
 that subscribes to a transient-local topic gets its latched messages: the subscription is made
 again for it. With no client connected the node subscribes to nothing.
 
+A channel that appears while a client is connected can be subscribed by the client before the
+SDK server has registered it for that client (foxglove-sdk sends the advertisement first): the
+server then refuses the subscription (``Unknown channel ID``) and that panel would stay empty.
+The node watches the SDK's log for that refusal and advertises the channel anew (a new id; the
+client subscribes again), at most `MAX_READVERTISE` times per topic, with a warning in its log.
+
 It listens on loopback (127.0.0.1) unless the address names a host; an empty host (``:8765``)
 is refused (one line, status 2) — to serve beyond this machine give ``0.0.0.0:PORT`` or the
 address of one interface; a port in use ends it the same way. Clients may not publish (the
@@ -21,6 +27,8 @@ published on its topic.
 
 from collections import deque
 import functools
+import logging
+import re
 import sys
 from typing import Any
 
@@ -57,6 +65,29 @@ PARAMETERS = (
 )
 #: Wall period of applying client requests and broadcasting the server time, s.
 SERVICE_PERIOD_S = 0.1
+#: The SDK's log line for a refused subscription (logger ``foxglove.websocket.connected_client``).
+UNKNOWN_CHANNEL = re.compile(r'^Client (\S+) attempted to subscribe to unknown channel: (\d+)$')
+#: Fresh advertisements of one topic after refused subscriptions, at most.
+MAX_READVERTISE = 20
+
+
+class RefusedSubscriptions(logging.Handler):
+    """Queue the SDK's refusals of a subscription; pass every other SDK record on unchanged.
+
+    Runs on the SDK's threads: it only appends ``('refused', client address, channel id)`` to
+    ``requests``. Other records go where they went without it (`logging.lastResort`: stderr).
+    """
+
+    def __init__(self, requests: deque) -> None:
+        super().__init__()
+        self.requests = requests
+
+    def emit(self, record: logging.LogRecord) -> None:
+        found = UNKNOWN_CHANNEL.match(record.getMessage())
+        if found:
+            self.requests.append(('refused', found.group(1), int(found.group(2))))
+        elif logging.lastResort is not None and record.levelno >= logging.lastResort.level:
+            logging.lastResort.handle(record)
 
 
 class FoxgloveNode(Node):
@@ -77,8 +108,11 @@ class FoxgloveNode(Node):
         self.subscriptions_by_topic: dict[str, Any] = {}
         self.client_publishers: dict[tuple[int, int], Any] = {}
         self.requests: deque[tuple[str, Any, Any]] = deque()
+        self.readvertised: dict[str, int] = {}
         self.forwarded = 0
         self.client_messages = 0
+        self.refusals = RefusedSubscriptions(self.requests)
+        logging.getLogger('foxglove').addHandler(self.refusals)
         self.server = foxglove_server.start(settings['address'], self.sinks, self,
                                             self.allow_publish)
         host, _ = foxglove_server.parse_address(settings['address'])
@@ -156,6 +190,8 @@ class FoxgloveNode(Node):
                 self._client_unsubscribes(client, self.topic_of_channel.get(item))
             elif kind == 'advertise':
                 self._client_advertises(client, item)
+            elif kind == 'refused':
+                self._readvertise(client, item)
             else:
                 publisher = self.client_publishers.pop((client, item), None)
                 if publisher is not None:
@@ -180,7 +216,29 @@ class FoxgloveNode(Node):
         if current is None:
             self.subscriptions_by_topic[topic] = self.create_subscription(
                 message_class(self.types[topic]), topic,
-                functools.partial(self.forward, self.channels[topic]), profile, raw=True)
+                functools.partial(self.forward, topic), profile, raw=True)
+
+    def _readvertise(self, address: str, channel_id: int) -> None:
+        """Advertise a served topic anew after the server refused a client's subscription."""
+        topic = self.topic_of_channel.get(channel_id)
+        if topic is None or self.channels[topic].id() != channel_id:
+            return  # not a channel served now: the client's own mistake, or already replaced
+        count = self.readvertised.get(topic, 0) + 1
+        if count > MAX_READVERTISE:
+            self.get_logger().error(
+                f'{topic}: the server refused the subscription of {address} to channel '
+                f'{channel_id} again; advertised {MAX_READVERTISE} times already, not again '
+                f'(reconnect the client)')
+            return
+        self.readvertised[topic] = count
+        self.channels[topic].close()
+        channel = foxglove_server.ros2_channel(topic, self.types[topic], self.sinks)
+        self.channels[topic] = channel
+        self.topic_of_channel[channel.id()] = topic
+        self.get_logger().warning(
+            f'{topic}: {address} subscribed to channel {channel_id} before the server had '
+            f'registered it; advertised anew as channel {channel.id()} ({count} of at most '
+            f'{MAX_READVERTISE})')
 
     def _client_unsubscribes(self, client: int, topic: str | None) -> None:
         """Drop the subscription to ``topic`` when its last client has gone."""
@@ -207,10 +265,10 @@ class FoxgloveNode(Node):
         self.get_logger().info(f'client {client} publishes {channel.topic} '
                                f'({channel.schema_name})')
 
-    def forward(self, channel: foxglove.Channel, data: bytes) -> None:
-        """Forward one message's CDR bytes, stamped with the node clock."""
+    def forward(self, topic: str, data: bytes) -> None:
+        """Forward one message's CDR bytes to the topic's channel, stamped with the node clock."""
         now = self.get_clock().now().nanoseconds
-        channel.log(data, log_time=now or None)
+        self.channels[topic].log(data, log_time=now or None)
         self.forwarded += 1
 
     def publish_diagnostics(self) -> None:
@@ -223,12 +281,14 @@ class FoxgloveNode(Node):
             {'address': f'ws://{self.address}', 'channels': len(self.channels),
              'subscribed_topics': len(self.subscriptions_by_topic),
              'messages_forwarded': self.forwarded, 'client_publish': self.allow_publish,
+             'channels_readvertised': sum(self.readvertised.values()),
              'client_messages': self.client_messages},
             hardware_id=self.address)))
 
     def close(self) -> None:
         """Stop the server (clients see the connection close)."""
         self.server.stop()
+        logging.getLogger('foxglove').removeHandler(self.refusals)
 
 
 def main(args: list[str] | None = None) -> int:
