@@ -11,9 +11,12 @@ The drivers are never autostarted: they are configured and activated once the re
 estimator subscribe to the data topics (`DATA_LISTENERS`, ``bacal_bringup.activation``), so the
 recording holds every message the estimator decides on and a replay reproduces the live run.
 
-The recorder and the estimator carry ``restart_parameters`` (``resume: true``): the supervisor
-restarts them with it when they die mid-run, so the recorder continues its recording with a new
-file and the estimator takes its accepted dwells back from its journal (docs/reliability.md).
+The restart policy is here too: the recorder and the estimator carry ``restart_parameters``
+(``resume: true``) and ``max_restarts`` (3). When one dies mid-run, the supervisor of the front
+doors and the launch files (``launch_graph``) both start it again with those parameters, as
+`NodeCommand.restarts_after` decides, so the recorder continues its recording with a new file
+and the estimator takes its accepted dwells back from its journal (docs/reliability.md); any
+other node that dies ends the run.
 
 Pure: no rclpy. Executables and shared files are found by lookup functions (the ament index at
 run time).
@@ -23,6 +26,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
+from bacal_core.recording.writer import DISK_FULL_EXIT
 from bacal_core.run import topics
 
 #: Stop ranks: the supervisor stops rank 0 first, the recorder (rank 1) last.
@@ -39,6 +43,10 @@ DRIVER_CONFIGS = {'turntable': ('bacal_turntable', 'turntable.yaml'),
 VIRTUAL_STAND_FILE = 'virtual_stand.yaml'
 #: What the recorder and the estimator are restarted with when they die during a run.
 RESUME = {'resume': True}
+#: How many times a node with ``restart_parameters`` is restarted in one run.
+MAX_RESTARTS = 3
+#: Exit statuses after which no node is restarted: the recorder's disk is full.
+FINAL_EXITS = (DISK_FULL_EXIT,)
 #: Wall seconds the activator waits for each step (nodes up, subscriptions, transitions).
 ACTIVATION_TIMEOUT_S = 60.0
 
@@ -57,6 +65,20 @@ class NodeCommand:
     node_name: str = ''
     lifecycle: bool = False
     restart_parameters: dict[str, Any] | None = None
+    max_restarts: int = MAX_RESTARTS
+
+    def restarts_after(self, returncode: int, restarts: int) -> bool:
+        """Tell whether the process is started again after it exited with ``returncode``.
+
+        ``restarts``: how often it was restarted already. Only a process with
+        ``restart_parameters`` is, at most ``max_restarts`` times, never after `FINAL_EXITS`.
+        """
+        return (self.restart_parameters is not None and restarts < self.max_restarts
+                and returncode not in FINAL_EXITS)
+
+    def run_parameters(self, restart: bool = False) -> dict[str, Any]:
+        """Return the parameters of the first start, or of a restart (``restart_parameters``)."""
+        return {**self.parameters, **((self.restart_parameters or {}) if restart else {})}
 
     def argv(self, lookup: Callable[[str, str], Path], restart: bool = False) -> list[str]:
         """Return the command line, with the executable found by ``lookup(pkg, exe)``.
@@ -64,8 +86,7 @@ class NodeCommand:
         ``restart``: the command that restarts the process (its ``restart_parameters`` added).
         """
         args = [str(lookup(self.package, self.executable)), *self.extra_args]
-        parameters = {**self.parameters, **((self.restart_parameters or {}) if restart else {})}
-        ros = [f'{k}:={ros_value(v)}' for k, v in parameters.items()]
+        ros = [f'{k}:={ros_value(v)}' for k, v in self.run_parameters(restart).items()]
         if ros or self.params_files:
             args.append('--ros-args')
             for path in self.params_files:

@@ -4,9 +4,16 @@
 driver) with the same executable, node name, parameter files (in order) and parameters as the
 front doors pass on the command line. The graph's guarantees hold under launch too: the drivers
 are activated by the ``activate`` process once the recorder and the estimator listen
-(`activator_actions`); a graph node that exits ends the launch (as a dead child ends
-``./bacal run``); the recorder gets the longest SIGINT-to-SIGTERM time, and itself keeps
-recording after a stop request until the data publishers have left (its ``stop_grace_s``).
+(`activator_actions`); a graph node that exits is started again as the supervisor of
+``./bacal run`` would restart it (`NodeCommand.restarts_after`: the recorder and the estimator,
+with their ``restart_parameters``, at most ``max_restarts`` times), and any other exit ends the
+launch; the recorder gets the longest SIGINT-to-SIGTERM time, and itself keeps recording after
+a stop request until the data publishers have left (its ``stop_grace_s``).
+
+launch's own ``respawn`` is not used: it starts the command prepared for the first start again
+(the same ``--params-file``), so it cannot add ``resume: true``, and it does not look at the
+exit status (a recorder whose disk is full must not come back). Each restart is a new action
+returned by the dead one's ``on_exit``.
 
 ``launch`` and ``launch_ros`` are imported inside the functions: they exist only where
 ``ros2 launch`` runs, and the rest of the package (and its tests) must not need them.
@@ -83,7 +90,30 @@ def _end_launch(reason: Callable[[int], str | None]) -> Callable[[Any, Any], lis
     return on_exit
 
 
-def node_action(command: NodeCommand, end_launch_on_exit: bool = True) -> Any:
+def _restart_or_end(command: NodeCommand, restarts: int) -> Callable[[Any, Any], list[Any]]:
+    """Return a graph node's ``on_exit``: its restart (``restarts`` done so far), or the end.
+
+    The restart is the action of ``command`` with its restart parameters, announced with one
+    line as the supervisor does; an exit that is not restarted shuts the launch down. Nothing
+    when launch is shutting down already.
+    """
+    def on_exit(event: Any, context: Any) -> list[Any]:
+        if context.is_shutdown:
+            return []
+        code = event.returncode
+        if command.restarts_after(code, restarts):
+            from launch.actions import LogInfo
+            return [LogInfo(msg=f'warning: {command.name} exited with status {code}; restarted '
+                                f'({restarts + 1} of {command.max_restarts})'),
+                    node_action(command, restarts=restarts + 1)]
+        again = f' (restarted {restarts} of {command.max_restarts} times)' if restarts else ''
+        return [_shutdown(f'{command.name} exited with status {code}{again}')]
+
+    return on_exit
+
+
+def node_action(command: NodeCommand, end_launch_on_exit: bool = True,
+                restarts: int = 0) -> Any:
     """Return the ``launch_ros`` action that starts ``command`` as ``ros2 run`` would.
 
     Parameters
@@ -91,20 +121,24 @@ def node_action(command: NodeCommand, end_launch_on_exit: bool = True) -> Any:
     command : NodeCommand
         One process of the graph.
     end_launch_on_exit : bool
-        Shut the whole launch down when this process exits (a graph node that dies ends the
-        run, as under ``./bacal run``).
+        Act on this process's exit: restart it if the graph restarts it, else shut the whole
+        launch down (a graph node that dies ends the run, as under ``./bacal run``).
+    restarts : int
+        How often the process was restarted before (0: its first start; more: a restart, with
+        its ``restart_parameters``).
     """
     from launch_ros.actions import LifecycleNode, Node
     last = command.stop_rank == STOP_LAST
+    parameters = command.run_parameters(restart=restarts > 0)
     options: dict[str, Any] = {
         'package': command.package, 'executable': command.executable, 'output': 'screen',
         'parameters': [*(str(p) for p in command.params_files),
-                       *([dict(command.parameters)] if command.parameters else [])],
+                       *([parameters] if parameters else [])],
         'arguments': list(command.extra_args),
         'sigterm_timeout': str(RECORDER_SIGTERM_S if last else NODE_SIGTERM_S),
         'sigkill_timeout': str(RECORDER_SIGKILL_S if last else NODE_SIGKILL_S)}
     if end_launch_on_exit:
-        options['on_exit'] = _end_launch(lambda code: f'{command.name} exited with status {code}')
+        options['on_exit'] = _restart_or_end(command, restarts)
     if command.lifecycle:
         return LifecycleNode(name=command.node_name, namespace='', **options)
     if command.node_name:

@@ -115,6 +115,7 @@ class RunSession:
         self.supervisor = Supervisor(self.out / 'logs', env)
         self.result_text: str | None = None
         self._child_of_node: dict[str, str] = {}
+        self._commands: dict[str, NodeCommand] = {}
         self.rejected_status = 0
         self._stopped = False
         rclpy.init(domain_id=self.domain_id,
@@ -159,9 +160,10 @@ class RunSession:
             again = (command.argv(self.lookup, restart=True)
                      if command.restart_parameters is not None else None)
             self.supervisor.start(command.name, command.argv(self.lookup), command.stop_rank,
-                                  restart_argv=again)
+                                  restart_argv=again, max_restarts=command.max_restarts)
         except (HostError, SupervisorError) as exc:
             raise SessionError(str(exc)) from None
+        self._commands[command.name] = command
         if command.node_name:
             self._child_of_node[command.node_name] = command.name
 
@@ -186,10 +188,10 @@ class RunSession:
     def check_children(self) -> None:
         """Restart a restartable child that died; raise SessionError naming any other.
 
-        The recorder and the estimator are restarted (`graph.RESUME`) up to the supervisor's
-        ``max_restarts`` each, with one message naming the status and the log; any other
-        child that exits on its own, or one restarted too often, ends the run with its log's
-        tail.
+        A child is restarted as its command's `NodeCommand.restarts_after` decides (the
+        recorder and the estimator, with `graph.RESUME`, up to ``max_restarts`` times each),
+        with one message naming the status and the log; any other child that exits on its own,
+        or one restarted too often, ends the run with its log's tail.
         """
         for child in self.supervisor.exited():
             lines = [ln.strip() for ln in self.supervisor.log_tail(child.name, 40).splitlines()
@@ -199,8 +201,8 @@ class RunSession:
                 raise SessionError(f'{lines[-1] if lines else child.name + " failed"}; the run '
                                    'is stopped, everything recorded until then is kept (see '
                                    f'{child.log_path})', exit_code=DISK_FULL_EXIT)
-            if child.restartable:
-                code = child.returncode
+            code, command = child.returncode, self._commands[child.name]
+            if code is not None and command.restarts_after(code, child.restarts):
                 try:
                     self.supervisor.restart(child)
                 except SupervisorError as exc:

@@ -2,8 +2,10 @@
 
 from pathlib import Path
 
-from bacal_bringup.graph import (activator, DATA_LISTENERS, demo_graph, DRIVER_NODES, ros_value,
-                                 stand_graph, STOP_LAST, virtual_stand, VirtualStandFiles)
+from bacal_bringup.graph import (activator, DATA_LISTENERS, demo_graph, DRIVER_NODES,
+                                 MAX_RESTARTS, ros_value, stand_graph, STOP_LAST, virtual_stand,
+                                 VirtualStandFiles)
+from bacal_core.recording.writer import DISK_FULL_EXIT
 
 
 def lookup(package: str, executable: str) -> Path:
@@ -42,6 +44,17 @@ def test_only_the_recorder_and_the_estimator_are_restarted_and_they_resume():
     for node in restarted.values():
         first, again = node.argv(lookup), node.argv(lookup, restart=True)
         assert again == [*first, '-p', 'resume:=true']
+
+
+def test_a_restarted_node_comes_back_up_to_max_restarts_times_but_never_after_a_full_disk():
+    nodes = {n.name: n for n in stand_graph(Path('/s.yaml'), Path('/run'), None, None, False)}
+    for name in ('recorder', 'estimator'):
+        assert [nodes[name].restarts_after(-9, done) for done in range(MAX_RESTARTS + 1)] == [
+            True] * MAX_RESTARTS + [False]
+        assert nodes[name].restarts_after(0, 0) and nodes[name].restarts_after(2, 0)
+        assert not nodes[name].restarts_after(DISK_FULL_EXIT, 0)
+    for name in ('face', 'turntable', 'accel', 'stand_view'):
+        assert not nodes[name].restarts_after(-9, 0)
 
 
 def test_parameter_values_use_yaml_syntax():

@@ -13,6 +13,7 @@ import types
 import pytest
 
 from bacal_bringup import graph, launch_graph
+from bacal_core.recording.writer import DISK_FULL_EXIT
 
 LAUNCH_DIR = Path(__file__).resolve().parents[1] / 'launch'
 
@@ -34,8 +35,8 @@ class Configuration:
 
 def fake_modules():
     kinds = {'launch': ['LaunchDescription'],
-             'launch.actions': ['DeclareLaunchArgument', 'EmitEvent', 'OpaqueFunction',
-                                'RegisterEventHandler', 'TimerAction'],
+             'launch.actions': ['DeclareLaunchArgument', 'EmitEvent', 'LogInfo',
+                                'OpaqueFunction', 'RegisterEventHandler', 'TimerAction'],
              'launch.events': ['Shutdown'], 'launch.event_handlers': ['OnProcessExit'],
              'launch_ros': [], 'launch_ros.actions': ['LifecycleNode', 'Node']}
     modules = {}
@@ -135,17 +136,59 @@ def test_a_bad_foxglove_address_refuses_the_launch_in_one_line(fake_launch):
         run_opaque(load('stand.launch.py').generate_launch_description(), ctx)
 
 
-def test_the_recorder_gets_the_longest_stop_time_and_a_dead_node_ends_the_launch(fake_launch):
+def exit_of(action, returncode, ctx=None):
+    """Return what the action's ``on_exit`` asks of launch when its process exits."""
+    return action.kwargs['on_exit'](types.SimpleNamespace(returncode=returncode),
+                                    ctx or context())
+
+
+def reason(actions):
+    (shutdown,) = actions
+    assert type(shutdown).__name__ == 'EmitEvent'
+    return shutdown.kwargs['event'].kwargs['reason']
+
+
+def test_the_recorder_gets_the_longest_stop_time_and_a_dead_driver_ends_the_launch(fake_launch):
     commands = graph.stand_graph(Path('/s.yaml'), Path('/run'), None, None, False)
     actions = {c.name: launch_graph.node_action(c) for c in commands}
     timeouts = {n: float(a.kwargs['sigterm_timeout']) for n, a in actions.items()}
     assert max(timeouts, key=timeouts.get) == 'recorder'
     assert min(timeouts.values()) < timeouts['recorder'] - 10.0
-    on_exit = actions['estimator'].kwargs['on_exit']
-    (shutdown,) = on_exit(types.SimpleNamespace(returncode=2), context())
-    assert 'estimator exited with status 2' in shutdown.kwargs['event'].kwargs['reason']
+    for name in ('turntable', 'accel', 'face', 'stand_view'):
+        assert reason(exit_of(actions[name], -9)) == f'{name} exited with status -9'
     shutting_down = types.SimpleNamespace(arguments={}, is_shutdown=True)
-    assert on_exit(types.SimpleNamespace(returncode=0), shutting_down) == []
+    assert exit_of(actions['accel'], 0, shutting_down) == []
+    assert exit_of(actions['recorder'], -9, shutting_down) == [], 'restarted during shutdown'
+
+
+@pytest.mark.parametrize('name', ['recorder', 'estimator'])
+def test_a_dead_recorder_or_estimator_is_restarted_as_the_supervisor_restarts_it(fake_launch,
+                                                                                 name):
+    commands = {c.name: c for c in graph.demo_graph(Path('/demo'))}
+    command = commands[name]
+    action = launch_graph.node_action(command)
+    assert 'respawn' not in action.kwargs, 'launch would start the first command again'
+    first = action.kwargs['parameters'][-1]
+    assert 'resume' not in first
+    for restart in range(1, graph.MAX_RESTARTS + 1):
+        log, action = exit_of(action, -9)
+        assert log.kwargs['msg'] == (f'warning: {name} exited with status -9; restarted '
+                                     f'({restart} of {graph.MAX_RESTARTS})')
+        assert seen(action)[:3] == seen(launch_graph.node_action(command))[:3]
+        assert action.kwargs['parameters'] == [*map(str, command.params_files),
+                                               {**first, 'resume': True}]
+        # the supervisor's restart command: the same parameters on its command line
+        argv = command.argv(lambda package, exe: Path('/x'), restart=True)
+        assert [argv[i + 1] for i, a in enumerate(argv) if a == '-p'] == [
+            f'{k}:={graph.ros_value(v)}' for k, v in action.kwargs['parameters'][-1].items()]
+    assert reason(exit_of(action, -9)) == (f'{name} exited with status -9 (restarted '
+                                           f'{graph.MAX_RESTARTS} of {graph.MAX_RESTARTS} times)')
+
+
+def test_a_recorder_whose_disk_is_full_ends_the_launch_at_once(fake_launch):
+    (recorder,) = [c for c in graph.demo_graph(Path('/demo')) if c.name == 'recorder']
+    assert reason(exit_of(launch_graph.node_action(recorder), DISK_FULL_EXIT)) == (
+        f'recorder exited with status {DISK_FULL_EXIT}')
 
 
 def test_a_failed_activation_ends_the_launch_a_finished_one_does_not(fake_launch):

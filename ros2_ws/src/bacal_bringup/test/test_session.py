@@ -57,6 +57,23 @@ def test_a_restartable_child_is_restarted_with_its_restart_command(tmp_path, mon
     assert "['--restarted']" in (out / 'logs' / 'recorder.log').read_text()
 
 
+def test_a_child_dying_after_its_last_restart_ends_the_run(tmp_path, monkeypatch, ros_env):
+    monkeypatch.setenv('ROS_DOMAIN_ID', ros_env['ROS_DOMAIN_ID'])
+    script = tmp_path / 'recorder.py'
+    script.write_text('import sys\nprint(sys.argv[1:], flush=True)\nsys.exit(3)\n')
+    out = tmp_path / 'run'
+    stream = io.StringIO()
+    with pytest.raises(SessionError) as caught:
+        with RunSession(out, ProgressView(stream, tty=False),
+                        lookup=lambda package, exe: script) as session:
+            session.start(NodeCommand('recorder', 'pkg', 'recorder', restart_parameters={},
+                                      max_restarts=1))
+            session.spin(20.0)
+    assert str(caught.value).startswith("recorder exited with status 3: ['--restarted'] (see ")
+    assert stream.getvalue().splitlines()[0].startswith(
+        'warning: recorder exited with status 3; restarted (1 of 1, see ')
+
+
 def test_outputs_are_listed_one_aligned_line_each(tmp_path, monkeypatch, ros_env):
     monkeypatch.setenv('ROS_DOMAIN_ID', ros_env['ROS_DOMAIN_ID'])
     out = tmp_path / 'run'
