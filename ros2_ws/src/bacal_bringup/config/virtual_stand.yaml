@@ -5,8 +5,13 @@
 # are what the default scenario tells the estimator, NOT a real stand's. For the real stand copy
 # this file, enter the attested values and give it to `./bacal run --config STAND.yaml` or to
 # `ros2 launch bacal_bringup stand.launch.py params_file:=STAND.yaml`.
-# The section key is the node name; rename it to '/**' to give the same values to every node.
+# The '/**' section is read by every node: it holds what the estimator and the accelerometer
+# driver must agree on. The bacal_estimator section is the estimator's alone (move a key to '/**'
+# to give it to every node).
 # ROS 2 typing: write floats with a decimal point (45.0, not 45), or the node refuses them.
+/**:
+  ros__parameters:
+    frame_id: accel_block           # block frame id: the accel driver's header.frame_id; the estimator rejects windows in another frame
 bacal_estimator:
   ros__parameters:
     # --- stand (must be known; docs/method.md §1.6, §3.2) ---

@@ -2,7 +2,8 @@
 
 ``ros2 run bacal_estimator estimator --ros-args --params-file stand.yaml`` subscribes to the
 contract topics (``/bacal/turntable/angle``, ``/bacal/accel/specific_force``, ``/bacal/run/face``),
-feeds them to the pure run logic (``bacal_core.run.logic``, the same code replay uses),
+feeds them to the pure run logic (``bacal_core.run.logic``, the same code replay uses; a window
+whose ``header.frame_id`` is not the ``frame_id`` parameter is a rejected input),
 publishes the run status and progress (DESIGN.md 5), and, when both faces are complete or on
 ``~/estimate``, runs the method and publishes the calibration file on ``/bacal/estimator/result``
 (and writes ``<output_dir>/calibration.yaml``).
@@ -225,7 +226,7 @@ class EstimatorNode(Node):
         self.get_logger().info(
             f'estimator ready: plan {self.config["plan"]} ({len(self.logic.plan.positions)} '
             f'positions), settle {self.config["settle_s"]:g} s, dwell {self.config["dwell_s"]:g}'
-            f' s, output_dir {out}')
+            f' s, block frame {self.config["frame_id"]!r}, output_dir {out}')
         if resumed is not None and resumed.accepted and self.logic.progress.complete:
             self._estimate('plan complete (resumed)')
 
@@ -291,7 +292,7 @@ class EstimatorNode(Node):
 
     def _on_accel(self, msg: Imu) -> None:
         self._first('accel', msg)
-        self._handle(add_imu(self.logic, msg))
+        self._handle(add_imu(self.logic, msg, self.config['frame_id']))
 
     def _on_face(self, msg: UInt8) -> None:
         stamp = self._now_ns()

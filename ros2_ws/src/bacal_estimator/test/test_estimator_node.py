@@ -42,6 +42,8 @@ MONITORING = {'progress': ('/bacal/run/progress', LATCHED),
               'residuals_x': ('/bacal/estimator/residuals/x', HISTORY),
               'residuals_y': ('/bacal/estimator/residuals/y', HISTORY),
               'residuals_z': ('/bacal/estimator/residuals/z', HISTORY)}
+#: The estimator's default frame_id: the block frame its windows must carry.
+BLOCK_FRAME = 'accel_block'
 
 
 def params_file(tmp_path: Path, **extra) -> Path:
@@ -107,7 +109,7 @@ class Feeder:
         msg.clock.sec, msg.clock.nanosec = divmod(t_ns, NS)
         return msg.clock
 
-    def publish(self, events: list[tuple]) -> None:
+    def publish(self, events: list[tuple], frame_id: str = BLOCK_FRAME) -> None:
         for i, (kind, stamp, *payload) in enumerate(events):
             self.clock.publish(Clock(clock=self.stamp(stamp)))
             if kind == 'angle':
@@ -118,7 +120,7 @@ class Feeder:
             elif kind == 'accel':
                 msg = Imu()
                 msg.header.stamp = self.stamp(stamp)
-                msg.header.frame_id = 'block'
+                msg.header.frame_id = frame_id
                 y = payload[0]
                 msg.linear_acceleration.x, msg.linear_acceleration.y = y[0], y[1]
                 msg.linear_acceleration.z = y[2]
@@ -174,6 +176,7 @@ def test_full_run_publishes_progress_dwells_and_the_calibration(processes, execu
         value, sigma = doc['parameters'][name]['value'], doc['parameters'][name]['sigma']
         assert abs(value - truth) < 6 * sigma + 1e-6, (name, value, truth, sigma)
     assert (tmp_path / 'run' / 'calibration.yaml').read_text() == result
+    assert doc['provenance']['frame_id'] == BLOCK_FRAME
     # the calibration and the run journal a restarted estimator resumes from; no temporary file
     written = sorted(p.name for p in (tmp_path / 'run').iterdir())
     assert written == ['calibration.yaml', 'run_journal.yaml']
@@ -215,6 +218,39 @@ def test_missing_stand_parameters_stop_the_node_with_their_names(processes, exec
     assert ('estimator: required stand parameter(s) not set: delta_arcsec, g_local_mps2, '
             'level_arcsec') in result.stderr
     assert 'Traceback' not in result.stderr
+
+
+def test_a_window_in_another_frame_is_rejected_naming_both_frames_and_counted(
+        processes, executable, feeder, tmp_path):
+    start_estimator(processes, executable, params_file(tmp_path))
+    diagnostics = []
+    feeder.node.create_subscription(DiagnosticArray, '/diagnostics',
+                                    lambda m: diagnostics.extend(m.status), 10)
+    feeder.wait(lambda: feeder.received['status'], 30.0, 'the first status')
+    events = synthetic_run().events('stamp')
+    # the windows before the table first turns come in another frame, the first dwell's in the
+    # block frame
+    turn = next(i for i, e in enumerate(events) if e[0] == 'face')
+    wrong = sum(1 for e in events[:turn] if e[0] == 'accel')
+    first_dwell_done = next(i for i, e in enumerate(events) if e[1] > 9 * NS)
+    assert wrong >= 2
+    feeder.publish(events[:turn], frame_id='base_link')
+    feeder.publish(events[turn:first_dwell_done])
+    counted = feeder.wait(lambda: [s for s in feeder.received['status']
+                                   if s['warnings'].get('rejected accel inputs') == wrong],
+                          30.0, f'{wrong} rejected accel inputs in the status')
+    assert counted[-1]['state'] != 'waiting_for_data'
+    feeder.wait(lambda: len(feeder.received['dwells']) == 1, 30.0, 'the first dwell')
+    assert feeder.received['dwells'][0]['accepted'], feeder.received['dwells'][0]
+    run = feeder.wait(lambda: [d for d in diagnostics if d.name == 'bacal_estimator: run' and
+                               {v.key: v.value for v in d.values}.get('rejected accel inputs')
+                               == str(wrong)], 30.0, 'the count in /diagnostics')
+    assert run
+    line = ("accel input rejected: Imu header.frame_id 'base_link' is not the block frame "
+            "'accel_block'")
+    log = feeder.wait(lambda: line in processes.log('estimator') and processes.log('estimator'),
+                      10.0, 'the rejection in the log')
+    assert "block frame 'accel_block', output_dir" in log
 
 
 def set_parameter(feeder: Feeder, name: str, value) -> SetParametersResult:

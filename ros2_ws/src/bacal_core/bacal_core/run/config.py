@@ -80,6 +80,10 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
           'block (METHOD 6.1: sigma^2(T) = N^2/T + B^2), added as B^2 to each channel variance '
           'of a dwell mean, ug; unset: estimated from the dwell-to-dwell scatter of the run',
           unit='ug', low=0.0, high=1000.0, required=False, group='run'),
+    _spec('frame_id', 'string', 'accel_block', 'block frame id: the header.frame_id every '
+          "accelerometer window must carry (the accelerometer driver's frame_id, given to both "
+          "in the stand file's '/**' section); a window in another frame is rejected",
+          group='run'),
     _spec('reorder_horizon_s', 'double', 1.0, 'how far both data streams must be past a '
           'message before it is processed, s', unit='s', low=0.0, high=60.0, group='run'),
     _spec('second_reading_tolerance_arcsec', 'double', 0.0, 'table read by the operator '
@@ -133,6 +137,11 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
 )
 
 SPECS: dict[str, ParameterSpec] = {p.name: p for p in PARAMETERS}
+
+#: Estimator parameters another node of the graph must have the same value of: a stand file gives
+#: them in its ``/**`` section (`format_parameter_file` writes them there), which every node
+#: reads — ``frame_id`` is also the accelerometer driver's.
+SHARED = ('frame_id',)
 
 #: What each group configures: the `Stand`, the run logic and plan, `EstimatorOptions`, `Priors`
 #: and the node itself.
@@ -323,6 +332,9 @@ def format_parameter_file(values: Mapping[str, Any], node_name: str = NODE_NAME)
     """
     Return a ROS 2 parameter file of the estimator with the given values only.
 
+    The `SHARED` ones go to the ``/**`` section (every node reads them), the rest to the
+    estimator's.
+
     Parameters
     ----------
     values : mapping
@@ -336,5 +348,8 @@ def format_parameter_file(values: Mapping[str, Any], node_name: str = NODE_NAME)
         Naming the unknown, missing or invalid parameter.
     """
     StandConfig.from_values(values)
-    return yaml.safe_dump({node_name: {'ros__parameters': plain(dict(values))}},
-                          sort_keys=False)
+    shared = {k: v for k, v in values.items() if k in SHARED}
+    own = {k: v for k, v in values.items() if k not in SHARED}
+    doc = {'/**': {'ros__parameters': plain(shared)}} if shared else {}
+    doc[node_name] = {'ros__parameters': plain(own)}
+    return yaml.safe_dump(doc, sort_keys=False)

@@ -3,9 +3,9 @@
 `calibrate_run` takes the dwell records the run logic made, the ones chosen for the estimate
 and the parameters in effect, and returns the calibration with its ``bacal-calibration/1``
 text, the provenance written the same way for a live run and a replay: where the run came
-from (given by the caller), then the dwell counts, λ (and its history), plan and the dwell noise
-model (`method.noise.weigh`: the white noise pooled over the dwells and the flicker floor, from
-the stand file or estimated from the run), which weighs the dwells.
+from (given by the caller), then the dwell counts, λ (and its history), the block frame id, plan
+and the dwell noise model (`method.noise.weigh`: the white noise pooled over the dwells and the
+flicker floor, from the stand file or estimated from the run), which weighs the dwells.
 The plan is checked here (each planned position needs an accepted dwell among those used), so
 the live run and the replay judge completeness alike; `NOT_ACCEPTED_EXIT` is the exit status
 every command ends with when the calibration it wrote was not accepted.
@@ -105,6 +105,7 @@ def calibrate_run(config: StandConfig, records: Sequence[DwellRecord],
         'level_arcsec': list(config['level_arcsec'])}
     if level_history is not None:
         provenance['level_history'] = [dict(entry) for entry in level_history]
+    provenance['frame_id'] = config['frame_id']
     run = RunData(dwells=[r.to_dwell() for r in selected], stand=config.stand(),
                   metadata={'plan': config['plan']})
     run, noise = weigh(run, config['sigma_phi_arcsec'], config['drift'],
