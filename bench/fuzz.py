@@ -1,6 +1,7 @@
 """Seeded mutation fuzzing of the device decoders and the file readers: typed errors only.
 
     ./bacal env -- nice -n 10 python bench/fuzz.py [--count N] [--seed S] [--target T ...]
+                                                   [--jobs J]
 
 Every target takes one generated input and either returns or raises an error of its module's
 own hierarchy (the *typed* errors); any other exception is a crash, an input that takes longer
@@ -18,8 +19,10 @@ accounted for), ``accel-frame`` (``decode_frame``), ``scpi`` (``LineSplitter`` a
 ``bacal-display/1``), ``calfile-text`` (``read_calibration``), ``calfile-doc`` (its checks on a
 parsed document, ``calibration_from_document``), ``stand-text`` (``load_parameter_file`` and
 ``StandConfig`` with everything it builds) and ``stand-doc`` (the same from a parsed document).
-The ``-doc`` targets run the readers' own checks without PyYAML's pure-Python parser, which
-takes milliseconds per file; the ``-text`` targets include it.
+The ``-doc`` targets run the readers' own checks without PyYAML (its constructor is Python even
+over libyaml's parser and takes about a millisecond per file); the ``-text`` targets include it.
+``--jobs J`` splits each target's count into J shards run in parallel processes, shard k seeded
+with ``S + SHARD_SEED_STEP * k`` (one shard: exactly the sequence of ``--seed S``).
 
 ``tests/test_fuzz.py`` runs every target for a CI-sized count; this script runs the long count
 and writes bench/fuzz.md and bench/fuzz.json (count, time, inputs/s, errors by type, crashes,
@@ -27,6 +30,7 @@ hangs, the slowest input).
 """
 
 import argparse
+from concurrent.futures import ProcessPoolExecutor
 import datetime
 import json
 from pathlib import Path
@@ -557,6 +561,42 @@ def fuzz(target: Target, count: int, seed: int = 1) -> dict[str, Any]:
             'crashes': n_crash, 'hangs': n_hang, 'crash_examples': crashes[:5]}
 
 
+#: Seed distance between the shards of one target.
+SHARD_SEED_STEP = 1_000_003
+
+
+def _shard(name: str, count: int, seed: int) -> dict[str, Any]:
+    return fuzz(targets()[name], count, seed)
+
+
+def fuzz_parallel(name: str, count: int, seed: int = 1, jobs: int = 1) -> dict[str, Any]:
+    """
+    Run `fuzz` of the target ``name`` in ``jobs`` processes; return the shards' sums.
+
+    ``time_s`` and ``inputs_per_s`` are of the wall time of the whole; ``seed`` is the list of
+    the shards' seeds when there is more than one.
+    """
+    if jobs <= 1:
+        return fuzz(targets()[name], count, seed)
+    sizes = [count // jobs + (k < count % jobs) for k in range(jobs)]
+    seeds = [seed + SHARD_SEED_STEP * k for k in range(jobs)]
+    start = time.perf_counter()
+    with ProcessPoolExecutor(jobs) as pool:
+        shards = list(pool.map(_shard, [name] * jobs, sizes, seeds))
+    elapsed = time.perf_counter() - start
+    errors: dict[str, int] = {}
+    for shard in shards:
+        for kind, n in shard['errors'].items():
+            errors[kind] = errors.get(kind, 0) + n
+    return {'count': count, 'seed': seeds, 'jobs': jobs, 'time_s': round(elapsed, 3),
+            'inputs_per_s': round(count / elapsed, 1),
+            'max_input_s': max(shard['max_input_s'] for shard in shards),
+            'ok': sum(shard['ok'] for shard in shards), 'errors': dict(sorted(errors.items())),
+            'crashes': sum(shard['crashes'] for shard in shards),
+            'hangs': sum(shard['hangs'] for shard in shards),
+            'crash_examples': [e for shard in shards for e in shard['crash_examples']][:5]}
+
+
 def _example(value: Any, what: str, where: list[str] | None = None) -> dict[str, Any]:
     text = repr(value) if isinstance(value, (bytes, str)) else _dump(value)
     return {'input': text[:400], 'error': what, 'where': where or []}
@@ -584,6 +624,8 @@ def main() -> int:
                         help='targets to run (default: all)')
     parser.add_argument('--counts', nargs='*', default=[], metavar='TARGET=N',
                         help='per-target counts overriding --count')
+    parser.add_argument('--jobs', type=int, default=1,
+                        help='processes per target (the count split between them)')
     parser.add_argument('--merge', action='store_true',
                         help='keep the other targets of the bench/fuzz.json already written')
     args = parser.parse_args()
@@ -591,9 +633,8 @@ def main() -> int:
     results: dict[str, dict[str, Any]] = {}
     if args.merge and (benchlib.BENCH / 'fuzz.json').is_file():
         results = json.loads((benchlib.BENCH / 'fuzz.json').read_text())['figures']['targets']
-    all_targets = targets()
     for name in args.target:
-        results[name] = fuzz(all_targets[name], counts.get(name, args.count), args.seed)
+        results[name] = fuzz_parallel(name, counts.get(name, args.count), args.seed, args.jobs)
         r = results[name]
         print(f'{name}: {r["count"]} inputs in {r["time_s"]:.0f} s, {r["crashes"]} crashes, '
               f'{r["hangs"]} hangs', flush=True)
@@ -605,8 +646,10 @@ def _write(results: dict[str, dict[str, Any]]) -> None:
     """Write the results so far (after each target, so a stopped run keeps what it measured)."""
     note = ("\nEvery input either returned or raised its module's typed error; a crash is any "
             'other exception, a hang an input over '
-            f'{HANG_S:g} s. The `-doc` targets check parsed documents (no PyYAML parse), the '
-            "`-text` targets read text through PyYAML's pure-Python loader.\n")
+            f'{HANG_S:g} s. The `-doc` targets check parsed documents (no PyYAML), the `-text` '
+            "targets read text through the readers' loader (libyaml's parser, PyYAML's "
+            'constructor). Time and inputs/s are of the wall clock; a target run in J '
+            'processes (`--jobs`) lists J seeds.\n')
     benchlib.write_results('fuzz', {'targets': results, 'hang_s': HANG_S},
                            markdown(results) + note, title='Fuzzing: decoders and file readers')
 

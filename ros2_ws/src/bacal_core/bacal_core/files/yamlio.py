@@ -57,9 +57,10 @@ def brief(value: Any) -> str:
     return _BRIEF.repr(value)
 
 
-class _SafeLoader(yaml.SafeLoader):
+class _SafeLoader(getattr(yaml, 'CSafeLoader', yaml.SafeLoader)):  # type: ignore[misc]
     """The safe loader; a scalar its constructor cannot turn into a value is a YAML error.
 
+    Its parser is libyaml's where PyYAML has it (some ten times faster than PyYAML's own).
     PyYAML's constructors raise plain Python errors for some values that match a tag but not
     its form (``!!timestamp 0.1`` an AttributeError, ``!!int`` of 5000 digits a ValueError);
     here they become a `yaml.constructor.ConstructorError` naming the line, tag and value.
