@@ -652,11 +652,12 @@ def load_scenario(path: str | Path) -> Scenario:
     ScenarioError
         If the file cannot be read or parsed, or on any invalid key (named in the message).
     """
+    text = isinstance(path, str) and '\n' in path  # the source rule of read_source
     try:
         data, name = load_yaml(path, 'scenario')
     except YamlSourceError as exc:
-        raise ScenarioError(f'scenario {exc}') from exc
+        raise ScenarioError(str(exc) if text else f'scenario {exc}') from exc
     try:
         return parse_scenario(data)
     except ScenarioError as exc:
-        raise ScenarioError(f'scenario {name}: {exc}') from exc
+        raise ScenarioError(f'{name}: {exc}' if text else f'scenario {name}: {exc}') from exc

@@ -122,3 +122,10 @@ def test_unreadable_and_invalid_files_name_the_file(tmp_path):
     bad.write_text(yaml.safe_dump({'format': 'bacal-scenario/1'}))
     with pytest.raises(ScenarioError, match=r'bad.yaml: scenario.name: missing'):
         load_scenario(bad)
+
+
+def test_scenario_text_is_named_once():
+    with pytest.raises(ScenarioError, match=r'^scenario text: scenario.format: missing$'):
+        load_scenario('a: 1\nb: 2\n')
+    with pytest.raises(ScenarioError, match=r'^scenario text: not valid YAML: '):
+        load_scenario('a: [\nb: 2\n')
