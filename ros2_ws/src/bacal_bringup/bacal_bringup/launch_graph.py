@@ -142,7 +142,10 @@ def node_action(command: NodeCommand, end_launch_on_exit: bool = True,
     if command.lifecycle:
         return LifecycleNode(name=command.node_name, namespace='', **options)
     if command.node_name:
-        options['name'] = command.node_name
+        # a named node in a namespace gets its parameters under its full name, which beats the
+        # stand file's ``bacal_estimator:`` section (``/**`` would lose to it, whatever the
+        # order): as ``-p`` does on the command line of the front doors
+        options.update(name=command.node_name, namespace='')
     return Node(**options)
 
 

@@ -111,6 +111,9 @@ def test_stand_launch_is_the_graph_of_run(fake_launch):
     assert {n for n, k in kinds.items() if k == 'LifecycleNode'} == set(graph.DRIVER_NODES)
     assert all(a.kwargs['parameters'][-1]['autostart'] is False for a in nodes(actions)
                if type(a).__name__ == 'LifecycleNode')
+    # the parameters of the command go under the node's full name, not /** (which the stand
+    # file's section of the node would beat): output_dir and drive_table reach the estimator
+    assert all(a.kwargs.get('namespace') == '' for a in nodes(actions))
 
 
 def test_stand_launch_serves_foxglove_when_asked_and_makes_a_new_run_dir(fake_launch, tmp_path,
