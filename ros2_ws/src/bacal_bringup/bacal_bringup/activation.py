@@ -72,12 +72,11 @@ def activate_drivers(node: Node, spin: Callable[[float], None], names: tuple[str
                 spin(0.1)
         for name in names:
             _transition(node, spin, name, *clients[name], Transition.TRANSITION_CONFIGURE,
-                        State.PRIMARY_STATE_INACTIVE, deadline)
+                        State.PRIMARY_STATE_INACTIVE, timeout)
         wait_for_listeners(node, spin, listeners or {}, timeout)
-        deadline = time.monotonic() + timeout
         for name in names:
             _transition(node, spin, name, *clients[name], Transition.TRANSITION_ACTIVATE,
-                        State.PRIMARY_STATE_ACTIVE, deadline)
+                        State.PRIMARY_STATE_ACTIVE, timeout)
             if on_active is not None:
                 on_active(name)
     finally:
@@ -103,22 +102,25 @@ def wait_for_listeners(node: Node, spin: Callable[[float], None],
 
 
 def _transition(node: Node, spin: Callable[[float], None], name: str, get: Client,
-                change: Client, transition: int, goal: int, deadline: float) -> None:
-    state = _call(spin, get, GetState.Request(), deadline, name).current_state.id
+                change: Client, transition: int, goal: int, timeout: float) -> None:
+    state = _call(spin, get, GetState.Request(), time.monotonic() + timeout, name
+                  ).current_state.id
     if state == goal or (goal == State.PRIMARY_STATE_INACTIVE
                          and state == State.PRIMARY_STATE_ACTIVE):
         return
     request = ChangeState.Request()
     request.transition.id = transition
-    if not _call(spin, change, request, deadline, name).success:
+    if not _call(spin, change, request, time.monotonic() + timeout, name).success:
         raise ActivationError(f'/{name} failed to {STEP_NAMES[transition]}', driver=name)
 
 
 def _call(spin: Callable[[float], None], client: Client, request: Any, deadline: float,
           name: str) -> Any:
+    started = time.monotonic()
     future = client.call_async(request)
     while not future.done():
         if time.monotonic() > deadline:
-            raise ActivationError(f'/{name}: no answer from {client.srv_name}')
+            raise ActivationError(f'/{name}: no answer from {client.srv_name} within '
+                                  f'{deadline - started:.0f} s')
         spin(0.05)
     return future.result()

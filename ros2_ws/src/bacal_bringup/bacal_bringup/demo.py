@@ -21,8 +21,9 @@ import time
 
 from rclpy.executors import ExternalShutdownException
 
-from bacal_bringup.graph import (DATA_LISTENERS, demo_graph, DRIVER_NODES, live_view,
-                                 virtual_stand, VIRTUAL_STAND_FILE, VirtualStandFiles)
+from bacal_bringup.graph import (ACTIVATION_TIMEOUT_S, DATA_LISTENERS, demo_graph, DRIVER_NODES,
+                                 live_view, virtual_stand, VIRTUAL_STAND_FILE,
+                                 VirtualStandFiles)
 from bacal_bringup.progress import ProgressView
 from bacal_bringup.session import RunSession, SessionError, shipped_driver_configs, STOP
 from bacal_core.run.session import NOT_ACCEPTED_EXIT, not_accepted_line, not_accepted_reasons
@@ -96,7 +97,8 @@ def run_demo(args: argparse.Namespace) -> int:
         session.wait_for_paths(files.waited_for(), timeout=60.0)
         for command in demo_graph(out, shipped_driver_configs()):
             session.start(command)
-        session.activate_drivers(DRIVER_NODES, timeout=60.0, listeners=DATA_LISTENERS)
+        session.activate_drivers(DRIVER_NODES, timeout=ACTIVATION_TIMEOUT_S,
+                                 listeners=DATA_LISTENERS)
         t0 = time.monotonic()
         session.wait_for_calibration(timeout=args.timeout)
         wall = time.monotonic() - t0

@@ -41,7 +41,8 @@ import yaml
 from bacal_bringup.display_table import (ask_reading, display_tolerance, DisplayTableError,
                                          PORT_NAME, ReadingPort, ReadingPrompts)
 from bacal_bringup.face_node import face_request, SERVICE as FACE_SERVICE
-from bacal_bringup.graph import DATA_LISTENERS, DRIVER_NODES, live_view, stand_graph
+from bacal_bringup.graph import (ACTIVATION_TIMEOUT_S, DATA_LISTENERS, DRIVER_NODES, live_view,
+                                 stand_graph)
 from bacal_bringup.progress import ProgressView
 from bacal_bringup.session import RunSession, SessionError, shipped_driver_configs, STOP
 from bacal_core.run import topics
@@ -195,7 +196,7 @@ def run(args: argparse.Namespace) -> int:
                                    estimator_parameters={'drive_table': bool(args.drive)},
                                    driver_configs=shipped):
             session.start(command)
-        session.activate_drivers(DRIVER_NODES, timeout=60.0,
+        session.activate_drivers(DRIVER_NODES, timeout=ACTIVATION_TIMEOUT_S,
                                  listeners=DATA_LISTENERS)
         if readings is not None:
             view.message(f'display-only table: the readings typed here go to {readings.link}; '
