@@ -11,7 +11,7 @@ it, and pytest's importlib mode puts no test directory on the path by itself.
 import math
 from pathlib import Path
 import shutil
-from typing import Any, Iterable
+from typing import Any, Callable, Iterable
 
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -128,11 +128,13 @@ def stamp(t_ns: int) -> Time:
     return Time(sec=sec, nanosec=nanosec)
 
 
-def run_items(events: Iterable[tuple], run_inputs: Iterable[tuple] = ()) -> list[tuple]:
+def run_items(events: Iterable[tuple], run_inputs: Iterable[tuple] = (),
+              frame_id: str | Callable[[int], str] = '') -> list[tuple]:
     """Return the messages of ``run_streams`` events as (log time, topic, message), in order.
 
     Table and accelerometer messages are logged 1 ms after their stamp; ``run_inputs`` are
-    (log time, entry dict) of ``/bacal/estimator/run_inputs``.
+    (log time, entry dict) of ``/bacal/estimator/run_inputs``; ``frame_id`` is the windows'
+    ``header.frame_id``, or a function of their stamp [ns] that returns it.
     """
     out = []
     for kind, t, *payload in events:
@@ -143,6 +145,7 @@ def run_items(events: Iterable[tuple], run_inputs: Iterable[tuple] = ()) -> list
         elif kind == 'accel':
             msg = Imu()
             msg.header.stamp = stamp(t)
+            msg.header.frame_id = frame_id(t) if callable(frame_id) else frame_id
             y = payload[0]
             msg.linear_acceleration.x, msg.linear_acceleration.y = y[0], y[1]
             msg.linear_acceleration.z = y[2]
@@ -156,13 +159,17 @@ def run_items(events: Iterable[tuple], run_inputs: Iterable[tuple] = ()) -> list
 
 
 def write_bag(path: Path, events: Iterable[tuple], run_inputs: Iterable[tuple] = (),
-              stand_text: str | None = None) -> Path:
-    """Write a run's events as bacal's recorder does (``stand_text`` stored when given)."""
+              stand_text: str | None = None,
+              frame_id: str | Callable[[int], str] = '') -> Path:
+    """Write a run's events as bacal's recorder does (``stand_text`` stored when given).
+
+    ``frame_id``: the windows' ``header.frame_id``, as for `run_items`.
+    """
     custom = {'stand_parameters': stand_text} if stand_text else {}
     writer = BagWriter(path, custom_data=custom)
     for name, kind in RUN_TOPICS.items():
         writer.add_topic(name, kind)
-    for t, topic, msg in run_items(events, run_inputs):
+    for t, topic, msg in run_items(events, run_inputs, frame_id):
         writer.write(topic, t, serialize_message(msg))
     writer.close()
     return path

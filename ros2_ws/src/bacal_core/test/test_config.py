@@ -88,6 +88,18 @@ def test_a_partial_parameter_file_holds_only_the_given_values_and_is_checked():
         format_parameter_file({'gamma_deg': 45.0})
 
 
+def test_the_block_frame_id_is_in_the_section_every_node_reads():
+    shipped = yaml.safe_load(STAND_YAML.read_text())
+    # the accelerometer driver reads '/**' too: both take the one value
+    assert shipped['/**']['ros__parameters'] == {'frame_id': 'accel_block'}
+    assert 'frame_id' not in shipped['bacal_estimator']['ros__parameters']
+    assert StandConfig.from_values(REQUIRED)['frame_id'] == 'accel_block'
+    doc = yaml.safe_load(format_parameter_file({**REQUIRED, 'frame_id': 'foo'}))
+    assert doc['/**'] == {'ros__parameters': {'frame_id': 'foo'}}
+    assert load_parameter_file(yaml.safe_dump(doc)) == {**REQUIRED, 'frame_id': 'foo'}
+    assert '/**' not in yaml.safe_load(format_parameter_file(REQUIRED))
+
+
 def test_to_yaml_round_trips():
     config = StandConfig.from_values(REQUIRED)
     again = StandConfig.from_values(load_parameter_file(config.to_yaml()))

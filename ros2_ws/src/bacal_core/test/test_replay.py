@@ -17,7 +17,7 @@ from bacal_core.run import topics
 from bacal_core.run.config import load_parameter_file, StandConfig
 from bacal_core.run.logic import RunLogic
 from bacal_core.run.session import calibrate_run, NOT_ACCEPTED_EXIT
-from bacal_core.tools.replay import main
+from bacal_core.tools.replay import main, Rejections
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bag_checks import (run_items, RUN_TOPICS, split, STAND, write_bag,  # noqa: E402, I100
@@ -340,3 +340,74 @@ def test_a_complete_dwell_is_re_made_and_must_agree_with_its_live_record(tmp_pat
     assert err == ('replay: replay differs from the live run: dwell 3 used live is re-made '
                    'from the recording with its mean output, covariance or angle differs; '
                    'rerun with --all-dwells\n')
+
+
+def between_the_faces(streams: Streams) -> tuple[int, int]:
+    """Return the stamps [ns] of the face-0 event between the faces and of the face-2 event."""
+    off = next(t for t, f in streams.face if f == 0)
+    return off, next(t for t, f in streams.face if f == 2)
+
+
+def test_windows_in_another_frame_than_the_first_are_rejected_naming_both(tmp_path, capsys):
+    streams = synthetic_run()
+    lo, hi = between_the_faces(streams)
+    bag = write_bag(tmp_path / 'rec', streams.events(),
+                    frame_id=lambda t: 'bar' if lo < t <= hi else 'foo')
+    switched = sum(1 for t, *_ in streams.accel if lo < t <= hi)
+    assert switched >= 2
+    code, _, err = run([bag, '--params-file', params(tmp_path), '--output',
+                        tmp_path / 'cal.yaml'], capsys)
+    # no face is mounted there: the rejected windows cost no dwell
+    assert code == 0, err
+    assert err.splitlines()[0] == (f'replay: {switched} accel input(s) rejected: Imu '
+                                   "header.frame_id 'bar' is not the block frame 'foo'")
+    provenance = yaml.safe_load((tmp_path / 'cal.yaml').read_text())['provenance']
+    assert provenance['frame_id'] == 'foo'
+    assert provenance['frame_id_from'] == 'the first Imu message of the recording'
+    # --frame-id names the block frame: now the others are rejected
+    code, _, err = run([bag, '--params-file', params(tmp_path), '--frame-id', 'bar'], capsys)
+    assert code == 4 and 'recording is missing face 1' in err
+    others = len(streams.accel) - switched
+    assert (f"replay: {others} accel input(s) rejected: Imu header.frame_id 'foo' is not the "
+            "block frame 'bar'") in err.splitlines()
+
+
+def test_a_recording_all_in_another_frame_replays_without_an_option(tmp_path, capsys):
+    streams = synthetic_run()
+    bag = write_bag(tmp_path / 'rec', streams.events(), frame_id='foo')
+    code, _, err = run([bag, '--params-file', params(tmp_path), '--output',
+                        tmp_path / 'cal.yaml'], capsys)
+    assert code == 0, err
+    assert 'rejected' not in err
+    assert err.startswith('replay: 12 dwells (face 1: 6, face 2: 6;')
+    assert yaml.safe_load((tmp_path / 'cal.yaml').read_text())['provenance']['frame_id'] == 'foo'
+
+
+def test_the_stored_stand_file_frame_id_is_the_block_frame(tmp_path, capsys):
+    stored = yaml.safe_dump({'/**': {'ros__parameters': {'frame_id': 'accel_block'}},
+                             'bacal_estimator': {'ros__parameters': STAND}})
+    bag = write_bag(tmp_path / 'rec', synthetic_run().events(), stand_text=stored,
+                    frame_id='foo')
+    code, _, err = run([bag, '--output', tmp_path / 'cal.yaml'], capsys)
+    assert code == 4 and 'recording is missing face 1' in err
+    assert "accel input(s) rejected: Imu header.frame_id 'foo' is not the block frame " \
+        "'accel_block'" in err
+    code, _, err = run([bag, '--output', tmp_path / 'cal.yaml', '--frame-id', 'foo'], capsys)
+    assert code == 0, err
+    provenance = yaml.safe_load((tmp_path / 'cal.yaml').read_text())['provenance']
+    assert (provenance['frame_id'], provenance['frame_id_from']) == ('foo', '--frame-id')
+
+
+def test_rejections_keep_the_first_kinds_and_count_the_rest_per_stream():
+    one, two = Rejections(), Rejections()
+    for i in range(Rejections.KINDS + 3):
+        one.add('accel', f'window mean y=[{i}.0, nan, 0.0] is not 3 finite values')
+    two.add('accel', 'window mean y=[0.0, nan, 0.0] is not 3 finite values', 4)
+    two.add('angle', 'table reading phi=nan is not finite')
+    one.merge(two)
+    lines = one.lines()
+    assert lines[0] == '5 accel input(s) rejected: window mean y=[0.0, nan, 0.0] is not 3 ' \
+        'finite values'
+    assert len(lines) == Rejections.KINDS + 2
+    assert lines[-2:] == ['3 more accel input(s) rejected for other reasons',
+                          '1 more angle input(s) rejected for other reasons']

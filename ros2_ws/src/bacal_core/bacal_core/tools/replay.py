@@ -8,6 +8,12 @@ live estimator published on ``/bacal/estimator/run_inputs`` (they include ``leve
 during the run), ``--params-file``, then the model-option flags (``--drift``, ``--chi fixed``,
 ``--initializer polar``, ...).
 
+The block frame (``frame_id``: the ``header.frame_id`` every accelerometer window must carry) is
+the one these parameters give, else the frame id of the recording's first Imu message (a
+recording made by another tool may use any), or ``--frame-id NAME``. A window in another frame is
+a rejected input, as live: counted, and each kind of rejection is one stderr line naming the
+values; the calibration's provenance says which frame was used and where it came from.
+
 What the live node decided on that is not in a stamped message is taken from ``run_inputs`` when
 the recording has it: the time each face change took effect, the first table and accelerometer
 message it received (earlier recorded ones are skipped) and the dwells the last live estimate
@@ -138,19 +144,57 @@ def _run_input(path: Path, log_time: int, text: str) -> RunInput:
                           f'not a run-input entry: {text[:80]!r}', 3) from None
 
 
-def effective_config(rec: Recording, params_file: Optional[Path],
-                     flags: dict[str, Any]) -> StandConfig:
-    """Merge stored, live, file and flag parameters (later wins) and check them."""
-    values = dict(rec.stored_parameters)
+def first_frame_id(path: Path) -> Optional[str]:
+    """Return the ``header.frame_id`` of the first recorded Imu window, None without one."""
+    try:
+        with Bag(path) as bag:
+            for _, _, msg in bag.messages((topics.SPECIFIC_FORCE,)):
+                return str(msg.header.frame_id)
+    except BagError as exc:
+        raise ReplayError(str(exc), 3) from None
+    return None
+
+
+def replay_parameters(rec: Recording, params_file: Optional[Path],
+                      flags: dict[str, Any]) -> tuple[dict[str, Any], str]:
+    """
+    Merge stored, live, file and flag parameters (later wins); say where ``frame_id`` came from.
+
+    Returns
+    -------
+    values : dict
+        The merged parameters, unchecked; ``frame_id`` is the first Imu window's when none of
+        them gives it (the default when the recording has no Imu message).
+    frame_id_from : str
+        Which of them gave ``frame_id``.
+    """
     live = [e for e in rec.run_inputs if e.kind == 'parameters']
-    if live:
-        values.update(live[-1].parameters or {})
-    if params_file is not None:
-        values.update(load_parameter_file(params_file))
-    values.update(flags)
+    layers = [('the stand parameters stored in the recording', rec.stored_parameters),
+              ('the parameters the live estimator published',
+               (live[-1].parameters or {}) if live else {}),
+              (str(params_file), {} if params_file is None else load_parameter_file(params_file)),
+              ('--frame-id', flags)]
+    values: dict[str, Any] = {}
+    frame_from = ''
+    for origin, layer in layers:
+        values.update(layer)
+        if 'frame_id' in layer:
+            frame_from = origin
     if not values:
         raise StandConfigError('the recording holds no stand parameters; give --params-file')
-    return StandConfig.from_values(values)
+    if not frame_from:
+        first = first_frame_id(rec.path)
+        if first is None:
+            frame_from = 'the default (no Imu message in the recording)'
+        else:
+            values['frame_id'], frame_from = first, 'the first Imu message of the recording'
+    return values, frame_from
+
+
+def effective_config(rec: Recording, params_file: Optional[Path],
+                     flags: dict[str, Any]) -> StandConfig:
+    """Merge stored, live, file and flag parameters (`replay_parameters`) and check them."""
+    return StandConfig.from_values(replay_parameters(rec, params_file, flags)[0])
 
 
 def face_events(rec: Recording,
@@ -169,8 +213,11 @@ def live_dwell_selection(rec: Recording, config: StandConfig) -> Optional[list[i
     live = [e for e in rec.run_inputs if e.kind == 'parameters']
     if not estimates or not live:
         return None
+    given = dict(live[-1].parameters or {})
+    # a live estimator that published no frame_id checked no frame: any is the one it used
+    given.setdefault('frame_id', config['frame_id'])
     try:
-        live_config = StandConfig.from_values(live[-1].parameters or {})
+        live_config = StandConfig.from_values(given)
     except StandConfigError:
         return None
     if any(live_config[n] != config[n] for n in group_names('run')):
@@ -178,12 +225,51 @@ def live_dwell_selection(rec: Recording, config: StandConfig) -> Optional[list[i
     return list(estimates[-1].dwells or ())
 
 
+class Rejections:
+    """The rejected inputs of a replay: a count per (stream, reason), the first `KINDS` kept.
+
+    Reasons name the values, so a stream of bad values would make as many kinds as inputs; past
+    `KINDS` they are counted per stream only.
+    """
+
+    #: Distinct (stream, reason) pairs kept.
+    KINDS = 10
+
+    def __init__(self) -> None:
+        self.kinds: dict[tuple[str, str], int] = {}
+        self.others: dict[str, int] = {}
+
+    def add(self, stream: str, reason: str, n: int = 1) -> None:
+        """Count ``n`` rejected inputs of ``stream`` for ``reason``."""
+        key = (stream, reason)
+        if key in self.kinds or len(self.kinds) < self.KINDS:
+            self.kinds[key] = self.kinds.get(key, 0) + n
+        else:
+            self.others[stream] = self.others.get(stream, 0) + n
+
+    def merge(self, other: 'Rejections') -> None:
+        """Add the counts of ``other``."""
+        for (stream, reason), n in other.kinds.items():
+            self.add(stream, reason, n)
+        for stream, n in other.others.items():
+            self.others[stream] = self.others.get(stream, 0) + n
+
+    def lines(self) -> list[str]:
+        """Return one line per kind (``'12 accel input(s) rejected: <reason>'``)."""
+        out = [f'{n} {stream} input(s) rejected: {reason}'
+               for (stream, reason), n in self.kinds.items()]
+        out += [f'{n} more {stream} input(s) rejected for other reasons'
+                for stream, n in self.others.items()]
+        return out
+
+
 @dataclass
 class ReplayRun:
     """The run logic's outcome on a recording.
 
     ``notes`` are the stderr lines of the dwells taken from their live record (a recorder gap)
-    and ``live_records_used`` their provenance entries.
+    and ``live_records_used`` their provenance entries; ``rejections`` counts the rejected
+    inputs by stream and reason (`Rejections`).
     """
 
     records: list[DwellRecord]
@@ -192,6 +278,7 @@ class ReplayRun:
     rejected_inputs: int
     notes: list[str] = field(default_factory=list)
     live_records_used: list[dict[str, Any]] = field(default_factory=list)
+    rejections: Rejections = field(default_factory=Rejections)
 
 
 def first_stamps(rec: Recording,
@@ -224,6 +311,7 @@ class _Pass:
     at_complete: Optional[list[DwellRecord]]
     rejected: int
     stamps: dict[str, list[int]]
+    rejections: Rejections = field(default_factory=Rejections)
 
 
 def _run_pass(rec: Recording, config: StandConfig, faces: list[tuple[int, int]],
@@ -242,13 +330,16 @@ def _run_pass(rec: Recording, config: StandConfig, faces: list[tuple[int, int]],
                 out.at_complete = list(logic.accepted)
             elif isinstance(event, InputRejected):
                 out.rejected += 1
+                out.rejections.add(event.stream, event.reason)
 
+    frame_id = config['frame_id']
     for topic, _, msg in data_messages(rec):
         stamp = stamp_to_ns(msg.header.stamp)
         out.stamps[topic].append(stamp)
         if topic in first and stamp < first[topic]:
             continue
-        consume(add_joint_state(logic, msg) if topic == topics.ANGLE else add_imu(logic, msg))
+        consume(add_joint_state(logic, msg) if topic == topics.ANGLE
+                else add_imu(logic, msg, frame_id))
     if not any(out.stamps.values()):
         lost = ''.join(f'; {w}' for w in rec.warnings)
         raise ReplayError(f'{rec.path}: no {topics.ANGLE} or {topics.SPECIFIC_FORCE} messages in '
@@ -361,18 +452,19 @@ def run_logic_on(rec: Recording, config: StandConfig, all_dwells: bool = False) 
         one = _run_pass(rec, config, face_events(rec), {} if all_dwells else first_stamps(rec))
         records, accepted = list(one.logic.records), one.logic.accepted
         if all_dwells:
-            return ReplayRun(records, accepted, 'all accepted dwells (--all-dwells)',
-                             one.rejected)
-        if one.at_complete is not None:
-            return ReplayRun(records, one.at_complete, 'the dwells at plan completion',
-                             one.rejected)
-        return ReplayRun(records, accepted, 'all accepted dwells (plan not complete)',
-                         one.rejected)
+            selected, selection = accepted, 'all accepted dwells (--all-dwells)'
+        elif one.at_complete is not None:
+            selected, selection = one.at_complete, 'the dwells at plan completion'
+        else:
+            selected, selection = accepted, 'all accepted dwells (plan not complete)'
+        return ReplayRun(records, selected, selection, one.rejected,
+                         rejections=one.rejections)
     live_ok = bool(rec.live_records) and not rec.live_conflicts
     restored: list[DwellRecord] = []
     remade: list[DwellRecord] = []
     final: list[DwellRecord] = []
     rejected = 0
+    rejections = Rejections()
     stamps: dict[str, list[int]] = {}
     for n, entries in enumerate(estimator_processes(rec)):
         if n:
@@ -382,12 +474,14 @@ def run_logic_on(rec: Recording, config: StandConfig, all_dwells: bool = False) 
         final = list(done.logic.records)
         remade += final[len(restored):]
         rejected += done.rejected
+        rejections.merge(done.rejections)
         stamps = done.stamps
     if not live_ok:
         rec_run = reconcile(Recording(rec.path), config, chosen, [], final, [])
     else:
         rec_run = reconcile(rec, config, chosen, remade, final, stream_gaps(stamps))
     rec_run.rejected_inputs = rejected
+    rec_run.rejections = rejections
     return rec_run
 
 
@@ -440,6 +534,10 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
                         help='starting point of the iteration')
     parser.add_argument('--kalman', choices=('information', 'filterpy'), default=None,
                         help='step (a) implementation')
+    parser.add_argument('--frame-id', metavar='NAME', default=None,
+                        help='block frame: the header.frame_id of the accelerometer windows '
+                        "to use (default: the recording's frame_id parameter, else its first "
+                        "window's); windows in another frame are rejected")
     parser.add_argument('--all-dwells', action='store_true',
                         help='use every accepted dwell, not those of the live estimate')
     parser.add_argument('--dwells', type=Path, metavar='DWELLS.yaml',
@@ -460,20 +558,25 @@ def replay(args: argparse.Namespace) -> tuple[CalibratedRun, str]:
         flags['initializer'] = args.initializer
     if args.kalman is not None:
         flags['kalman'] = args.kalman
+    if args.frame_id is not None:
+        flags['frame_id'] = args.frame_id
     if args.params_file is not None and not args.params_file.is_file():
         raise ReplayError(f'{args.params_file}: no such parameter file', 2)
     rec = read_recording(args.bag)
     try:
-        config = effective_config(rec, args.params_file, flags)
+        values, frame_from = replay_parameters(rec, args.params_file, flags)
+        config = StandConfig.from_values(values)
     except StandConfigError as exc:
         raise ReplayError(str(exc), 2) from None
     run = run_logic_on(rec, config, all_dwells=args.all_dwells)
+    for line in run.rejections.lines():     # before a refusal, which they may explain
+        print(f'replay: {line}', file=sys.stderr)
     if args.dwells is not None:
         args.dwells.write_text(format_dwell_records(run.records))
     check_faces(args.bag, run, rec)
     source = {'source': 'replay', 'recording': str(args.bag),
               'params_file': None if args.params_file is None else str(args.params_file),
-              'dwell_selection': run.selection}
+              'dwell_selection': run.selection, 'frame_id_from': frame_from}
     extra: dict[str, Any] = {'recording_warnings': rec.warnings}
     if run.live_records_used:
         extra['live_dwell_records_used'] = run.live_records_used
