@@ -71,10 +71,15 @@ def stand_file(context: Any, launch_file: str, name: str = 'params_file') -> Pat
     return path
 
 
-def _shutdown(reason: str) -> Any:
-    from launch.actions import EmitEvent
+def _shutdown(reason: str) -> list[Any]:
+    """Return the actions that end the launch: one line with ``reason``, then a Shutdown.
+
+    launch itself does not print a Shutdown's reason.
+    """
+    from launch.actions import EmitEvent, LogInfo
     from launch.events import Shutdown
-    return EmitEvent(event=Shutdown(reason=reason))
+    return [LogInfo(msg=f'error: {reason}; ending the launch'),
+            EmitEvent(event=Shutdown(reason=reason))]
 
 
 def _end_launch(reason: Callable[[int], str | None]) -> Callable[[Any, Any], list[Any]]:
@@ -85,7 +90,7 @@ def _end_launch(reason: Callable[[int], str | None]) -> Callable[[Any, Any], lis
     """
     def on_exit(event: Any, context: Any) -> list[Any]:
         text = reason(event.returncode)
-        return [] if text is None or context.is_shutdown else [_shutdown(text)]
+        return [] if text is None or context.is_shutdown else _shutdown(text)
 
     return on_exit
 
@@ -107,7 +112,7 @@ def _restart_or_end(command: NodeCommand, restarts: int) -> Callable[[Any, Any],
                                 f'({restarts + 1} of {command.max_restarts})'),
                     node_action(command, restarts=restarts + 1)]
         again = f' (restarted {restarts} of {command.max_restarts} times)' if restarts else ''
-        return [_shutdown(f'{command.name} exited with status {code}{again}')]
+        return _shutdown(f'{command.name} exited with status {code}{again}')
 
     return on_exit
 
@@ -200,7 +205,7 @@ def when_files_exist(paths: dict[str, Path], then: Callable[[], list[Any]],
         if not missing:
             return then()
         if left <= 0:
-            return [_shutdown(f'{", ".join(missing)} did not appear within {timeout_s:g} s')]
+            return _shutdown(f'{", ".join(missing)} did not appear within {timeout_s:g} s')
         return [TimerAction(period=FILES_POLL_S, actions=[
             OpaqueFunction(function=poll, args=[left - 1])])]
 

@@ -146,9 +146,12 @@ def exit_of(action, returncode, ctx=None):
 
 
 def reason(actions):
-    (shutdown,) = actions
+    """Return the reason of the launch's end that ``actions`` are, checking its one line."""
+    log, shutdown = actions
     assert type(shutdown).__name__ == 'EmitEvent'
-    return shutdown.kwargs['event'].kwargs['reason']
+    text = shutdown.kwargs['event'].kwargs['reason']
+    assert log.kwargs['msg'] == f'error: {text}; ending the launch'
+    return text
 
 
 def test_the_recorder_gets_the_longest_stop_time_and_a_dead_driver_ends_the_launch(fake_launch):
@@ -200,8 +203,8 @@ def test_a_failed_activation_ends_the_launch_a_finished_one_does_not(fake_launch
     watch = handler.args[0]
     assert watch.kwargs['target_action'] is action
     assert watch.kwargs['on_exit'](types.SimpleNamespace(returncode=0), context()) == []
-    (shutdown,) = watch.kwargs['on_exit'](types.SimpleNamespace(returncode=1), context())
-    assert 'activate exited with status 1' in shutdown.kwargs['event'].kwargs['reason']
+    assert reason(watch.kwargs['on_exit'](types.SimpleNamespace(returncode=1), context())) == (
+        'activate exited with status 1')
 
 
 @pytest.mark.parametrize('value,message', [
@@ -241,6 +244,5 @@ def test_demo_launch_starts_the_graph_of_demo_once_the_stand_files_exist(fake_la
 def test_demo_launch_gives_up_with_one_line_when_the_stand_files_never_come(fake_launch):
     action = launch_graph.when_files_exist({'stand parameters': fake_launch / 'none.yaml'},
                                            lambda: [], timeout_s=0.2)
-    (shutdown,) = action.kwargs['function'](context(), 0)
-    assert shutdown.kwargs['event'].kwargs['reason'] == (
+    assert reason(action.kwargs['function'](context(), 0)) == (
         'stand parameters did not appear within 0.2 s')
