@@ -2,10 +2,12 @@
 
 from pathlib import Path
 
+from bacal_accel.accel_node import PARAMETERS as ACCEL_PARAMETERS
 from bacal_bringup.graph import (activator, DATA_LISTENERS, demo_graph, DRIVER_NODES,
                                  MAX_RESTARTS, ros_value, stand_graph, STOP_LAST, virtual_stand,
                                  VirtualStandFiles)
 from bacal_core.recording.writer import DISK_FULL_EXIT
+from bacal_core.run.config import SPECS
 
 
 def lookup(package: str, executable: str) -> Path:
@@ -86,3 +88,19 @@ def test_demo_graph_reads_the_one_stand_file_the_virtual_stand_writes_from_its_o
     assert nodes['recorder'].parameters['stand_params_file'] == str(files.stand_file)
     assert nodes['turntable'].parameters['port'] == str(files.turntable_port)
     assert all(n.parameters['use_sim_time'] is True for n in nodes.values())
+
+
+def test_the_accel_driver_and_the_estimator_read_one_block_frame_id():
+    # Both read the stand file, the driver after its shipped config: the stand file's '/**'
+    # frame_id (where virtual_stand.yaml and format_parameter_file put it) is the one value, and
+    # without it both defaults agree.
+    configs = {'accel': Path('/share/accel.yaml')}
+    for graph in (stand_graph(Path('/s.yaml'), Path('/run'), None, None, False,
+                              driver_configs=configs),
+                  demo_graph(Path('/demo'), configs)):
+        nodes = {n.name: n for n in graph}
+        assert nodes['accel'].params_files[0] == configs['accel']
+        assert nodes['accel'].params_files[-1] == nodes['estimator'].params_files[-1]
+        assert 'frame_id' not in {**nodes['accel'].parameters, **nodes['estimator'].parameters}
+    driver = {p.name: p for p in ACCEL_PARAMETERS}['frame_id']
+    assert driver.default == SPECS['frame_id'].default == 'accel_block'
