@@ -6,7 +6,10 @@ A reader thread reads everything the port has (pyserial ``serial_for_url``: real
 :class:`bacal_accel.averaging.WindowAccumulator` and publishes each clean window on
 ``/bacal/accel/specific_force`` (``sensor_msgs/Imu``, contract docs/interface.md §1). Windows
 with a sequence gap or a rejected status bit are dropped and counted on ``/diagnostics``, never
-published.
+published. A window is stamped with the node time its last frame was measured: its device tick
+mapped through the lowest-latency read (:mod:`bacal_accel.stamping`), not the time the driver
+read it, which a buffer can delay by seconds; ``read_latency_s`` on ``/diagnostics`` says how
+far behind the device the reading is.
 
 configure
     read the parameters, pick the dialect, open the port and start the reader thread (the link
@@ -44,6 +47,7 @@ from bacal_accel.averaging import (COVARIANCE_METHODS, DEFAULT_REJECT_MASK, Wind
                                    WindowAccumulator, WindowStats)
 from bacal_accel.codec import (AccelCodec, check_scale, DecoderStats, dialect_names, get_dialect,
                                Received, StreamDecoder)
+from bacal_accel.stamping import DeviceClock
 from bacal_core.run import topics
 from bacal_core.spec import ParameterSpec
 from bacal_ros import diagnostics, params, qos
@@ -90,6 +94,9 @@ PARAMETERS = (
                   'means the block is silent (hung, or switched off): logged, counted and shown '
                   'as silent (ERROR) on /diagnostics until bytes come again, s (wall time)',
                   's', 0.05, 600.0),
+    ParameterSpec('clock_tolerance_ppm', 'double', 200.0, 'bound of the rate error of the '
+                  "device tick against the node clock, ppm: how fast the stamps' offset may "
+                  'grow between low-latency reads', 'ppm', 1.0, 10000.0),
     ParameterSpec('diagnostics_period_s', 'double', 1.0, 'period of /diagnostics, s (wall time)',
                   's', 0.05, 60.0),
     ParameterSpec('autostart', 'bool', False, 'configure and activate at start, for running '
@@ -112,7 +119,6 @@ class AccelNode(DriverNode):
         self._port: serial.SerialBase | None = None
         self._active = False
         self._configured = False
-        self._period_s = 0.0
         self._scale = 0.0
         self._codec: AccelCodec | None = None
         self._decoder: StreamDecoder | None = None
@@ -122,6 +128,7 @@ class AccelNode(DriverNode):
         self._internal_errors = 0
         self._raw_published = 0
         self._last_stamp_ns = 0
+        self._device_clock: DeviceClock | None = None
         self._last_rx_s = 0.0
         self._silent_since_s: float | None = None
         self._silences = 0
@@ -151,12 +158,13 @@ class AccelNode(DriverNode):
             self._scale = check_scale(p['scale_mps2_per_lsb'])
             acc = WindowAccumulator(n_samples, self._scale, p['reject_status_mask'],
                                     p['covariance_method'], p['n_batches'])
+            clock = DeviceClock(p['clock_tolerance_ppm'], codec.tick_modulo_us)
         except ValueError as exc:
             self.get_logger().error(f'configure failed: {exc}')
             return TransitionCallbackReturn.FAILURE
-        self._period_s = 1.0 / p['sample_rate_hz']
         with self._lock:
             self._codec, self._decoder, self._link, self._acc = codec, codec.decoder(), link, acc
+            self._device_clock = clock
             self._reported = {}
             self._windows_published = self._raw_published = 0
             self._windows_dropped_clock = self._internal_errors = self._last_stamp_ns = 0
@@ -240,6 +248,8 @@ class AccelNode(DriverNode):
         with self._lock:
             self._port = port
             self._link.connected()
+            if self._device_clock is not None:
+                self._device_clock.reset()  # another link: its reads say nothing of the old one's
             again = self._link.reconnects
             self._last_rx_s = time.monotonic()
             self._silent_since_s = None
@@ -322,16 +332,16 @@ class AccelNode(DriverNode):
     # --- data path ---------------------------------------------------------------------
 
     def _handle(self, data: bytes, now: Time) -> None:
-        windows: list[tuple[int, Window]] = []
+        windows: list[Window] = []
         with self._lock:
             assert self._decoder is not None
             received = self._decoder.feed(data)
             active = self._active
             if active and self._acc is not None:
-                for k, r in enumerate(received):
+                for r in received:
                     window = self._acc.add(r)
                     if window is not None:
-                        windows.append((k, window))
+                        windows.append(window)
         if not received:
             return
         with self._pub_lock:
@@ -339,24 +349,26 @@ class AccelNode(DriverNode):
                 self._publish(received, windows, now.nanoseconds)
         self._warn_on_new_rejections()
 
-    def _publish(self, received: list[Received], windows: list[tuple[int, Window]],
+    def _publish(self, received: list[Received], windows: list[Window],
                  now_ns: int) -> None:
-        if now_ns == 0 and (windows or self._raw_pub is not None):
-            # use_sim_time before the first /clock: such stamps would mean nothing
-            with self._lock:
-                self._windows_dropped_clock += len(windows)
-            self.get_logger().warn('no clock yet (use_sim_time without /clock): windows '
-                                   'dropped', throttle_duration_sec=5.0)
+        if now_ns == 0:
+            # use_sim_time before the first /clock: such stamps (and reads) would mean nothing
+            if windows or self._raw_pub is not None:
+                with self._lock:
+                    self._windows_dropped_clock += len(windows)
+                self.get_logger().warn('no clock yet (use_sim_time without /clock): windows '
+                                       'dropped', throttle_duration_sec=5.0)
             return
-        last = len(received) - 1
-        for k, window in windows:
-            self._publish_window(window, self._frame_stamp(now_ns, last - k))
+        clock = self._device_clock
+        assert clock is not None
+        clock.observe(received[-1].frame.tick_us, now_ns)
+        for window in windows:
+            self._publish_window(window, self._window_stamp(clock.stamp_ns(window.last_tick_us)))
         if self._raw_pub is not None:
-            self._publish_raw(received, now_ns)
+            self._publish_raw(received, clock)
 
-    def _frame_stamp(self, now_ns: int, frames_after: int) -> Time:
-        """Back-date a frame of a chunk by the frames read after it, keeping stamps monotonic."""
-        ns = now_ns - round(frames_after * self._period_s * 1e9)
+    def _window_stamp(self, ns: int) -> Time:
+        """Return the stamp of a window measured at ``ns``, keeping the stamps monotonic."""
         ns = max(ns, self._last_stamp_ns, 0)
         self._last_stamp_ns = ns
         return Time(nanoseconds=ns, clock_type=self.get_clock().clock_type)
@@ -376,14 +388,13 @@ class AccelNode(DriverNode):
             self._windows_published += 1
             self._last_window = window
 
-    def _publish_raw(self, received: list[Received], now_ns: int) -> None:
+    def _publish_raw(self, received: list[Received], clock: DeviceClock) -> None:
         assert self._raw_pub is not None
-        last = len(received) - 1
         frame_id = self.params['frame_id']
         scale = self._scale
-        for k, r in enumerate(received):
+        for r in received:
             msg = Vector3Stamped()
-            ns = max(0, now_ns - round((last - k) * self._period_s * 1e9))
+            ns = max(0, clock.stamp_ns(r.frame.tick_us))
             stamp = Time(nanoseconds=ns, clock_type=self.get_clock().clock_type)
             msg.header.stamp = stamp.to_msg()
             msg.header.frame_id = frame_id
@@ -441,6 +452,7 @@ class AccelNode(DriverNode):
             active = self._active
             window = self._last_window
             silent_since = self._silent_since_s
+            clock = self._device_clock
         previous = self._diag_previous
         self._diag_previous = counters
         bad = [k for k in ('frames_dropped', 'frames_corrupt', 'frames_malformed', 'seq_jumps',
@@ -465,7 +477,10 @@ class AccelNode(DriverNode):
             'link_state': link, 'silent': silent_since is not None,
             'protocol': self.params['protocol'], 'active': active,
             'sample_rate_hz': f'{self.params["sample_rate_hz"]:g}',
-            'window_frames': self._acc.n_samples if self._acc else 0, **counters}
+            'window_frames': self._acc.n_samples if self._acc else 0,
+            'read_latency_s': (f'{clock.latency_ns * 1e-9:.3f}'
+                               if clock is not None and clock.started else ''),
+            **counters}
         if window is not None:
             values['last_window_seq'] = f'{window.first_seq}..{window.last_seq}'
             values['last_window_temperature_c'] = f'{window.temperature_c:.2f}'

@@ -189,6 +189,8 @@ class AccelCodec(ABC):
     name: str = ''
     #: Bytes of one frame on the wire.
     frame_size: int = 0
+    #: The device tick wraps at this many microseconds.
+    tick_modulo_us: int = 0
 
     @abstractmethod
     def encode(self, frame: Frame) -> bytes:

@@ -322,6 +322,7 @@ class Frame1Codec(AccelCodec):
 
     name = NAME
     frame_size = FRAME_SIZE
+    tick_modulo_us = TICK_MODULO
 
     def encode(self, frame: Frame) -> bytes:
         """Return the wire bytes of ``frame`` (:func:`encode_frame`)."""
