@@ -5,7 +5,8 @@ accelerometer driver, estimator, recorder, and for the demo the virtual stand in
 with the same executables, node names, parameter files and parameters: the front doors start
 the commands as processes (``bacal_bringup.session``), the launch files turn them into
 ``launch_ros`` actions (``bacal_bringup.launch_graph``). Node parameters go on the command line
-(``--ros-args -p name:=value`` and ``--params-file``), exactly as ``ros2 run`` would pass them.
+(``--ros-args --params-file … -p NODE:name:=value``), as ``ros2 run`` would pass them; the node
+prefix makes them beat the params files' section of the node in any order of sections.
 
 The drivers are never autostarted: they are configured and activated once the recorder and the
 estimator subscribe to the data topics (`DATA_LISTENERS`, ``bacal_bringup.activation``), so the
@@ -86,7 +87,10 @@ class NodeCommand:
         ``restart``: the command that restarts the process (its ``restart_parameters`` added).
         """
         args = [str(lookup(self.package, self.executable)), *self.extra_args]
-        ros = [f'{k}:={ros_value(v)}' for k, v in self.run_parameters(restart).items()]
+        # ``-p NODE:name:=value``: a bare ``-p`` goes to ``/**``, which loses to the params
+        # file's section of the node whenever that file names ``/**`` first
+        prefix = f'{self.node_name}:' if self.node_name else ''
+        ros = [f'{prefix}{k}:={ros_value(v)}' for k, v in self.run_parameters(restart).items()]
         if ros or self.params_files:
             args.append('--ros-args')
             for path in self.params_files:

@@ -1,11 +1,15 @@
-"""Tests of the graph commands shared by demo, run and the launch files (no ROS)."""
+"""Tests of the graph commands shared by demo, run and the launch files (one runs rclpy)."""
 
 from pathlib import Path
+import subprocess
+import sys
+
+import pytest
 
 from bacal_accel.accel_node import PARAMETERS as ACCEL_PARAMETERS
 from bacal_bringup.graph import (activator, DATA_LISTENERS, demo_graph, DRIVER_NODES,
-                                 MAX_RESTARTS, ros_value, stand_graph, STOP_LAST, virtual_stand,
-                                 VirtualStandFiles)
+                                 MAX_RESTARTS, NodeCommand, ros_value, stand_graph, STOP_LAST,
+                                 virtual_stand, VirtualStandFiles)
 from bacal_core.recording.writer import DISK_FULL_EXIT
 from bacal_core.run.config import SPECS
 
@@ -28,15 +32,17 @@ def test_command_lines_are_those_ros2_run_would_get():
     assert nodes['turntable'].argv(lookup) == [
         '/opt/bacal_turntable/turntable_driver', '--ros-args',
         '--params-file', '/share/turntable.yaml', '--params-file', '/s.yaml',
-        '-p', 'use_sim_time:=false', '-p', 'port:=/dev/ttyA', '-p', 'autostart:=false']
+        '-p', 'turntable_driver:use_sim_time:=false', '-p', 'turntable_driver:port:=/dev/ttyA',
+        '-p', 'turntable_driver:autostart:=false']
     assert 'port:=' not in ' '.join(nodes['accel'].argv(lookup))
     estimator = nodes['estimator'].argv(lookup)
-    assert 'output_dir:=/run' in estimator and 'drive_table:=true' in estimator
-    assert 'output_dir:=/run/recording' in nodes['recorder'].argv(lookup)
+    assert 'bacal_estimator:output_dir:=/run' in estimator
+    assert 'bacal_estimator:drive_table:=true' in estimator
+    assert 'bacal_recorder:output_dir:=/run/recording' in nodes['recorder'].argv(lookup)
     # the recorder stores this file, whatever else launch passes with --params-file
-    assert 'stand_params_file:=/s.yaml' in nodes['recorder'].argv(lookup)
+    assert 'bacal_recorder:stand_params_file:=/s.yaml' in nodes['recorder'].argv(lookup)
     assert nodes['face'].argv(lookup) == ['/opt/bacal_bringup/face', '--ros-args',
-                                          '-p', 'use_sim_time:=false']
+                                          '-p', 'bacal_face:use_sim_time:=false']
 
 
 def test_only_the_recorder_and_the_estimator_are_restarted_and_they_resume():
@@ -45,7 +51,7 @@ def test_only_the_recorder_and_the_estimator_are_restarted_and_they_resume():
     assert sorted(restarted) == ['estimator', 'recorder']
     for node in restarted.values():
         first, again = node.argv(lookup), node.argv(lookup, restart=True)
-        assert again == [*first, '-p', 'resume:=true']
+        assert again == [*first, '-p', f'{node.node_name}:resume:=true']
 
 
 def test_a_restarted_node_comes_back_up_to_max_restarts_times_but_never_after_a_full_disk():
@@ -104,3 +110,29 @@ def test_the_accel_driver_and_the_estimator_read_one_block_frame_id():
         assert 'frame_id' not in {**nodes['accel'].parameters, **nodes['estimator'].parameters}
     driver = {p.name: p for p in ACCEL_PARAMETERS}['frame_id']
     assert driver.default == SPECS['frame_id'].default == 'accel_block'
+
+
+PROBE = """
+import sys
+import rclpy
+rclpy.init(args=sys.argv)
+node = rclpy.create_node('bacal_probe', automatically_declare_parameters_from_overrides=True)
+print(node.get_parameter('output_dir').value, node.get_parameter('frame_id').value)
+"""
+
+
+@pytest.mark.ros
+def test_the_command_parameters_beat_the_stand_file_whatever_its_section_order(
+        tmp_path, ros_env):
+    # rclpy applies a file's sections in the order they first appear: a bare -p (under /**)
+    # lost to the node's own section of a stand file that begins with /**
+    stand = tmp_path / 'stand.yaml'
+    stand.write_text('/**:\n  ros__parameters:\n    frame_id: foo\n'
+                     "bacal_probe:\n  ros__parameters:\n    output_dir: ''\n")
+    command = NodeCommand('probe', 'pkg', 'exe', parameters={'output_dir': '/run'},
+                          params_files=(stand,), node_name='bacal_probe')
+    args = command.argv(lambda package, exe: Path(exe))[1:]
+    out = subprocess.run([sys.executable, '-c', PROBE, *args], env=ros_env, capture_output=True,
+                         text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split() == ['/run', 'foo']

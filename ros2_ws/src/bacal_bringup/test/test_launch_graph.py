@@ -186,7 +186,8 @@ def test_a_dead_recorder_or_estimator_is_restarted_as_the_supervisor_restarts_it
         # the supervisor's restart command: the same parameters on its command line
         argv = command.argv(lambda package, exe: Path('/x'), restart=True)
         assert [argv[i + 1] for i, a in enumerate(argv) if a == '-p'] == [
-            f'{k}:={graph.ros_value(v)}' for k, v in action.kwargs['parameters'][-1].items()]
+            f'{command.node_name}:{k}:={graph.ros_value(v)}'
+            for k, v in action.kwargs['parameters'][-1].items()]
     assert reason(exit_of(action, -9)) == (f'{name} exited with status -9 (restarted '
                                            f'{graph.MAX_RESTARTS} of {graph.MAX_RESTARTS} times)')
 
