@@ -40,7 +40,7 @@ def pid_of(executable: str, output_dir: Path) -> int:
             argv = (entry / 'cmdline').read_bytes().decode(errors='replace').split('\0')
         except OSError:
             continue
-        if f'output_dir:={output_dir}' in argv and any(
+        if any(a.endswith(f'output_dir:={output_dir}') for a in argv) and any(
                 a.endswith(f'/{executable}') for a in argv[:2]):
             found.append(int(entry.name))
     assert len(found) == 1, f'{executable}: {found}'
