@@ -34,7 +34,9 @@ pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
 REPO = Path(__file__).resolve().parents[1]
 CLIENT = REPO / 'tests' / 'foxglove_client'
-SPEED = 60
+#: Half the demo's usual 60x: the test is about serving, and a loaded CI machine starves a 60x
+#: graph with a Foxglove server and a client beside it (data then lost at the ptys).
+SPEED = 30
 #: Channel → ROS 2 type the server must advertise.
 SERVED = {
     topics.ANGLE: 'sensor_msgs/msg/JointState',
@@ -95,17 +97,17 @@ def stop(proc: subprocess.Popen) -> None:
 def test_demo_serves_every_topic_to_a_foxglove_client(tmp_path, ros_env, client_script):
     port = free_port()
     demo = subprocess.Popen([str(REPO / 'bacal'), 'demo', '--output', str(tmp_path / 'demo'),
-                             '--scenario', 'short', '--speed', str(SPEED), '--timeout', '400',
+                             '--scenario', 'short', '--speed', str(SPEED), '--timeout', '700',
                              '--foxglove', f'127.0.0.1:{port}'],
                             env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True, start_new_session=True)
     client = subprocess.Popen(['node', str(client_script), f'ws://127.0.0.1:{port}',
-                               '--duration', '600', '--connect-timeout', '200'],
+                               '--duration', '900', '--connect-timeout', '200'],
                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                               start_new_session=True)
     try:
         assert wait_listening(port, demo, 200) == {'0100007F'}  # 127.0.0.1 only
-        stdout, stderr = demo.communicate(timeout=480)
+        stdout, stderr = demo.communicate(timeout=780)
         seen, client_err = client.communicate(timeout=60)
     finally:
         stop(demo)
