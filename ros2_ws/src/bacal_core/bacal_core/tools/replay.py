@@ -254,6 +254,11 @@ class Rejections:
         for stream, n in other.others.items():
             self.others[stream] = self.others.get(stream, 0) + n
 
+    @property
+    def total(self) -> int:
+        """Return the number of rejected inputs, of every kind."""
+        return sum(self.kinds.values()) + sum(self.others.values())
+
     def lines(self) -> list[str]:
         """Return one line per kind (``'12 accel input(s) rejected: <reason>'``)."""
         out = [f'{n} {stream} input(s) rejected: {reason}'
@@ -309,7 +314,6 @@ class _Pass:
 
     logic: RunLogic
     at_complete: Optional[list[DwellRecord]]
-    rejected: int
     stamps: dict[str, list[int]]
     rejections: Rejections = field(default_factory=Rejections)
 
@@ -322,14 +326,13 @@ def _run_pass(rec: Recording, config: StandConfig, faces: list[tuple[int, int]],
         logic.restore(list(restored))
     for stamp, face in faces:
         logic.add_face(stamp, face)
-    out = _Pass(logic, None, 0, {topics.ANGLE: [], topics.SPECIFIC_FORCE: []})
+    out = _Pass(logic, None, {topics.ANGLE: [], topics.SPECIFIC_FORCE: []})
 
     def consume(events: Iterable[Any]) -> None:
         for event in events:
             if isinstance(event, PlanComplete) and out.at_complete is None:
                 out.at_complete = list(logic.accepted)
             elif isinstance(event, InputRejected):
-                out.rejected += 1
                 out.rejections.add(event.stream, event.reason)
 
     frame_id = config['frame_id']
@@ -457,13 +460,12 @@ def run_logic_on(rec: Recording, config: StandConfig, all_dwells: bool = False) 
             selected, selection = one.at_complete, 'the dwells at plan completion'
         else:
             selected, selection = accepted, 'all accepted dwells (plan not complete)'
-        return ReplayRun(records, selected, selection, one.rejected,
+        return ReplayRun(records, selected, selection, one.rejections.total,
                          rejections=one.rejections)
     live_ok = bool(rec.live_records) and not rec.live_conflicts
     restored: list[DwellRecord] = []
     remade: list[DwellRecord] = []
     final: list[DwellRecord] = []
-    rejected = 0
     rejections = Rejections()
     stamps: dict[str, list[int]] = {}
     for n, entries in enumerate(estimator_processes(rec)):
@@ -473,14 +475,13 @@ def run_logic_on(rec: Recording, config: StandConfig, all_dwells: bool = False) 
                          restored)
         final = list(done.logic.records)
         remade += final[len(restored):]
-        rejected += done.rejected
         rejections.merge(done.rejections)
         stamps = done.stamps
     if not live_ok:
         rec_run = reconcile(Recording(rec.path), config, chosen, [], final, [])
     else:
         rec_run = reconcile(rec, config, chosen, remade, final, stream_gaps(stamps))
-    rec_run.rejected_inputs = rejected
+    rec_run.rejected_inputs = rejections.total
     rec_run.rejections = rejections
     return rec_run
 
