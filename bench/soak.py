@@ -10,7 +10,9 @@ bacal node (``.../lib/<package>/<executable>``). When the demo has ended it chec
 
 - memory and descriptors flat: per process the least-squares slope in MB per hour of simulated
   time, from the end of the first simulated hour (start-up: imports, first estimate) to the end
-  of the plan (before the final estimate and the shutdown), and start, end and maximum;
+  of the plan (before the final estimate and the shutdown), and start, end and maximum; when
+  the first estimate comes later than that hour (a plan that visits one face for hours), the
+  fit starts at it, because the first estimate's imports and working memory are start-up too;
 - no drops: the last counters of every node on ``/diagnostics`` in the recording (frames and
   windows dropped by the accelerometer driver, link drops and errors of the turntable driver,
   bytes dropped on the ptys by the virtual stand, messages the recorder dropped), the dwells the
@@ -343,6 +345,7 @@ def read_recording(path: Path) -> dict[str, Any]:
     stand_dropped: list[tuple[float, int]] = []
     stand_clock: list[tuple[float, float, float]] = []
     accel_losses: list[tuple[float, int, int]] = []
+    first_estimate = math.nan
     status = None
     with Bag(path) as bag:
         for topic, log_ns, msg in bag.messages():
@@ -367,6 +370,8 @@ def read_recording(path: Path) -> dict[str, Any]:
                                               + values.get('turntable_bytes_dropped', 0)))
             elif topic == topics.STATUS:
                 status = msg.data
+            elif topic == topics.ESTIMATE_PARAMETERS and math.isnan(first_estimate):
+                first_estimate = log_ns * 1e-9
         indexed = {name: info.message_count for name, info in bag.topics.items()
                    if info.message_count}
         info_counts = None
@@ -386,6 +391,7 @@ def read_recording(path: Path) -> dict[str, Any]:
     first = logged[topics.SPECIFIC_FORCE][0] if logged[topics.SPECIFIC_FORCE] else math.inf
     after = [n for t, n in stand_dropped if t >= first]
     out.update(stamps=stamps, logged=logged, stand_clock=stand_clock, accel_losses=accel_losses,
+               first_estimate_log_s=first_estimate,
                diagnostics=diagnostics, diag_time=diag_time,
                stand_bytes_dropped_in_run=(after[-1] - after[0]) if after else None,
                status=None if last is None else last.to_dict())
@@ -516,8 +522,10 @@ def markdown(fig: dict[str, Any]) -> str:
     lines += [f'| {k} | {"pass" if v else "**FAIL**"} |' for k, v in fig['verdicts'].items()]
     lines += [
         '', '## Resident memory and descriptors per process', '',
-        f'Slope: least squares over simulated hours {fig["warmup_h"]:g} h → end of the plan (the '
-        'start-up and the final estimate and shutdown excluded), in MB per simulated hour. '
+        f'Slope: least squares over simulated hours {fig["fit_from_h"]:.2f} h → end of the plan '
+        f'(the start-up, the later of {fig["warmup_h"]:g} h and the first estimate at '
+        f'{fig["first_estimate_h"]:.2f} h, and the final estimate and shutdown excluded), in MB '
+        'per simulated hour. '
         f'Flat: under {FLAT_MB_PER_10H:g} MB over 10 h and no more descriptors at the end than at '
         'the start of the fit. Start: first sample; fit start: first sample of the fit; end: '
         'last sample of the fit; max: whole life (the final estimate included).', '',
@@ -638,7 +646,11 @@ def soak(args: argparse.Namespace, out: Path) -> dict[str, Any]:
     epoch = median([log - sim for _, sim, log in clock]) if clock else math.nan
     t_plan = demo['t_plan'] or demo['t_end']
     plan_h = (t_plan - t_sim0) * args.speed / 3600.0
-    processes = summarise(demo['samples'], t_sim0, args.speed, args.warmup_h, plan_h)
+    # the recording's log time is simulated time, `epoch` ahead of the stand's sim_time_s
+    first_estimate_h = (rec['first_estimate_log_s'] - epoch) / 3600.0
+    fit_from_h = (max(args.warmup_h, first_estimate_h) if math.isfinite(first_estimate_h)
+                  else args.warmup_h)
+    processes = summarise(demo['samples'], t_sim0, args.speed, fit_from_h, plan_h)
     for p in processes.values():
         p['flat'] = is_flat(p)
     drops = loss_events(rec['accel_losses'], epoch, t_sim0, args.speed, demo['loads'])
@@ -677,7 +689,8 @@ def soak(args: argparse.Namespace, out: Path) -> dict[str, Any]:
         'scenario': str(args.scenario.relative_to(REPO) if args.scenario.is_relative_to(REPO)
                         else args.scenario),
         'speed': args.speed, 'interval_s': args.interval, 'niceness': os.nice(0),
-        'warmup_h': args.warmup_h,
+        'warmup_h': args.warmup_h, 'first_estimate_h': first_estimate_h,
+        'fit_from_h': fit_from_h,
         'load_before': load_before, 'load_after': load_after,
         'wall_s': demo['t_end'] - demo['t_start'], 'plan_wall_s': t_plan - t_sim0,
         'plan_h': plan_h, 'simulated_h': rec['span_h'],
