@@ -597,6 +597,37 @@ def fuzz_parallel(name: str, count: int, seed: int = 1, jobs: int = 1) -> dict[s
             'crash_examples': [e for shard in shards for e in shard['crash_examples']][:5]}
 
 
+def _seeds(result: dict[str, Any]) -> list[int]:
+    seed = result['seed']
+    return list(seed) if isinstance(seed, list) else [seed]
+
+
+def accumulate(before: dict[str, Any], more: dict[str, Any]) -> dict[str, Any]:
+    """
+    Return the figures of ``before`` and of a further run ``more`` of the same target together.
+
+    Counts, times and errors add up, ``seed`` lists every seed, ``inputs_per_s`` is of the
+    summed wall time. Raises ValueError when a seed of ``more`` is one of ``before``: its
+    inputs would be the ones already run.
+    """
+    old, new = _seeds(before), _seeds(more)
+    if set(old) & set(new):
+        raise ValueError(f'seed {sorted(set(old) & set(new))} already run (seeds {old}); a '
+                         'further run needs new seeds to fuzz new inputs')
+    errors = dict(before['errors'])
+    for kind, n in more['errors'].items():
+        errors[kind] = errors.get(kind, 0) + n
+    count = before['count'] + more['count']
+    time_s = round(before['time_s'] + more['time_s'], 3)
+    return {'count': count, 'seed': old + new, 'runs': before.get('runs', 1) + 1,
+            'time_s': time_s, 'inputs_per_s': round(count / time_s, 1),
+            'max_input_s': max(before['max_input_s'], more['max_input_s']),
+            'ok': before['ok'] + more['ok'], 'errors': dict(sorted(errors.items())),
+            'crashes': before['crashes'] + more['crashes'],
+            'hangs': before['hangs'] + more['hangs'],
+            'crash_examples': (before['crash_examples'] + more['crash_examples'])[:5]}
+
+
 def _example(value: Any, what: str, where: list[str] | None = None) -> dict[str, Any]:
     text = repr(value) if isinstance(value, (bytes, str)) else _dump(value)
     return {'input': text[:400], 'error': what, 'where': where or []}
@@ -628,13 +659,23 @@ def main() -> int:
                         help='processes per target (the count split between them)')
     parser.add_argument('--merge', action='store_true',
                         help='keep the other targets of the bench/fuzz.json already written')
+    parser.add_argument('--add', action='store_true',
+                        help='add this run to the figures of its targets already written (with '
+                             'a --seed none of them used; implies --merge)')
     args = parser.parse_args()
     counts = {k: int(v) for k, v in (c.split('=', 1) for c in args.counts)}
     results: dict[str, dict[str, Any]] = {}
-    if args.merge and (benchlib.BENCH / 'fuzz.json').is_file():
+    if (args.merge or args.add) and (benchlib.BENCH / 'fuzz.json').is_file():
         results = json.loads((benchlib.BENCH / 'fuzz.json').read_text())['figures']['targets']
     for name in args.target:
-        results[name] = fuzz_parallel(name, counts.get(name, args.count), args.seed, args.jobs)
+        seeds = [args.seed + SHARD_SEED_STEP * k for k in range(max(args.jobs, 1))]
+        if args.add and name in results and set(seeds) & set(_seeds(results[name])):
+            parser.error(f'--add: {name} already ran seed(s) '
+                         f'{sorted(set(seeds) & set(_seeds(results[name])))}; choose another '
+                         '--seed')
+        run = fuzz_parallel(name, counts.get(name, args.count), args.seed, args.jobs)
+        results[name] = (accumulate(results[name], run) if args.add and name in results
+                         else run)
         r = results[name]
         print(f'{name}: {r["count"]} inputs in {r["time_s"]:.0f} s, {r["crashes"]} crashes, '
               f'{r["hangs"]} hangs', flush=True)
@@ -649,7 +690,8 @@ def _write(results: dict[str, dict[str, Any]]) -> None:
             f'{HANG_S:g} s. The `-doc` targets check parsed documents (no PyYAML), the `-text` '
             "targets read text through the readers' loader (libyaml's parser, PyYAML's "
             'constructor). Time and inputs/s are of the wall clock; a target run in J '
-            'processes (`--jobs`) lists J seeds.\n')
+            'processes (`--jobs`) lists J seeds, and a target run several times (`--add`, new '
+            'seeds) sums the runs.\n')
     benchlib.write_results('fuzz', {'targets': results, 'hang_s': HANG_S},
                            markdown(results) + note, title='Fuzzing: decoders and file readers')
 

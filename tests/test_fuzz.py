@@ -109,3 +109,14 @@ def test_a_huge_integer_is_refused_by_name_not_by_overflow():
     doc['bacal_estimator']['ros__parameters'][7] = 1.0
     with pytest.raises(StandConfigError, match=r'unknown parameter\(s\) 7 in the '):
         parameters_from_document(doc, 'stand')
+
+
+def test_a_further_run_adds_to_the_figures_and_needs_new_seeds():
+    target = fuzz.targets()['accel-frame']
+    first, second = fuzz.fuzz(target, 200, seed=3), fuzz.fuzz(target, 300, seed=4)
+    both = fuzz.accumulate(first, second)
+    assert both['count'] == 500 and both['seed'] == [3, 4] and both['runs'] == 2
+    assert both['ok'] + sum(both['errors'].values()) == 500
+    assert both['time_s'] == pytest.approx(first['time_s'] + second['time_s'], abs=2e-3)
+    with pytest.raises(ValueError, match=r'seed \[4\] already run \(seeds \[3, 4\]\)'):
+        fuzz.accumulate(both, fuzz.fuzz(target, 10, seed=4))
