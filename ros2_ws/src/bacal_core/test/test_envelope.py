@@ -13,9 +13,10 @@ def test_envelope_of_a_pure_bias_is_flat():
     cov = np.zeros((24, 24))
     cov[INDEX['b_x'], INDEX['b_x']] = 4.0
     env = working_envelope_error(cov, Parameters.zeros())
+    # Central differences of ±1 μg on 1 g outputs leave ~1e-10 μg of rounding (at the ±45° cap).
     for cap in env.values():
-        np.testing.assert_allclose(cap.max_ug, [2.0, 0.0, 0.0], atol=1e-6)
-        np.testing.assert_allclose(cap.rms_ug, [2.0, 0.0, 0.0], atol=1e-6)
+        np.testing.assert_allclose(cap.max_ug, [2.0, 0.0, 0.0], atol=1e-9)
+        np.testing.assert_allclose(cap.rms_ug, [2.0, 0.0, 0.0], atol=1e-9)
 
 
 def test_envelope_rejects_shape_mismatch():
