@@ -31,7 +31,9 @@ def test_exp_log_round_trip(angle):
     R = exp_so3(theta)
     np.testing.assert_allclose(R @ R.T, np.eye(3), atol=1e-15)
     assert np.linalg.det(R) == pytest.approx(1.0, abs=1e-14)
-    np.testing.assert_allclose(log_so3(R), theta, atol=1e-9)
+    # Near π the axis comes from R + Rᵀ and loses digits as ε/(π - θ): 1e-10 at π - 1e-6.
+    atol = 1e-9 if angle > 3.0 else 0.0
+    np.testing.assert_allclose(log_so3(R), theta, rtol=1e-12, atol=atol)
 
 
 def test_exp_about_an_axis_is_the_elementary_rotation():
