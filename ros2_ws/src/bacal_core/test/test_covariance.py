@@ -15,6 +15,7 @@ from bacal_core.run.plan import Plan, PlanPosition
 from bacal_core.uncertainty.covariance import (consider_jacobian, covariance_at, CovarianceError,
                                                NoiseModel, observation_jacobian, Priors)
 from bacal_core.uncertainty.design import predict_plan_accuracy, Systematics, Timing
+from bacal_core.units import ARCSEC, UG
 
 
 @pytest.fixture(scope='module')
@@ -42,13 +43,18 @@ def test_reproduces_method_1_5_per_axis_row(thesis):
 
 def test_crlb_matches_method_5_4_column(thesis):
     s = dict(zip(thesis.covariance.names, thesis.covariance.sigma))
-    assert 0.33 <= s['b_x'] <= 0.58 and 0.33 <= s['b_y'] <= 0.58
+    # The column's ranges are these parameters' values, each within the rounding of its figure.
+    assert s['b_x'] == pytest.approx(0.57, abs=0.005)
+    assert s['b_y'] == pytest.approx(0.34, abs=0.005)
     assert s['b_z'] == pytest.approx(0.9, abs=0.05)
     assert s['m_x'] == pytest.approx(1.7, abs=0.05) and s['m_y'] == pytest.approx(1.7, abs=0.05)
     assert s['m_z'] == pytest.approx(1.0, abs=0.05)
-    assert all(0.13 <= s[n] <= 0.20 for n in ('eta_xy', 'eta_xz', 'eta_yz'))
-    assert all(1.05 <= s[n] <= 2.35 for n in ('k_x', 'k_y', 'k_z', 'k_xy', 'k_yx'))
-    assert all(0.7 <= s[n] <= 0.85 for n in ('k_xz', 'k_yz', 'k_zx', 'k_zy'))
+    assert s['eta_xy'] == pytest.approx(0.19, abs=0.005)
+    assert s['eta_xz'] == pytest.approx(0.14, abs=0.005)
+    assert s['eta_yz'] == pytest.approx(0.14, abs=0.005)
+    expected_k = {'k_x': 2.3, 'k_y': 2.2, 'k_z': 1.1, 'k_xy': 1.4, 'k_yx': 2.3}
+    assert {n: s[n] for n in expected_k} == pytest.approx(expected_k, abs=0.05)
+    assert all(s[n] == pytest.approx(0.8, abs=0.05) for n in ('k_xz', 'k_yz', 'k_zx', 'k_zy'))
     assert s['e_x'] == pytest.approx(0.37, abs=0.02)
     assert s['e_z'] == pytest.approx(0.26, abs=0.02)
 
@@ -97,7 +103,9 @@ def test_single_face_is_not_observable():
 
 
 def test_noise_model_default_is_0_87_ug_at_200_s():
-    assert NoiseModel().sigma(200.0) == pytest.approx(0.866, abs=1e-3)
+    # σ² = N²/T + B² with N = 10 μg·√s, B = 0.5 μg.
+    assert NoiseModel().sigma(200.0) == pytest.approx(math.sqrt(10.0**2 / 200.0 + 0.5**2),
+                                                      rel=1e-12)
     assert NoiseModel(sigma_ug=1.0).sigma(5.0) == 1.0
 
 
@@ -125,18 +133,22 @@ def test_fixed_chi_becomes_a_consider_quantity():
     s = dict(zip(cov.names, cov.sensitivity[:, cov.consider_names.index('chi')]))
     # χ puts g c χ on X on both faces (docs/method.md §3.2): b_x absorbs it; b_y sees ∓g s χ, odd
     # across faces, which b_y cannot absorb (k_yx takes a share, the rest stays in residuals).
-    assert s['b_x'] == pytest.approx(-4.8481 * math.cos(math.pi / 4), rel=1e-3)
-    assert abs(s['b_y']) < 1e-3
+    # Central differences of 1″ leave 6e-12 relative on b_x.
+    assert s['b_x'] == pytest.approx(-ARCSEC / UG * math.cos(math.pi / 4), rel=1e-10)
+    assert abs(s['b_y']) < 1e-10
 
 
 def test_delta_sensitivity_is_method_3_2(thesis):
     S = thesis.covariance.sensitivity[:, thesis.covariance.consider_names.index('Delta')]
     s = dict(zip(thesis.covariance.names, S))
-    assert s['m_x'] == pytest.approx(-2.424, abs=0.005)
-    assert s['m_y'] == pytest.approx(+2.424, abs=0.005)
-    assert s['e_z'] == pytest.approx(0.5, abs=0.002)
+    # δm_x = −c/(2s) δΔ, δm_y = +s/(2c) δΔ, δe_z = δΔ/2 at γ = 45°, ppm and arcsec per arcsec;
+    # the central differences of 1″ leave 4e-10 relative, 2e-11 on the others.
+    half = ARCSEC / UG / 2.0
+    assert s['m_x'] == pytest.approx(-half, rel=4e-9)
+    assert s['m_y'] == pytest.approx(+half, rel=4e-9)
+    assert s['e_z'] == pytest.approx(0.5, rel=4e-9)
     others = [abs(v) for n, v in s.items() if n not in ('m_x', 'm_y', 'e_z')]
-    assert max(others) < 1e-3
+    assert max(others) < 2e-10
 
 
 def test_lambda_moves_only_mounting_angles(thesis):
@@ -146,16 +158,17 @@ def test_lambda_moves_only_mounting_angles(thesis):
     for name, expected in (('lambda_1', {'e_x': -h, 'e_y': h, 'beta_x': h, 'beta_y': -h}),
                            ('lambda_2', {'e_x': 0.0, 'e_y': 0.0, 'beta_x': -h, 'beta_y': -h})):
         s = dict(zip(cov.names, cov.sensitivity[:, cov.consider_names.index(name)]))
-        assert {n: s[n] for n in expected} == pytest.approx(expected, abs=1e-4), name
+        # Central differences of 1″ leave 5e-12.
+        assert {n: s[n] for n in expected} == pytest.approx(expected, abs=5e-11), name
         intrinsic = [abs(s[n]) for n in PARAMETER_NAMES[:18]]
-        assert max(intrinsic) < 1e-6
+        assert max(intrinsic) < 5e-11
 
 
 def test_g_moves_the_common_scale_factor(thesis):
     cov = thesis.covariance
     s = dict(zip(cov.names, cov.sensitivity[:, cov.consider_names.index('G')]))
     for n in ('m_x', 'm_y', 'm_z'):
-        assert s[n] == pytest.approx(-1.0, abs=1e-3)
+        assert s[n] == pytest.approx(-1.0, abs=4e-9)   # central differences of 1 ppm: 4e-10
 
 
 def test_jacobians_match_a_direct_perturbation():
@@ -165,12 +178,15 @@ def test_jacobians_match_a_direct_perturbation():
     phi = np.radians([-30.0, 10.0, 170.0])
     H = observation_jacobian(phi, 1, params, stand)
     from bacal_core.model import predict
-    bumped = params.copy()
-    bumped.vector[INDEX['e_z']] += 4.8481368e-6 * 2.0
-    direct = (predict(phi, 1, bumped, stand) - predict(phi, 1, params, stand)).ravel() / 1e-6
-    np.testing.assert_allclose(H[:, INDEX['e_z']] * 2.0, direct, rtol=1e-4, atol=1e-6)
+    up, down = params.copy(), params.copy()
+    up.vector[INDEX['e_z']] += ARCSEC
+    down.vector[INDEX['e_z']] -= ARCSEC
+    # Central difference of ±1″, μg per arcsec: its h² term is 2e-10 relative.
+    direct = (predict(phi, 1, up, stand) - predict(phi, 1, down, stand)).ravel() / (2.0 * UG)
+    np.testing.assert_allclose(H[:, INDEX['e_z']], direct, rtol=2e-9, atol=1e-12)
     Hc = consider_jacobian(phi, np.array([1, 1, 1]), params, stand, ['G'])
-    np.testing.assert_allclose(Hc[2::3, 0], np.cos(phi) * 1.0012 * (1 + 0) * 1.0, rtol=1e-3)
+    # Z sees g cos φ to first order; the λ tilts of 1e-6 rad add 6e-7 relative.
+    np.testing.assert_allclose(Hc[2::3, 0], np.cos(phi) * 1.0012, rtol=5e-6)
 
 
 def test_table_text_lists_every_contribution(thesis):
