@@ -345,6 +345,7 @@ def read_recording(path: Path) -> dict[str, Any]:
     stand_dropped: list[tuple[float, int]] = []
     stand_clock: list[tuple[float, float, float]] = []
     accel_losses: list[tuple[float, int, int]] = []
+    accel_first: dict[str, Any] | None = None
     first_estimate = math.nan
     status = None
     with Bag(path) as bag:
@@ -360,6 +361,7 @@ def read_recording(path: Path) -> dict[str, Any]:
                     diagnostics[node] = values
                     diag_time[node] = log_ns * 1e-9
                     if node == 'accel_driver':
+                        accel_first = accel_first or values
                         accel_losses.append((log_ns * 1e-9, values.get('frames_dropped', 0),
                                              values.get('windows_dropped_gap', 0)))
                     if node == 'virtual_stand':
@@ -391,7 +393,7 @@ def read_recording(path: Path) -> dict[str, Any]:
     first = logged[topics.SPECIFIC_FORCE][0] if logged[topics.SPECIFIC_FORCE] else math.inf
     after = [n for t, n in stand_dropped if t >= first]
     out.update(stamps=stamps, logged=logged, stand_clock=stand_clock, accel_losses=accel_losses,
-               first_estimate_log_s=first_estimate,
+               first_estimate_log_s=first_estimate, accel_first_diagnostics=accel_first,
                diagnostics=diagnostics, diag_time=diag_time,
                stand_bytes_dropped_in_run=(after[-1] - after[0]) if after else None,
                status=None if last is None else last.to_dict())
@@ -462,6 +464,22 @@ def acceptance(path: Path) -> dict[str, Any] | None:
 
 
 # --------------------------------------------------------------------------- report
+
+
+def opened_mid_frame(first: dict[str, Any]) -> int:
+    """Return the bytes the accel driver discarded because it opened the stream mid-frame.
+
+    ``first`` is the driver's first ``/diagnostics``: when by then it had discarded less than one
+    frame, in one resynchronisation, and lost no frame (none dropped, corrupt or malformed), those
+    bytes were the tail of a frame the device sent before the port was open, not data of the run.
+    """
+    from bacal_accel.frame1 import FRAME_SIZE
+
+    discarded = int(first.get('bytes_discarded', 0))
+    lost = ('frames_dropped', 'frames_corrupt', 'frames_malformed', 'seq_gaps')
+    clean = all(int(first.get(k, 0)) == 0 for k in lost)
+    return discarded if clean and discarded < FRAME_SIZE and int(first.get('resyncs', 0)) <= 1 \
+        else 0
 
 
 def recorded_all(stream: dict[str, Any], published: int | None) -> bool:
@@ -562,6 +580,9 @@ def markdown(fig: dict[str, Any]) -> str:
         f'{st["angle"]["largest_gap_s"]:.2f} |',
         f'| estimator | dwells accepted / rejected / planned | {fig["dwells"]["accepted"]} / '
         f'{fig["dwells"]["rejected"]} / {fig["dwells"]["planned"]} |',
+        '| accelerometer | bytes discarded at the port opening (the tail of a frame sent before '
+        f'it opened; not a loss, taken off `bytes_discarded` below) | '
+        f'{fig["accel_bytes_discarded_at_open"]} |',
     ]
     lines += [f'| losses | {k} | {v} |' for k, v in fig['losses'].items()]
     rec, rp = fig['recording'], fig['replay']
@@ -675,6 +696,8 @@ def soak(args: argparse.Namespace, out: Path) -> dict[str, Any]:
         sf.get('span_h', 0.0) * 3600.0 * scenario.accel.rate_hz
         * (1.0 + scenario.accel.clock_ppm * 1e-6) / window_frames)
     losses = {f'accel_driver.{k}': accel.get(k, -1) for k in ACCEL_LOSSES}
+    at_open = opened_mid_frame(rec['accel_first_diagnostics'] or {})
+    losses['accel_driver.bytes_discarded'] -= at_open
     losses.update({f'turntable_driver.{k}': table.get(k, -1) for k in TURNTABLE_LOSSES})
     losses.update({f'turntable_driver.{k}': v for k, v in table.items()
                    if k.startswith('errors_')})
@@ -702,7 +725,7 @@ def soak(args: argparse.Namespace, out: Path) -> dict[str, Any]:
         'load_max': max((x for _, x in demo['loads']), default=None),
         'load_mean': (round(sum(x for _, x in demo['loads']) / len(demo['loads']), 2)
                       if demo['loads'] else None),
-        'accel': accel_fig,
+        'accel': accel_fig, 'accel_bytes_discarded_at_open': at_open,
         'turntable': {'readings': table.get('readings'),
                       'poll_rate_hz': table_params['poll_rate_hz']},
         'streams': {'specific_force': sf, 'angle': angle},

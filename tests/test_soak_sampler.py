@@ -106,3 +106,14 @@ def test_slope_and_flat_verdict():
     assert not soak.is_flat(run(noisy, [12] * 19 + [13]))
     # too few samples to judge
     assert not soak.is_flat(run(noisy[:5], [12] * 5))
+
+
+@pytest.mark.parametrize('first, expected', [
+    ({'bytes_discarded': 2, 'resyncs': 1}, 2),
+    ({'bytes_discarded': 2, 'resyncs': 1, 'frames_corrupt': 1}, 0),
+    ({'bytes_discarded': 2, 'resyncs': 2}, 0),
+    ({'bytes_discarded': 200, 'resyncs': 1}, 0),
+    ({'bytes_discarded': 0, 'resyncs': 0}, 0),
+    ({}, 0)])
+def test_only_the_tail_of_one_frame_before_the_port_opened_is_not_a_loss(first, expected):
+    assert soak.opened_mid_frame(first) == expected
