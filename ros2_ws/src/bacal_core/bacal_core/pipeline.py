@@ -31,6 +31,7 @@ from bacal_core.files.calfile import format_calibration
 from bacal_core.geometry import log_so3
 from bacal_core.method.crosscheck import estimate_lm
 from bacal_core.method.diagnostics import Diagnostics, evaluate, Z_LIMIT
+from bacal_core.method.noise import CORRELATION_LAGS, dwell_correlation
 from bacal_core.method.solver import (Estimate, estimate, EstimationError, EstimatorOptions,
                                       implausible)
 from bacal_core.model import model_matrix
@@ -368,7 +369,8 @@ def calibrate(run: RunData, options: EstimatorOptions | None = None,
               priors: Priors | None = None, provenance: dict[str, Any] | None = None,
               control: Sequence[Dwell] | None = None, lm_check: bool = False,
               caps_deg: Sequence[float] = DEFAULT_CAPS_DEG,
-              plan_missing: Sequence[str] | None = None) -> CalibrationResult:
+              plan_missing: Sequence[str] | None = None,
+              correlation_lags: int | None = CORRELATION_LAGS) -> CalibrationResult:
     """Calibrate the block from a run: estimate, covariance, accuracy and diagnostics.
 
     Parameters
@@ -389,6 +391,10 @@ def calibrate(run: RunData, options: EstimatorOptions | None = None,
     plan_missing : sequence of str, optional
         Planned positions without an accepted dwell (the caller knows the plan); given, the
         verdict checks that the plan is complete.
+    correlation_lags : int or None
+        Neighbour lags of the dwell-to-dwell covariance measured from the residuals
+        (`method.noise.dwell_correlation`), which the σ then includes; None treats the dwells
+        as independent with the covariance they were weighted with.
 
     Returns
     -------
@@ -410,7 +416,12 @@ def calibrate(run: RunData, options: EstimatorOptions | None = None,
         raise CalibrationError("chi_mode 'fixed' needs priors.chi_sigma_arcsec (the attested "
                                'chi uncertainty) for honest error bars')
     est = estimate(run, options)
-    cov = consider_covariance(run, est, priors)
+    noise_cov = None
+    if correlation_lags is not None:
+        correlation = dwell_correlation(run, est, correlation_lags)
+        noise_cov = correlation.covariance
+        provenance.update(correlation.provenance())
+    cov = consider_covariance(run, est, priors, noise_cov)
     free = np.asarray(est.free, dtype=bool)
     names = list(est.names)
     held_var = {}
@@ -441,7 +452,8 @@ def calibrate(run: RunData, options: EstimatorOptions | None = None,
             and _attested_chi(run, priors) is not None):
         try:
             result.alternative = calibrate(run, replace(options, chi_mode='fixed'), priors,
-                                           provenance, control, False, caps_deg, plan_missing)
+                                           provenance, control, False, caps_deg, plan_missing,
+                                           correlation_lags)
         except (EstimationError, CalibrationError) as exc:
             result.alternative_error = str(exc)
     return result

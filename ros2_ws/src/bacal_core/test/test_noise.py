@@ -6,8 +6,8 @@ import numpy as np
 import numpy.testing as npt
 import pytest
 
-from bacal_core.method.noise import (estimate_noise, ESTIMATED, NoiseEstimateError, STAND_FILE,
-                                     weigh)
+from bacal_core.method.noise import (dwell_correlation, estimate_noise, ESTIMATED,
+                                     NoiseEstimateError, STAND_FILE, weigh)
 from bacal_core.method.solver import estimate, rebase
 from bacal_core.run.dwell import RunData
 from bacal_core.run.plan import Plan
@@ -124,3 +124,70 @@ def test_an_empty_run_is_passed_on_for_the_estimator_to_name_what_is_missing():
     run, _, _ = simulated(5, 0.0)
     empty = RunData([], run.stand)
     assert weigh(empty, 0.2) == (empty, {})
+
+
+def correlated(seed: int, floor_ug: float, rho: float):
+    """Return the run of `simulated` without its floor and with an AR(1) floor along each face.
+
+    The floor of consecutive dwells of one face (in time order) has correlation ``rho``, its
+    marginal σ is ``floor_ug`` per channel; the faces are independent.
+    """
+    run, truth, setup = simulated(seed, 0.0)
+    rng = np.random.default_rng(10_000 + seed)
+    last: dict[int, np.ndarray] = {}
+    dwells = []
+    for d in sorted(run.dwells, key=lambda d: (d.face, d.t_start)):
+        draw = rng.normal(0.0, floor_ug, 3)
+        floor = draw if d.face not in last else rho * last[d.face] + np.sqrt(1 - rho ** 2) * draw
+        last[d.face] = floor
+        dwells.append(replace(d, y=d.y + floor * UG * G0))
+    return RunData(sorted(dwells, key=lambda d: d.t_start), run.stand, {}), truth, setup
+
+
+def _nees_with_and_without_correlation(floor_ug: float, rho: float, runs: int = 40):
+    independent, dependent, applied, ratio = [], [], [], []
+    for seed in range(runs):
+        run, truth, setup = correlated(500 + seed, floor_ug, rho)
+        weighted, _ = weigh(run, setup.sigma_phi_arcsec)
+        est = estimate(weighted, setup.options())
+        corr = dwell_correlation(weighted, est)
+        err = estimation_error(est, truth)
+        P, Pc = est.covariance[:24, :24], corr.covariance[:24, :24]
+        independent.append(float(err @ np.linalg.solve(P, err)))
+        dependent.append(float(err @ np.linalg.solve(Pc, err)))
+        applied.append(corr.applied)
+        ratio.append(float(np.mean(np.sqrt(np.diag(Pc) / np.diag(P)))))
+    return np.mean(independent), np.mean(dependent), np.mean(applied), np.mean(ratio)
+
+
+def test_dwells_correlated_by_a_slow_floor_widen_the_sigma_towards_the_actual_error():
+    # ρ = 0.6 between neighbours, B = 1 ug against 0.7 ug of white noise per dwell: treated as
+    # independent the 28 dwells give NEES 54 instead of 24; seen in the residuals, 37. The test
+    # finds the dependence in 17 of the 40 runs (28 dwells know c_1 to ~40 % of a dwell's
+    # variance) and widens σ by 35 % on average over all 40.
+    independent, dependent, applied, ratio = _nees_with_and_without_correlation(1.0, 0.6)
+    assert independent > 45.0
+    assert dependent < 0.75 * independent
+    assert 0.3 <= applied and ratio > 1.2
+
+
+def test_independent_dwells_keep_the_covariance_they_were_weighted_with():
+    # the test of independence at 95 %: about 2 runs in 40 reject it by chance
+    independent, dependent, applied, ratio = _nees_with_and_without_correlation(0.0, 0.0)
+    assert applied <= 0.15
+    assert ratio == pytest.approx(1.0, abs=0.03)
+    assert abs(dependent - independent) < 2.0
+
+
+def test_the_correlation_is_stated_and_its_bad_arguments_refused():
+    run, _, setup = simulated(6, 0.0)
+    weighted, _ = weigh(run, setup.sigma_phi_arcsec)
+    est = estimate(weighted, setup.options())
+    corr = dwell_correlation(weighted, est)
+    entry = corr.provenance()['dwell_correlation']
+    assert entry['lag_pairs'] == [2 * 13, 2 * 12] and entry['threshold'] == pytest.approx(7.815)
+    assert entry['applied'] == (entry['wald'] >= entry['threshold'])
+    with pytest.raises(NoiseEstimateError, match='lags must be >= 0, got -1'):
+        dwell_correlation(weighted, est, lags=-1)
+    with pytest.raises(NoiseEstimateError, match=r'level must be in \(0, 1\), got 1.5'):
+        dwell_correlation(weighted, est, level=1.5)

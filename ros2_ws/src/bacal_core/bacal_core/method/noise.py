@@ -20,6 +20,11 @@ flicker floor B, which moves the whole dwell mean. `estimate_noise` therefore
 
 `NoiseEstimate.apply` returns the run with each dwell's covariance Σ_w/n_k + B² I; the
 estimator adds the table-angle term itself (`problem.RunModel.noise`).
+
+Flicker slower than a dwell also correlates the means of neighbouring dwells, which the weights
+above treat as independent: the errors of the estimate are then larger than (Σ Hᵀ R⁻¹ H)⁻¹
+says. `dwell_correlation` measures that correlation from the residuals of the final estimate
+and gives the covariance of the estimate under it (docs/method.md §6.1).
 """
 
 from dataclasses import dataclass, replace
@@ -29,8 +34,10 @@ from typing import Any, Optional
 import numpy as np
 import numpy.typing as npt
 from scipy.optimize import brentq
+from scipy.special import chdtri
 
 from bacal_core.method.kalman import face_design
+from bacal_core.method.solver import Estimate
 from bacal_core.model import harmonic_basis_derivative
 from bacal_core.run.dwell import RunData
 from bacal_core.units import ARCSEC, G0, UG
@@ -223,3 +230,173 @@ def weigh(run: RunData, sigma_phi_arcsec: float, drift: bool = False,
         'noise_floor_dof': noise.floor_dof,
         'white_noise_ug_rt_s': [round(float(v), 4)
                                 for v in noise.white_density_ug_rt_s(window_s)]}
+
+
+#: Neighbour lags (in dwells of one face, in time order) whose covariance `dwell_correlation`
+#: estimates.
+CORRELATION_LAGS = 2
+#: Confidence level of the test that the residuals show dependence between dwells.
+CORRELATION_LEVEL = 0.95
+
+
+@dataclass(frozen=True)
+class DwellCorrelation:
+    """The dwell-to-dwell covariance of a run's outputs, measured from an estimate's residuals.
+
+    The model: Cov(y_k, y_l) = s R_k for k = l and c_m I for dwells m apart on one face (in time
+    order), zero across faces; R_k is the covariance the estimator weighted dwell k with. It is
+    used only when the residuals reject independence (s = 1, c = 0) at `CORRELATION_LEVEL`.
+
+    Attributes
+    ----------
+    applied : bool
+        Whether the test rejected independence (else ``covariance`` is (Hᵀ W H)⁻¹).
+    wald : float
+        The test statistic: the Wald χ² of (ŝ − 1, ĉ_1 ... ĉ_L) under independence.
+    threshold : float
+        Its quantile at `CORRELATION_LEVEL` (χ² with L + 1 degrees of freedom).
+    scale : float
+        s, >= 1 (the weights are a floor, as the white prediction is for B).
+    lag_cov_ug2 : (L,) ndarray
+        c_1 ... c_L, μg² per channel (zero when not applied or without pairs).
+    lag_pairs : (L,) ndarray of int
+        Number of dwell pairs at each lag.
+    covariance : (n, n) ndarray
+        Covariance of the free unknowns under this model, reporting units:
+        P_n Hᵀ W S W H P_n with P_n = (Hᵀ W H)⁻¹.
+    """
+
+    applied: bool
+    wald: float
+    threshold: float
+    scale: float
+    lag_cov_ug2: Array
+    lag_pairs: Array
+    covariance: Array
+
+    def provenance(self) -> dict[str, Any]:
+        """Return the calibration-file entry ``dwell_correlation``."""
+        return {'dwell_correlation': {
+            'applied': self.applied, 'wald': round(self.wald, 3),
+            'threshold': round(self.threshold, 3), 'scale': round(self.scale, 4),
+            'lag_cov_ug2': [round(float(c), 5) for c in self.lag_cov_ug2],
+            'lag_pairs': [int(n) for n in self.lag_pairs]}}
+
+
+def _lag_matrices(run: RunData, lags: int) -> list[Array]:
+    """Return per lag m = 1..lags the (N, N) 0/1 matrix of dwells m apart on one face."""
+    n = len(run.dwells)
+    out = [np.zeros((n, n)) for _ in range(lags)]
+    for j in sorted({d.face for d in run.dwells}):
+        order = sorted((k for k, d in enumerate(run.dwells) if d.face == j),
+                       key=lambda k: run.dwells[k].t_mid)
+        for m in range(1, lags + 1):
+            for a, b in zip(order[:-m], order[m:]):
+                out[m - 1][a, b] = out[m - 1][b, a] = 1.0
+    return out
+
+
+def _block_diagonal(blocks: Array) -> Array:
+    n = blocks.shape[0]
+    out = np.zeros((3 * n, 3 * n))
+    for k in range(n):
+        out[3 * k:3 * k + 3, 3 * k:3 * k + 3] = blocks[k]
+    return out
+
+
+def dwell_correlation(run: RunData, estimate: Estimate, lags: int = CORRELATION_LAGS,
+                      level: float = CORRELATION_LEVEL) -> DwellCorrelation:
+    """
+    Test the residuals for dependence between dwells; return the covariance of the estimate.
+
+    The residuals e = M y of the weighted fit, M = I − H P_n Hᵀ W, have E[e eᵀ] = M S Mᵀ for
+    the true output covariance S. With S = s R + Σ_m c_m (L_m ⊗ I₃) (R the weights'
+    covariance, L_m the neighbours m apart) the quadratic forms eᵀ W e and eᵀ (L_m ⊗ I₃) e have
+    expectations linear in θ = (s, c_1, ..., c_L): equating them to the observed ones gives the
+    method-of-moments θ̂, unbiased whatever part of a correlated error the fit absorbed. Its
+    covariance under independence (S = R; Var(eᵀAe, eᵀBe) = 2 tr(A C B C), C = M R Mᵀ) gives
+    a Wald test; only a run that rejects independence gets the sandwich covariance
+    P_n Hᵀ W S W H P_n, with s held at no less than 1 and the c_m refitted to it (shrunk, if
+    needed, until S is positive semidefinite). A run of 28 dwells knows c_1 only to about
+    40 % of a dwell's variance, so applying θ̂ everywhere would scatter the σ of
+    independent data by as much.
+
+    Parameters
+    ----------
+    run : RunData
+        The dwells the estimate was made from (times and faces).
+    estimate : Estimate
+        Its Jacobian (3N, n), noise weights (N, 3, 3), residuals (N, 3) and free mask.
+    lags : int
+        L, the neighbour lags modelled (0: s alone).
+    level : float
+        Confidence level of the test, in (0, 1).
+
+    Returns
+    -------
+    DwellCorrelation
+
+    Raises
+    ------
+    NoiseEstimateError
+        Shapes that disagree with the run, ``lags`` < 0 or ``level`` outside (0, 1).
+    """
+    if lags < 0:
+        raise NoiseEstimateError(f'lags must be >= 0, got {lags}')
+    if not 0.0 < level < 1.0:
+        raise NoiseEstimateError(f'level must be in (0, 1), got {level!r}')
+    n = len(run.dwells)
+    free = np.asarray(estimate.free, dtype=bool)
+    J = np.asarray(estimate.jacobian, dtype=float)
+    W = np.asarray(estimate.noise_weights, dtype=float)
+    e = np.asarray(estimate.residuals_ug, dtype=float).reshape(-1)
+    if J.shape[0] != 3 * n or W.shape != (n, 3, 3) or e.shape != (3 * n,):
+        raise NoiseEstimateError(f'estimate does not match the run: jacobian {J.shape}, '
+                                 f'noise_weights {W.shape}, residuals {e.shape}, {n} dwells')
+    H = J[:, free]
+    Wf = _block_diagonal(W)
+    Rf = _block_diagonal(np.linalg.inv(W))
+    HtW = H.T @ Wf
+    Pn = np.linalg.inv(HtW @ H)
+    Pn = 0.5 * (Pn + Pn.T)
+    M = np.eye(3 * n) - H @ Pn @ HtW
+    G = [Rf]
+    Q = [Wf]
+    pairs = []
+    for L in _lag_matrices(run, lags):
+        pairs.append(int(L.sum() // 2))
+        if pairs[-1]:
+            G.append(np.kron(L, np.eye(3)))
+            Q.append(G[-1])
+    T = np.array([[float(np.sum(q * (M @ g @ M.T))) for g in G] for q in Q])
+    obs = np.array([float(e @ q @ e) for q in Q])
+    theta = np.linalg.lstsq(T, obs, rcond=None)[0]
+    C0 = M @ Rf @ M.T
+    QC = [q @ C0 for q in Q]
+    cov_obs = np.array([[2.0 * float(np.sum(a.T * b)) for b in QC] for a in QC])
+    Ti = np.linalg.pinv(T)
+    d = theta - np.eye(len(theta))[0]
+    wald = float(d @ np.linalg.pinv(Ti @ cov_obs @ Ti.T) @ d)
+    threshold = float(chdtri(len(theta), 1.0 - level))
+    c_full = np.zeros(lags)
+    if wald < threshold:
+        return DwellCorrelation(False, wald, threshold, 1.0, c_full, np.array(pairs), Pn)
+    scale = max(1.0, float(theta[0]))
+    c = np.linalg.lstsq(T[1:, 1:], obs[1:] - T[1:, 0] * scale, rcond=None)[0] \
+        if len(theta) > 1 else np.zeros(0)
+
+    def matrix(shrink: float) -> Array:
+        return scale * Rf + sum((shrink * cm * g for cm, g in zip(c, G[1:])),
+                                np.zeros_like(Rf))
+
+    shrink = 1.0
+    if len(c) and np.linalg.eigvalsh(matrix(1.0))[0] < 0.0:
+        lo, hi = 0.0, 1.0
+        for _ in range(40):
+            mid = 0.5 * (lo + hi)
+            lo, hi = (mid, hi) if np.linalg.eigvalsh(matrix(mid))[0] >= 0.0 else (lo, mid)
+        shrink = lo
+    cov = Pn @ HtW @ matrix(shrink) @ HtW.T @ Pn
+    c_full[[m for m in range(lags) if pairs[m]]] = shrink * c
+    return DwellCorrelation(True, wald, threshold, scale, c_full, np.array(pairs),
+                            0.5 * (cov + cov.T))

@@ -344,8 +344,8 @@ def _stand_perturbed(stand: Stand, name: str, h: float) -> Stand:
     raise CovarianceError(f'{name} is not a stand quantity; known: lambda_1, lambda_2, Delta, G')
 
 
-def consider_covariance(run: RunData, estimate: Estimate,
-                        priors: Priors) -> ConsiderCovariance:
+def consider_covariance(run: RunData, estimate: Estimate, priors: Priors,
+                        noise: Array | None = None) -> ConsiderCovariance:
     """Return the noise-only and total covariance of an estimate of ``run`` (docs/method.md §6.2).
 
     Uses the estimate's own Jacobian (``jacobian``, μg per reporting unit, with any drift or
@@ -358,6 +358,9 @@ def consider_covariance(run: RunData, estimate: Estimate,
     run : RunData
     estimate : solver.Estimate
     priors : Priors
+    noise : (n, n) ndarray, optional
+        Noise-only covariance of the free parameters when the dwells are not independent
+        (`method.noise.dwell_correlation`); default (Σ Hᵀ R⁻¹ H)⁻¹.
 
     Returns
     -------
@@ -399,6 +402,11 @@ def consider_covariance(run: RunData, estimate: Estimate,
     HtW = np.einsum('nci,ncd->ind', Hk, W).reshape(H.shape[1], 3 * n_dwell)
     Pn = invert_information(HtW @ H, free_names)
     S = -Pn @ HtW @ Hc
+    if noise is not None:
+        if noise.shape != Pn.shape:
+            raise CovarianceError(f'noise covariance {noise.shape} for {len(free_names)} free '
+                                  'parameters')
+        Pn = noise
     return ConsiderCovariance(free_names, Pn, S, consider, priors.sigmas(consider))
 
 
