@@ -323,7 +323,7 @@ def one(kind: str, seed: int, work: Path, full: bool) -> dict[str, Any]:
            'ref_P': ref_P, 'flicker_ug': sim['flicker_ug'], 'n_dwells': len(res.run.dwells),
            'accepted': calibrated.accepted, 'sim_s': t1 - t0, 'replay_s': t2 - t1,
            'provenance': {k: res.provenance.get(k) for k in res.provenance
-                          if k.startswith('noise') or k.startswith('white')}}
+                          if k.startswith(('noise', 'white', 'dwell_correlation'))}}
     if full:
         out['crlb_full'], out['sandwich'] = bound(res.run, sim, full=True)
     for p in bag.iterdir():
@@ -392,6 +392,8 @@ def summarize(results: list[dict[str, Any]]) -> dict[str, Any]:
     floors = [r['provenance'].get('noise_floor_ug') for r in results]
     if all(isinstance(f, (int, float)) for f in floors):
         out['noise_floor_ug_mean'] = float(np.mean(floors))
+    out['correlation_applied'] = int(sum(
+        bool((r['provenance'].get('dwell_correlation') or {}).get('applied')) for r in results))
     return out
 
 
@@ -408,13 +410,14 @@ def markdown(summary: dict[str, dict[str, Any]]) -> str:
                          f'{m["nees_mean"]:.1f} [{m["nees_95"][0]:.1f}, {m["nees_95"][1]:.1f}] | '
                          f'{m["sigma_over_crlb"]:.3f} |')
     lines += ['', '| data set | bacal RMS / reference RMS | accepted | mean estimated B, μg | '
-              'simulated B, μg |', '|---|---|---|---|---|']
+              'simulated B, μg | dwell correlation found |', '|---|---|---|---|---|---|']
     for kind, s in summary.items():
         floor = s.get('noise_floor_ug_mean')
         lines.append(f'| {kind} | {s["ratio"]:.4f} [{s["ratio_95"][0]:.4f}, '
                      f'{s["ratio_95"][1]:.4f}] | {s["accepted"]}/{s["runs"]} | '
                      f'{"-" if floor is None else f"{floor:.3f}"} | '
-                     f'{s["flicker_ug_range"][0]:.2f}-{s["flicker_ug_range"][1]:.2f} |')
+                     f'{s["flicker_ug_range"][0]:.2f}-{s["flicker_ug_range"][1]:.2f} | '
+                     f'{s.get("correlation_applied", 0)}/{s["runs"]} |')
     lines += ['', 'Per quantity: RMS of (estimate − truth)/σ_CRLB [95 % interval] and mean '
               'reported σ/σ_CRLB, bacal (replay) and reference (told the true noise).', '']
     kinds = list(summary)
@@ -442,11 +445,14 @@ def markdown(summary: dict[str, dict[str, Any]]) -> str:
               '(white N²/T, the variance of the flicker components averaged over the dwell, the '
               'table term), dwells independent. Reference: the same estimator on the same dwells '
               'told that noise. bacal: `replay` as shipped (white noise pooled over the dwells, '
-              'flicker floor estimated from the dwell-to-dwell scatter, `method.noise`). The '
-              'flicker of the simulator (Gauss-Markov components up to 300 s) also correlates '
-              'neighbouring dwells, which no independent-dwell weighting represents: the last '
-              'table shows the bound with the full covariance and what the reference actually '
-              'achieves; the NEES of the flicker set above 24 is that correlation.']
+              'flicker floor estimated from the dwell-to-dwell scatter, the residuals tested for '
+              'dependence between neighbouring dwells and, where it is found, σ from the '
+              'covariance that includes it: `method.noise`). The flicker of the simulator '
+              '(Gauss-Markov components up to 300 s) correlates neighbouring dwells, which no '
+              'independent-dwell weighting represents: the last table shows the bound with the '
+              'full covariance and what the reference (dwells independent) actually achieves; '
+              "its NEES above 24 is that correlation, and bacal's σ above 1 on the flicker set "
+              'is the part of it the residuals reveal.']
     lines += ['', 'Mean time per recording: ' + ', '.join(
         f'{k} simulate+write {s["sim_s_mean"]:.1f} s, replay {s["replay_s_mean"]:.1f} s'
         for k, s in summary.items()) + '.']
