@@ -54,13 +54,13 @@ def test_progress_names_every_count_and_the_countdown_of_its_phase():
 def test_a_dwell_gives_its_mean_and_the_sigma_of_that_mean(run):
     _, records = run
     first = records[0]
-    s = monitoring.dwell_stats(first)
-    assert s is not None and s.names == ('x', 'y', 'z') and s.frame_id == 'block'
+    s = monitoring.dwell_stats(first, 'block_7')
+    assert s is not None and s.names == ('x', 'y', 'z') and s.frame_id == 'block_7'
     np.testing.assert_array_equal(s.values, first.y)
     np.testing.assert_array_equal(s.sigmas, np.sqrt(np.diag(first.cov)))
     assert s.stamp_ns == round(first.t_end * 1e9)
     rejected = DwellRecord(**{**first.__dict__, 'accepted': False, 'y': None, 'cov': None})
-    assert monitoring.dwell_stats(rejected) is None
+    assert monitoring.dwell_stats(rejected, 'block_7') is None
 
 
 def test_interim_estimates_start_when_the_solver_accepts_the_dwells(run):
@@ -100,7 +100,8 @@ def test_the_series_of_an_estimate(run):
     config, records = run
     accepted = [r for r in records if r.accepted]
     result = monitoring.interim_estimate(config, accepted)
-    series = monitoring.estimate_series(result, final=True, compute_s=0.25, stamp_ns=7)
+    series = monitoring.estimate_series(result, final=True, compute_s=0.25, stamp_ns=7,
+                                        frame_id='block_7')
     assert list(series) == ['fit', 'parameters', 'residuals_x', 'residuals_y', 'residuals_z']
     fit = series['fit'].as_dict()
     assert list(fit) == list(monitoring.FIT_NAMES)
@@ -119,6 +120,7 @@ def test_the_series_of_an_estimate(run):
     np.testing.assert_allclose(np.divide(z.values, z.sigmas),
                                result.diagnostics.normalized[:, 2], rtol=1e-12)
     assert all(s.stamp_ns == 7 for s in series.values())
+    assert {s.frame_id for k, s in series.items() if k.startswith('residuals')} == {'block_7'}
 
 
 def test_a_series_refuses_values_that_do_not_match_its_names():

@@ -55,13 +55,13 @@ def monitoring_items(config: StandConfig, events: list[tuple]) -> list[tuple]:
         face = payload[0] if kind == 'face' else face
         for event in feed(logic, [(kind, t, *payload)], flush=False):
             if isinstance(event, DwellClosed) and event.record.accepted:
-                stats = monitoring.dwell_stats(event.record)
+                stats = monitoring.dwell_stats(event.record, config['frame_id'])
                 assert stats is not None
                 items.append((t + 2_000_000, topics.DWELL_STATS, joint_state(stats)))
                 if monitoring.interim_due(logic.accepted):
                     result = monitoring.interim_estimate(config, logic.accepted)
-                    for key, series in monitoring.estimate_series(result, False, 0.1,
-                                                                  t).items():
+                    for key, series in monitoring.estimate_series(
+                            result, False, 0.1, t, config['frame_id']).items():
                         items.append((t + 3_000_000, SERIES_TOPICS[key], joint_state(series)))
         if i % 25 == 0:
             items.append((t + 500_000, topics.PROGRESS,

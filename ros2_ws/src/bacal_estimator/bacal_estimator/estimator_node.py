@@ -448,14 +448,15 @@ class EstimatorNode(Node):
         self.inputs_pub.publish(String(data=entry.to_yaml()))
 
     def _publish_dwell_stats(self, record: DwellRecord) -> None:
-        series = monitoring.dwell_stats(record)
+        series = monitoring.dwell_stats(record, self.config['frame_id'])
         if series is not None:
             self.dwell_stats_pub.publish(joint_state(series))
 
     def _publish_estimate(self, seq: int, result: CalibrationResult, final: bool,
                           seconds: float) -> None:
         self._shown = seq
-        series = monitoring.estimate_series(result, final, seconds, self._now_ns())
+        series = monitoring.estimate_series(result, final, seconds, self._now_ns(),
+                                            self.config['frame_id'])
         for key, value in series.items():
             self.estimate_pubs[key].publish(joint_state(value))
 

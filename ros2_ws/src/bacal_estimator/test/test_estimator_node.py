@@ -378,7 +378,7 @@ def test_monitoring_topics_follow_the_run_and_interim_estimates_appear_on_face_2
         residuals = feeder.received[f'residuals_{ch}']
         assert [len(m.name) for m in residuals] == [11, 12], ch
         assert residuals[-1].name[0] == 'face1 -45.000deg'
-        assert residuals[-1].header.frame_id == 'block'
+        assert residuals[-1].header.frame_id == 'accel_block'
     last_z = feeder.received['residuals_z'][-1]
     assert [r['ug'][2] for r in doc['residuals']] == list(last_z.position)
     stats = feeder.received['dwell_stats']

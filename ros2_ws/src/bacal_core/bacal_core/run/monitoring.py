@@ -118,17 +118,18 @@ def progress(status: RunStatus, stamp_ns: int) -> Series:
     return Series(PROGRESS_NAMES, tuple(float(v) for v in values), stamp_ns=stamp_ns)
 
 
-def dwell_stats(record: DwellRecord) -> Series | None:
+def dwell_stats(record: DwellRecord, frame_id: str) -> Series | None:
     """
     Return an accepted dwell's mean output and the 1σ of that mean per channel, m/s².
 
-    The stamp is the end of the averaged span. None for a rejected dwell (it has no mean).
+    The stamp is the end of the averaged span, the frame ``frame_id`` (the block frame the
+    windows came in). None for a rejected dwell (it has no mean).
     """
     if not record.accepted or record.y is None or record.cov is None:
         return None
     sigma = np.sqrt(np.diag(np.asarray(record.cov, dtype=float)))
     return Series(CHANNELS, tuple(float(v) for v in record.y),
-                  tuple(float(s) for s in sigma), round(record.t_end * NS), 'block')
+                  tuple(float(s) for s in sigma), round(record.t_end * NS), frame_id)
 
 
 def dwell_label(face: int, phi: float) -> str:
@@ -136,7 +137,7 @@ def dwell_label(face: int, phi: float) -> str:
     return f'face{face} {math.degrees(phi):+.3f}deg'
 
 
-def residuals(result: CalibrationResult, channel: str, stamp_ns: int) -> Series:
+def residuals(result: CalibrationResult, channel: str, stamp_ns: int, frame_id: str) -> Series:
     """
     Return the residual y − h of every dwell of an estimate on one channel, μg.
 
@@ -148,6 +149,8 @@ def residuals(result: CalibrationResult, channel: str, stamp_ns: int) -> Series:
         One of `CHANNELS`.
     stamp_ns : int
         Time of the estimate [ns].
+    frame_id : str
+        The block frame id of the outputs.
 
     Returns
     -------
@@ -161,7 +164,7 @@ def residuals(result: CalibrationResult, channel: str, stamp_ns: int) -> Series:
     sigma = np.sqrt(np.einsum('kii->ki', noise))[:, k]
     names = tuple(dwell_label(int(f), float(p)) for f, p in zip(d.face, d.phi))
     return Series(names, tuple(float(v) for v in d.residuals_ug[:, k]),
-                  tuple(float(s) for s in sigma), stamp_ns, 'block')
+                  tuple(float(s) for s in sigma), stamp_ns, frame_id)
 
 
 def fit(result: CalibrationResult, final: bool, compute_s: float, stamp_ns: int) -> Series:
@@ -192,12 +195,15 @@ def parameters(result: CalibrationResult, stamp_ns: int) -> Series:
 
 
 def estimate_series(result: CalibrationResult, final: bool, compute_s: float,
-                    stamp_ns: int) -> Mapping[str, Series]:
-    """Return every series of one estimate: ``fit``, ``parameters`` and ``residuals_<ch>``."""
+                    stamp_ns: int, frame_id: str) -> Mapping[str, Series]:
+    """Return every series of one estimate: ``fit``, ``parameters`` and ``residuals_<ch>``.
+
+    The residual series are in ``frame_id``, the block frame id.
+    """
     out = {'fit': fit(result, final, compute_s, stamp_ns),
            'parameters': parameters(result, stamp_ns)}
     for ch in CHANNELS:
-        out[f'residuals_{ch}'] = residuals(result, ch, stamp_ns)
+        out[f'residuals_{ch}'] = residuals(result, ch, stamp_ns, frame_id)
     return out
 
 
