@@ -366,7 +366,7 @@ def dwell_correlation(run: RunData, estimate: Estimate, lags: int = CORRELATION_
     for L in _lag_matrices(run, lags):
         pairs.append(int(L.sum() // 2))
         if pairs[-1]:
-            G.append(np.kron(L, np.eye(3)))
+            G.append(np.kron(L, np.eye(3)).astype(np.float64))
             Q.append(G[-1])
     T = np.array([[float(np.sum(q * (M @ g @ M.T))) for g in G] for q in Q])
     obs = np.array([float(e @ q @ e) for q in Q])
