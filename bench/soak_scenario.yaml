@@ -2,12 +2,13 @@
 # day of stand time. The time-symmetric plan (28 positions a face, 56 in all) with 150 s settling
 # and 480 s averages, a 60 s mount and a 900 s re-mount, lasts about 10.3 h of simulated time.
 # The bias drift is a fifth of the default's so that a plan this long stays within what the
-# estimator without a drift model may assume (docs/method.md §4.1), and the table has no
-# periodic error: with the default one (0.1 and 0.05 arcsec harmonics, which the estimator does
-# not model) two soaks found b_z and k_z differing between the faces at |z| = 2.4 and 3.2, at
-# the edge of the verdict's 3 sigma check, and the soak is about endurance (what an encoder
-# error costs is `./bacal design --encoder-1phi-arcsec ...`'s subject). Everything else is
-# default.
+# estimator without a drift model may assume (docs/method.md §4.1). The table has no periodic
+# error, so the unmodelled errors are the noise, the drift and the settling only. b_z and k_z
+# still differ between the faces at |z| = 2.5 and 2.6 (2.4 and 3.2 in two soaks with the
+# default 0.1/0.05 arcsec harmonics): this scenario's seeded noise, which the real-time stand
+# samples a little differently in each run, sits near the verdict's 3 sigma face check, so a
+# soak can end "not accepted" by chance (docs/reliability.md §5); the check then fails and says
+# why. Everything else is default.
 format: bacal-scenario/1            # file format id
 name: soak                          # scenario name, written into the truth file
 
