@@ -381,7 +381,8 @@ def calibrate(run: RunData, options: EstimatorOptions | None = None,
     priors : Priors, optional
         Knowledge of λ, Δ, G (and χ, required when ``options.chi_mode == 'fixed'``).
     provenance : dict, optional
-        Carried into the file's ``provenance`` section as given (no clock is read here).
+        Carried into the file's ``provenance`` section as given (no clock is read here),
+        with ``dwell_correlation`` added when ``correlation_lags`` is not None.
     control : sequence of Dwell, optional
         Control-test dwells; default: the calibration dwells within ±15° (in-sample).
     lm_check : bool
