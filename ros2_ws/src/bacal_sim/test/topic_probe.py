@@ -4,7 +4,9 @@
 
 ``target=RAD`` also publishes RAD on ``/bacal/turntable/target`` once a second. Each record
 carries the wall time of reception (time.monotonic) and the message fields the virtual-stand
-tests look at. Run it on the test's ROS_DOMAIN_ID (the ``processes`` fixture).
+tests look at. The SECONDS count from the first message of the first topic named (discovery can
+take seconds on a busy machine), which must come within `FIRST_WITHIN_S`. Run it on the test's
+ROS_DOMAIN_ID (the ``processes`` fixture).
 """
 
 import json
@@ -20,6 +22,8 @@ from std_msgs.msg import Float64, UInt8
 LATCHED = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL,
                      reliability=ReliabilityPolicy.RELIABLE)
 SENSOR = QoSProfile(depth=100, reliability=ReliabilityPolicy.BEST_EFFORT)
+#: Longest wait for the first message of the first topic named, s.
+FIRST_WITHIN_S = 20.0
 
 
 def _stamp(header) -> float:
@@ -29,7 +33,8 @@ def _stamp(header) -> float:
 def main() -> int:
     duration = float(sys.argv[1])
     targets = [float(a.split('=', 1)[1]) for a in sys.argv[2:] if a.startswith('target=')]
-    wanted = {a for a in sys.argv[2:] if not a.startswith('target=')}
+    names = [a for a in sys.argv[2:] if not a.startswith('target=')]
+    wanted = set(names)
     rclpy.init()
     node = rclpy.create_node('bacal_sim_probe')
     target_pub = node.create_publisher(
@@ -57,9 +62,13 @@ def main() -> int:
                     'a': [m.linear_acceleration.x, m.linear_acceleration.y,
                           m.linear_acceleration.z],
                     'cov': list(m.linear_acceleration_covariance)}), SENSOR)
-    end = time.monotonic() + duration
+    end = time.monotonic() + FIRST_WITHIN_S
+    started = False
     try:
         while time.monotonic() < end:
+            if not started and names and out[names[0]]:
+                started = True
+                end = out[names[0]][0]['wall'] + duration
             rclpy.spin_once(node, timeout_sec=0.05)
             if targets and time.monotonic() - last_target > 1.0 \
                     and target_pub.get_subscription_count() > 0:
@@ -69,6 +78,9 @@ def main() -> int:
         node.destroy_node()
         rclpy.try_shutdown()
     print(json.dumps(out))
+    if names and not started:
+        print(f'no {names[0]} message within {FIRST_WITHIN_S:g} s', file=sys.stderr)
+        return 1
     return 0
 
 
