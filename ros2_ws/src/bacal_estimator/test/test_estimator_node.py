@@ -236,10 +236,11 @@ def test_a_window_in_another_frame_is_rejected_naming_both_frames_and_counted(
     assert wrong >= 2
     feeder.publish(events[:turn], frame_id='base_link')
     feeder.publish(events[turn:first_dwell_done])
-    counted = feeder.wait(lambda: [s for s in feeder.received['status']
-                                   if s['warnings'].get('rejected accel inputs') == wrong],
-                          30.0, f'{wrong} rejected accel inputs in the status')
-    assert counted[-1]['state'] != 'waiting_for_data'
+    # a status may fall between the rejected windows and the first good one: wait for one after
+    feeder.wait(lambda: [s for s in feeder.received['status']
+                         if s['warnings'].get('rejected accel inputs') == wrong
+                         and s['state'] != 'waiting_for_data'],
+                30.0, f'{wrong} rejected accel inputs in the status of a run that goes on')
     feeder.wait(lambda: len(feeder.received['dwells']) == 1, 30.0, 'the first dwell')
     assert feeder.received['dwells'][0]['accepted'], feeder.received['dwells'][0]
     run = feeder.wait(lambda: [d for d in diagnostics if d.name == 'bacal_estimator: run' and

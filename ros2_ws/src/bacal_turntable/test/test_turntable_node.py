@@ -172,8 +172,9 @@ class Graph:
                 self.diagnostics = {kv.key: kv.value for kv in status.values}
                 self.diagnostic_level = status.level
 
-    def latest_deg(self) -> float | None:
-        return math.degrees(self.angles[-1].position[0]) if self.angles else None
+    def latest_deg(self) -> float:
+        """The last angle received, deg; NaN (never near a value) before the first."""
+        return math.degrees(self.angles[-1].position[0]) if self.angles else math.nan
 
     def call(self, srv_type, name: str, request, timeout: float = 10.0):
         client = self.node.create_client(srv_type, name)
@@ -361,7 +362,8 @@ def test_a_silent_device_times_out_drops_and_comes_back(
         processes, executable, wait_for, graph, port_link, emulators):
     table = emulators(port_link, motorised=False, angle_deg=1.0)
     start_driver(processes, executable, port_link, 'timeout_s:=0.05', 'max_failures:=2')
-    wait_for(lambda: graph.diagnostics.get('readings', '0') != '0', 20, what='a first link')
+    wait_for(lambda: graph.diagnostics.get('readings', '0') != '0' and graph.angles, 20,
+             what='a first link and angle')
     table.silent = True
     wait_for(lambda: graph.diagnostics.get('state') == 'down', 5, what='the link to drop')
     assert int(graph.diagnostics['errors_timeout']) >= 2
