@@ -173,7 +173,7 @@ class Graph:
                 self.diagnostic_level = status.level
 
     def latest_deg(self) -> float:
-        """The last angle received, deg; NaN (never near a value) before the first."""
+        """Return the last angle received, deg; NaN (never near a value) before the first."""
         return math.degrees(self.angles[-1].position[0]) if self.angles else math.nan
 
     def call(self, srv_type, name: str, request, timeout: float = 10.0):
