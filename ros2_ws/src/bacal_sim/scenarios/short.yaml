@@ -100,6 +100,7 @@ plan:                               # suggested plan, written into --params-out 
   step_deg: 30.0                     # step between positions, deg
   half_range_deg: 45.0              # half width of the ranges around 0 and 180 deg, deg
   settle_s: 20.0                    # stillness before averaging, s
-  dwell_s: 40.0                     # averaging interval, s
+  dwell_s: 80.0                     # averaging interval, s (80: sigma(k) 3.1 ug/g2, under the 5 of
+                                    # the requirement also when B comes out high from 18 dof)
 
 faults: []                          # injected faults: corrupt_bytes, drop_frames, link_drop, hang, bump
