@@ -386,6 +386,28 @@ def test_table_readings_may_pause_for_the_part_of_the_dwell_the_windows_may_miss
                         rejected[0].reason), rejected[0].reason
 
 
+def accel_gap_run(gap_s: float):
+    """Return the one-dwell run with the accelerometer windows of ``gap_s`` s mid-dwell removed."""
+    s = one_dwell_run(seed=2)
+    still_from = next(t for t, phi, vel in s.angle
+                      if abs(phi - math.radians(45)) < 5 * ARCSEC and abs(vel) < 10 * ARCSEC)
+    lo = still_from + 12 * NS
+    s.accel = [a for a in s.accel if not lo < a[0] <= lo + round(gap_s * NS)]
+    return closed(feed(RunLogic(SETTINGS, SMALL_PLAN), s.events()))
+
+
+def test_a_gap_in_the_windows_is_not_coverage_the_window_after_it_covers_its_own_length():
+    # SETTINGS: dwell_s 20 s, min_coverage 0.9, windows of 0.5 s
+    accepted = accel_gap_run(1.5)
+    assert len(accepted) == 1 and accepted[0].accepted, accepted[0].reason
+    assert accepted[0].n_windows == 36  # 39 in 20 s, 3 lost
+    # the window after an 8 s gap spans 8.5 s from its predecessor but covers 0.5 s: 23 windows
+    rejected = accel_gap_run(8.0)
+    assert len(rejected) == 1 and not rejected[0].accepted
+    assert rejected[0].reason == ('accelerometer windows cover 57.5% of the dwell < min_coverage '
+                                  '90%'), rejected[0].reason
+
+
 # --- a table read by the operator (second_reading_tolerance_arcsec > 0) ---------------------
 
 READ = RunSettings(**{**SETTINGS.__dict__, 'second_reading_tolerance_arcsec': 2.0})

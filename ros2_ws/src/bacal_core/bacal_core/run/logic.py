@@ -12,7 +12,9 @@ A dwell: the table stays within ``still_tolerance_arcsec`` of the first still re
 The dwell's y is the mean of the accelerometer windows lying wholly inside ``[t_a, t_b]``
 (window k spans the previous window's stamp to its own: windows are contiguous), its angle the
 mean of the table readings over exactly the span of those windows. It is closed when the first
-event after ``t_b`` is released, i.e. when both streams have passed its end.
+event after ``t_b`` is released, i.e. when both streams have passed its end. The windows must
+cover ``min_coverage`` of ``dwell_s``; a step between stamps longer than twice the median step is
+a gap in the stream (a link lost), and the window after it covers one median step, not the gap.
 
 Table readings may pause for ``max_angle_gap_s`` or for the part of the dwell the windows may
 miss, ``(1 - min_coverage) dwell_s``, whichever is longer: the readings on both sides of a pause
@@ -73,6 +75,13 @@ STREAM_NAMES = {FACE_RANK: 'face', ANGLE_RANK: 'angle', ACCEL_RANK: 'accel'}
 def seconds_to_ns(value: float) -> int:
     """Return ``value`` seconds as integer nanoseconds."""
     return int(round(value * NS))
+
+
+def _covered_ns(windows: list[tuple[int, int, Any, Any]]) -> int:
+    """Return the time [ns] the ``(start, end, y, cov)`` windows cover, gaps left out."""
+    steps = np.array([end - start for start, end, _, _ in windows], dtype=np.int64)
+    typical = int(np.median(steps))
+    return int(np.where(steps > 2 * typical, typical, steps).sum())
 
 
 @dataclass(frozen=True)
@@ -485,7 +494,7 @@ class RunLogic:
             return self._rejected(seg, f'too few accelerometer windows: {n} < min_windows '
                                   f'{s.min_windows}')
         w0, w1 = seg.windows[0][0], seg.windows[-1][1]
-        covered = sum(end - start for start, end, _, _ in seg.windows) / self._dwell
+        covered = _covered_ns(seg.windows) / self._dwell
         if covered < s.min_coverage:
             return self._rejected(seg, f'accelerometer windows cover {covered:.1%} of the dwell '
                                   f'< min_coverage {s.min_coverage:.0%}')
