@@ -1,6 +1,7 @@
 """Pty ports of the virtual devices: the tty buffer, the backlog in front of it, hang-ups."""
 
 import os
+import time
 
 import pytest
 
@@ -47,11 +48,11 @@ def test_the_backlog_keeps_bytes_in_order_until_the_reader_catches_up(tmp_path):
     assert port.write(data) == len(data)
     assert port.bytes_dropped == 0
     got = bytearray()
-    for _ in range(100):
+    deadline = time.monotonic() + 10.0  # the pty passes bytes on asynchronously
+    while len(got) < len(data) and time.monotonic() < deadline:
         got += drain(reader)
         port.write(b'')
-        if len(got) == len(data):
-            break
+        time.sleep(0.005)
     assert bytes(got) == data
     os.close(reader)
     port.close()

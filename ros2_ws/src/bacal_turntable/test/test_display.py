@@ -2,6 +2,7 @@
 
 import io
 import os
+import time
 import tty
 
 import pytest
@@ -93,12 +94,14 @@ def test_the_stream_never_blocks_on_a_pty_without_lines():
     port = serial.serial_for_url(os.ttyname(slave), timeout=5.0)
     try:
         stream = ReadingStream(port, DisplayCodec())
+        t0 = time.monotonic()
         assert stream.read() is None
+        assert time.monotonic() - t0 < 1.0  # a blocking read would wait the port's 5 s
         os.write(master, b'+45 00 00.4\n')
-        for _ in range(100):
-            reading = stream.read()
-            if reading is not None:
-                break
+        # the pty hands the line to the reader asynchronously: poll until it is there
+        deadline = time.monotonic() + 5.0
+        while (reading := stream.read()) is None and time.monotonic() < deadline:
+            time.sleep(0.01)
         assert reading is not None and reading.angle_deg == pytest.approx(45 + 0.4 * ARCSEC)
     finally:
         port.close()
