@@ -279,7 +279,11 @@ def main() -> None:
               f'interpreter start-up, {floor_read:.2f} s; against the whole floor process '
               f'{ratio_wall:.2f}×). Goal ≤ 2×, start-up included. Best of {args.repeat} runs '
               'each, page cache warm; the machine is a shared 2-core VM, load average '
-              f'{os.getloadavg()[0]:.1f} at the end.']
+              f'{os.getloadavg()[0]:.1f} at the end.', '',
+              'The replay can be below the floor: its reader (`bacal_core.recording.recovery`) '
+              'decompresses every chunk but builds a message only for the topics asked for '
+              '(table angle and windows), where the `mcap` reader builds a Python object for '
+              'every record, the raw samples included.']
     benchlib.write_results('replay_speed', figures, '\n'.join(lines),
                            title='Replay speed against the I/O floor')
 
