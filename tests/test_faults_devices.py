@@ -99,10 +99,16 @@ def _applied(run, kind, device):
     return start, end
 
 
+def _averaged_until(dwell) -> float:
+    """Return when the dwell's averaging ended [s of /clock]: at the motion that rejected it."""
+    moved = re.match(r'table moved at t=([0-9.]+) s', dwell['reason'])
+    return float(moved.group(1)) if moved else dwell['t_end']
+
+
 def _spoiled(run, start, end):
     """Return the dwell records whose averaging interval overlaps [start, end]."""
     return [d for d in run['dwells']
-            if d['t_start'] - EPOCH <= end and d['t_end'] - EPOCH >= start]
+            if d['t_start'] - EPOCH <= end and _averaged_until(d) - EPOCH >= start]
 
 
 def test_the_run_completes_with_every_position_once(run):
