@@ -100,9 +100,14 @@ def _applied(run, kind, device):
 
 
 def _averaged_until(dwell) -> float:
-    """Return when the dwell's averaging ended [s of /clock]: at the motion that rejected it."""
+    """Return when the dwell's averaging ended [s of /clock]: at the motion that rejected it.
+
+    Stamps come from /clock, which steps in fractions of a second of simulated time at 30x, so a
+    motion caused by a fault may carry a stamp up to one step before the fault log's time: the
+    end is taken one second later.
+    """
     moved = re.match(r'table moved at t=([0-9.]+) s', dwell['reason'])
-    return float(moved.group(1)) if moved else dwell['t_end']
+    return float(moved.group(1)) + 1.0 if moved else dwell['t_end']
 
 
 def _spoiled(run, start, end):
